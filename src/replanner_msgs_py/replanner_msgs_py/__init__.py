@@ -1,0 +1,1 @@
+"""REPlanner messages: the market's typed dataclasses, their strict JSON codec, the schema."""

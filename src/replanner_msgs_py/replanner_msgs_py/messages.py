@@ -1,0 +1,152 @@
+"""The market's messages: frozen dataclasses carried as JSON (over std_msgs/String in ROS).
+
+Every message names its ``type`` and the ``schema`` version. An auction is identified by its
+correlation id ``auction`` (``"<session>:<turn>"``); offers, passes, awards and acks carry
+it back. ``decode`` is strict: anything malformed raises one :class:`InputError` naming the
+field, so a node can log it, count it and drop it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+
+from .schema import InputError, from_mapping
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Announce:
+    """A seller's turn: it auctions ``contract`` (or, with ``contract`` None, passes the turn)."""
+
+    auction: str
+    session: int
+    turn: int
+    seller: int
+    contract: int | None
+    poi: int | None
+    deadline: float
+    """Offers later than this (seller's clock, seconds) are not considered."""
+
+    @property
+    def sender(self) -> int:
+        return self.seller
+
+
+@dataclass(frozen=True)
+class Offer:
+    """A bidder's price for an announced contract: its own marginal value, capped by capital."""
+
+    auction: str
+    bidder: int
+    price: float
+
+    @property
+    def sender(self) -> int:
+        return self.bidder
+
+
+@dataclass(frozen=True)
+class Pass:
+    """A bidder declines an auction (no positive value, already holds the POI, or broke)."""
+
+    auction: str
+    bidder: int
+
+    @property
+    def sender(self) -> int:
+        return self.bidder
+
+
+@dataclass(frozen=True)
+class Award:
+    """The seller's decision: ``winner`` None means no sale."""
+
+    auction: str
+    seller: int
+    contract: int
+    winner: int | None
+    price: float
+
+    @property
+    def sender(self) -> int:
+        return self.seller
+
+
+@dataclass(frozen=True)
+class Ack:
+    """The winner confirms: it took the contract and paid ``price`` (or refused, if stale)."""
+
+    auction: str
+    winner: int
+    seller: int
+    contract: int
+    price: float
+    accepted: bool
+
+    @property
+    def sender(self) -> int:
+        return self.winner
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """A UAV is alive; it carries its holdings so that anyone can audit the market."""
+
+    uav: int
+    step: int
+    contracts: tuple[int, ...]
+    capital: float
+
+    @property
+    def sender(self) -> int:
+        return self.uav
+
+
+Message = Announce | Offer | Pass | Award | Ack | Heartbeat
+
+TYPES: dict[str, type] = {
+    'announce': Announce, 'offer': Offer, 'pass': Pass, 'award': Award, 'ack': Ack,
+    'heartbeat': Heartbeat,
+}
+TYPE_NAMES = {cls: name for name, cls in TYPES.items()}
+
+# The ROS topic (relative name) each message type travels on.
+TOPICS: dict[type, str] = {
+    Announce: 'market/auction', Offer: 'market/offer', Pass: 'market/offer',
+    Award: 'market/award', Ack: 'market/ack', Heartbeat: 'market/heartbeat',
+}
+
+
+def to_dict(message: Message) -> dict:
+    body = dataclasses.asdict(message)
+    for key, value in body.items():
+        if isinstance(value, tuple):
+            body[key] = list(value)
+    return {'schema': SCHEMA_VERSION, 'type': TYPE_NAMES[type(message)], **body}
+
+
+def encode(message: Message) -> str:
+    return json.dumps(to_dict(message), separators=(',', ':'))
+
+
+def decode(text: str | bytes) -> Message:
+    """Parse one message; raise :class:`InputError` naming the bad field."""
+    try:
+        data = json.loads(text)
+    except (json.JSONDecodeError, UnicodeDecodeError, TypeError) as error:
+        raise InputError('message', f'not JSON: {error}') from None
+    return from_dict(data)
+
+
+def from_dict(data) -> Message:
+    if not isinstance(data, dict):
+        raise InputError('message', 'expected a JSON object')
+    if data.get('schema') != SCHEMA_VERSION:
+        raise InputError('message.schema', f'expected {SCHEMA_VERSION}, got {data.get("schema")!r}')
+    kind = data.get('type')
+    if kind not in TYPES:
+        raise InputError('message.type', f'unknown message type {kind!r}')
+    body = {k: v for k, v in data.items() if k not in ('schema', 'type')}
+    return from_mapping(TYPES[kind], body, f'message({kind})', partial=False)

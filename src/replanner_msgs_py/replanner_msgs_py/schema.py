@@ -1,0 +1,92 @@
+"""Strict typed decoding of plain mappings into frozen dataclasses, and its one error.
+
+Config sections, the scenario file and every market message go through
+:func:`from_mapping`, so an unknown key, a missing key or a wrong type is reported the same
+way: one :class:`InputError` that names the dotted field.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+
+
+class InputError(ValueError):
+    """Bad input: a config key, a scenario field, a table file, a CLI flag, a message."""
+
+    def __init__(self, field: str, problem: str):
+        super().__init__(f'{field}: {problem}')
+        self.field = field
+        self.problem = problem
+
+
+def from_mapping(cls, data, prefix: str, partial: bool = True):
+    """Build dataclass ``cls`` from ``data``; fields absent keep defaults when ``partial``."""
+    if not isinstance(data, dict):
+        raise InputError(prefix, f'expected a mapping, got {type(data).__name__}')
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            raise InputError(f'{prefix}.{key}', f'unknown key (known: {", ".join(sorted(names))})')
+    values = {}
+    for f in dataclasses.fields(cls):
+        name = f'{prefix}.{f.name}'
+        if f.name in data:
+            values[f.name] = coerce(data[f.name], hints[f.name], name)
+        elif not partial or (f.default is dataclasses.MISSING
+                             and f.default_factory is dataclasses.MISSING):
+            raise InputError(name, 'missing')
+    try:
+        return cls(**values)
+    except InputError:
+        raise
+    except (TypeError, ValueError) as error:
+        raise InputError(prefix, str(error)) from None
+
+
+def coerce(value, hint, name: str):
+    """Check ``value`` against a simple type hint, converting lists to tuples."""
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        last = None
+        for candidate in inner:
+            try:
+                return coerce(value, candidate, name)
+            except InputError as error:
+                last = error
+        raise last
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise InputError(name, f'expected a list, got {type(value).__name__}')
+        item = args[0]
+        return tuple(coerce(v, item, f'{name}[{i}]') for i, v in enumerate(value))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise InputError(name, f'expected true or false, got {value!r}')
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(name, f'expected an integer, got {value!r}')
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(name, f'expected a number, got {value!r}')
+        if not math.isfinite(value):
+            raise InputError(name, f'expected a finite number, got {value!r}')
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise InputError(name, f'expected a string, got {value!r}')
+        return value
+    raise TypeError(f'unsupported field type {hint!r} for {name}')
+
+
+def require(condition: bool, field: str, problem: str) -> None:
+    if not condition:
+        raise InputError(field, problem)

@@ -1,0 +1,1 @@
+"""REPlanner UAV: goal-conditioned Q-learning, the contract wallet, the market, the engine."""

@@ -1,0 +1,109 @@
+"""Hyperparameters of the learner and the market, and the shared parameter file.
+
+config/replanner.yaml is a real ROS 2 parameter file (``/**: ros__parameters:``) whose
+``learning``, ``reward`` and ``market`` blocks are exactly the fields of the dataclasses
+below; the defaults here are the paper's values where it gives one.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from replanner_msgs_py.schema import InputError, from_mapping, require
+from replanner_world.fields import read_yaml, ros_parameters
+from replanner_world.reward import RewardConfig
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """Tabular Q-learning, one table per UAV, Q[cell, goal POI, action]."""
+
+    epsilon: float = 0.5
+    """Initial exploration rate (paper: 0.5)."""
+    epsilon_decay: float = 0.9999
+    """Factor applied to epsilon after every episode (paper: 0.9999)."""
+    gamma: float = 0.95
+    """Discount factor (paper: 0.95)."""
+    learning_rate: float = 0.1
+    """Step size of the Q update (paper: 0.1)."""
+    episode_steps: int = 200
+    """Steps of a training episode (paper: 200)."""
+    episodes: int = 25000
+    """Episodes of one training iteration (paper: 25,000)."""
+    parallel_episodes: int = 256
+    """Episodes simulated side by side in one numpy batch; they share the tables."""
+    q_init: float = 0.01
+    """Tables start uniform in [-q_init, q_init] (paper: random)."""
+    seed: int = 0
+    """Seed of the learner's randomness (table init, exploration, the initial deal)."""
+
+    def __post_init__(self):
+        require(0.0 <= self.epsilon <= 1.0, 'learning.epsilon', 'must be in [0, 1]')
+        require(0.0 < self.epsilon_decay <= 1.0, 'learning.epsilon_decay', 'must be in (0, 1]')
+        require(0.0 <= self.gamma < 1.0, 'learning.gamma', 'must be in [0, 1)')
+        require(0.0 < self.learning_rate <= 1.0, 'learning.learning_rate', 'must be in (0, 1]')
+        require(self.episode_steps >= 1, 'learning.episode_steps', 'must be at least 1')
+        require(self.episodes >= 0, 'learning.episodes', 'must be non-negative')
+        require(self.parallel_episodes >= 1, 'learning.parallel_episodes', 'must be at least 1')
+        require(self.q_init >= 0.0, 'learning.q_init', 'must be non-negative')
+        require(self.seed >= 0, 'learning.seed', 'must be non-negative')
+
+
+@dataclass(frozen=True)
+class MarketConfig:
+    """The contract market: capital, when sessions run, and what makes a trade worth it."""
+
+    capital: float = 1000.0
+    """Capital every UAV starts a mission with."""
+    min_gain: float = 0.5
+    """A trade must raise the pair's estimated utility by more than this (ensures convergence)."""
+    period: int = 20
+    """A market session runs at step 0 and then every ``period`` steps (0: only at step 0)."""
+    max_turns: int = 2000
+    """Safety cap on the turns of one session."""
+    offer_timeout: float = 0.5
+    """Seconds a seller waits for offers before it decides with those it has."""
+    turn_timeout: float = 2.0
+    """Seconds after which a silent turn counts as passed (a peer may be gone)."""
+
+    def __post_init__(self):
+        require(self.capital >= 0, 'market.capital', 'must be non-negative')
+        require(self.min_gain > 0, 'market.min_gain', 'must be positive')
+        require(self.period >= 0, 'market.period', 'must be non-negative')
+        require(self.max_turns >= 1, 'market.max_turns', 'must be at least 1')
+        require(self.offer_timeout > 0, 'market.offer_timeout', 'must be positive')
+        require(self.turn_timeout > self.offer_timeout, 'market.turn_timeout',
+                'must exceed market.offer_timeout')
+
+
+@dataclass(frozen=True)
+class Settings:
+    learning: LearningConfig = field(default_factory=LearningConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    market: MarketConfig = field(default_factory=MarketConfig)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    def with_learning(self, **changes) -> 'Settings':
+        values = {**asdict(self.learning), **changes}
+        return Settings(from_mapping(LearningConfig, values, 'learning'), self.reward,
+                        self.market)
+
+
+SECTIONS = {'learning': LearningConfig, 'reward': RewardConfig, 'market': MarketConfig}
+
+
+def settings_from_mapping(params: dict, prefix: str = '') -> Settings:
+    for key in params:
+        if key not in SECTIONS:
+            raise InputError(f'{prefix}{key}', f'unknown section (known: {", ".join(SECTIONS)})')
+    parts = {name: from_mapping(cls, params.get(name, {}), f'{prefix}{name}')
+             for name, cls in SECTIONS.items()}
+    return Settings(**parts)
+
+
+def load_settings(path=None) -> Settings:
+    """Settings from a parameter file, or the defaults when ``path`` is None."""
+    if path is None:
+        return Settings()
+    return settings_from_mapping(ros_parameters(read_yaml(path), path))

@@ -1,0 +1,312 @@
+"""The contract market as message-driven state machines, one per UAV.
+
+A market *session* is a sequence of *turns*. The UAVs of the session take turns in id order;
+on its turn a UAV either auctions one contract it has not yet offered since the last trade
+(announce), or passes the turn. Every other UAV answers with an offer (its own marginal
+value of the contract, capped by its capital) or a pass. The seller awards the best offer
+(ties to the lower id) if it beats what the contract is worth to the seller by more than
+``min_gain``; the winner pays on the award and acknowledges, and the seller is paid on the
+ack. Every trade raises the pair's estimated utility by more than ``min_gain``, and each
+UAV offers each contract at most once between trades, so a session ends: when every UAV in
+a row has passed its turn.
+
+The agents only exchange :mod:`replanner_msgs_py.messages` through a :class:`Bus`; given the
+same seed, holdings and live peers, every session plays out identically.
+"""
+from __future__ import annotations
+
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from replanner_msgs_py.messages import Ack, Announce, Award, Message, Offer, Pass
+
+from .config import MarketConfig
+
+
+class Bus(Protocol):
+    def publish(self, message: Message) -> None: ...
+
+
+class Valuer(Protocol):
+    """What a UAV's contracts are worth to it; see :class:`replanner_uav.uav.UavBrain`."""
+
+    def reservation(self, poi: int) -> float: ...
+    def marginal(self, poi: int) -> float: ...
+    def can_serve(self, poi: int) -> bool: ...
+    def gain(self, poi: int) -> None: ...
+    def give(self, poi: int) -> None: ...
+
+
+@dataclass
+class Wallet:
+    """Contracts held (contract id -> POI id) and capital."""
+
+    contracts: dict[int, int] = field(default_factory=dict)
+    capital: float = 0.0
+
+    def holds_poi(self, poi: int) -> bool:
+        return poi in self.contracts.values()
+
+
+def contract_pois(redundancy) -> list[int]:
+    """Contract id -> POI id: one contract per required visit of each POI."""
+    return [poi for poi, k in enumerate(redundancy) for _ in range(k)]
+
+
+def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
+    """Deal every contract at random and evenly, never two contracts of one POI to one UAV.
+
+    A pure function of the scenario seed and the UAV set, so that every UAV computes the
+    same deal on its own.
+    """
+    rng = np.random.default_rng([seed, 0x5EED])
+    pois = contract_pois(redundancy)
+    uavs = sorted(uavs)
+    rank = {u: r for r, u in enumerate(rng.permutation(len(uavs)))}
+    held: dict[int, dict[int, int]] = {u: {} for u in uavs}
+    for contract in rng.permutation(len(pois)):
+        poi = pois[contract]
+        free = [u for u in uavs if poi not in held[u].values()]
+        owner = min(free, key=lambda u: (len(held[u]), rank[uavs.index(u)]))
+        held[owner][int(contract)] = poi
+    return held
+
+
+@dataclass
+class _Session:
+    id: int
+    order: tuple[int, ...]
+    turn: int = 0
+    quiet: int = 0
+    tested: set = field(default_factory=set)
+    phase: str = 'wait'
+    auction: str = ''
+    seller: int = -1
+    contract: int | None = None
+    poi: int | None = None
+    reserve: float = 0.0
+    offers: dict = field(default_factory=dict)
+    offer_deadline: float = 0.0
+    turn_deadline: float = 0.0
+    done: bool = False
+    converged: bool = False
+
+
+class MarketAgent:
+    """One UAV's side of the market."""
+
+    def __init__(self, uav: int, wallet: Wallet, valuer: Valuer, config: MarketConfig,
+                 bus: Bus):
+        self.uav = uav
+        self.wallet = wallet
+        self.valuer = valuer
+        self.config = config
+        self.bus = bus
+        self.sent: Counter = Counter()
+        self.trades = 0
+        self.auctions = 0
+        self.session: _Session | None = None
+
+    # -- session control -------------------------------------------------------------------
+
+    def begin(self, session: int, peers, now: float) -> None:
+        order = tuple(sorted(set(peers) | {self.uav}))
+        self.session = _Session(session, order)
+        self._start_turn(now)
+
+    @property
+    def active(self) -> bool:
+        return self.session is not None and not self.session.done
+
+    def tick(self, now: float) -> None:
+        """Act on deadlines: decide with the offers at hand, or give up on a silent turn."""
+        s = self.session
+        if not self.active:
+            return
+        if s.phase == 'selling' and now >= s.offer_deadline:
+            self._decide(now)
+        elif now >= s.turn_deadline:
+            if s.phase == 'awarded' and s.seller == self.uav:
+                self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
+            self._end_turn('pass', now)
+
+    # -- messages --------------------------------------------------------------------------
+
+    def on_message(self, message: Message, now: float) -> None:
+        s = self.session
+        if not self.active or getattr(message, 'auction', None) != s.auction \
+                or message.sender == self.uav:
+            return
+        handler = {Announce: self._on_announce, Offer: self._on_answer, Pass: self._on_answer,
+                   Award: self._on_award, Ack: self._on_ack}.get(type(message))
+        if handler is not None:
+            handler(message, now)
+
+    def _on_announce(self, m: Announce, now: float) -> None:
+        s = self.session
+        if m.seller != s.seller or s.phase != 'wait':
+            return
+        if m.contract is None:
+            self._end_turn('pass', now)
+            return
+        s.contract, s.poi, s.phase = m.contract, m.poi, 'bidding'
+        price = self._bid(m.poi)
+        if price is None:
+            self._publish(Pass(m.auction, self.uav))
+        else:
+            self._publish(Offer(m.auction, self.uav, price))
+
+    def _bid(self, poi: int) -> float | None:
+        if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi):
+            return None
+        price = min(self.valuer.marginal(poi), self.wallet.capital)
+        return round(price, 6) if price > 0 else None
+
+    def _on_answer(self, m: Offer | Pass, now: float) -> None:
+        s = self.session
+        if s.phase != 'selling' or m.bidder not in s.order:
+            return
+        s.offers[m.bidder] = m.price if isinstance(m, Offer) else None
+        if len(s.offers) == len(s.order) - 1:
+            self._decide(now)
+
+    def _on_award(self, m: Award, now: float) -> None:
+        s = self.session
+        if m.seller != s.seller:
+            return
+        if m.winner is None:
+            self._end_turn('no_sale', now)
+        elif m.winner == self.uav:
+            self._accept(m, now)
+        else:
+            s.phase = 'awarded'
+
+    def _accept(self, m: Award, now: float) -> None:
+        poi = self.session.poi
+        ok = (not self.wallet.holds_poi(poi) and self.wallet.capital >= m.price
+              and self.valuer.can_serve(poi))
+        if ok:
+            self.wallet.contracts[m.contract] = poi
+            self.wallet.capital -= m.price
+            self.valuer.gain(poi)
+        self._publish(Ack(m.auction, self.uav, m.seller, m.contract, m.price, ok))
+        self._end_turn('trade' if ok else 'no_sale', now)
+
+    def _on_ack(self, m: Ack, now: float) -> None:
+        s = self.session
+        if s.phase != 'awarded' or m.seller != s.seller:
+            return
+        if m.seller == self.uav and m.accepted:
+            del self.wallet.contracts[m.contract]
+            self.wallet.capital += m.price
+            self.valuer.give(s.poi)
+        if m.accepted:
+            self.trades += self.uav == m.seller
+        self._end_turn('trade' if m.accepted else 'no_sale', now)
+
+    # -- the seller's side -----------------------------------------------------------------
+
+    def _announce(self, now: float) -> None:
+        s = self.session
+        contract = self._pick_for_sale()
+        if contract is None:
+            self._publish(Announce(s.auction, s.id, s.turn, self.uav, None, None, now))
+            self._end_turn('pass', now)
+            return
+        s.contract, s.poi = contract, self.wallet.contracts[contract]
+        s.reserve = self.valuer.reservation(s.poi)
+        s.tested.add(contract)
+        self.auctions += 1
+        s.phase, s.offers = 'selling', {}
+        s.offer_deadline = now + self.config.offer_timeout
+        self._publish(Announce(s.auction, s.id, s.turn, self.uav, contract, s.poi,
+                               s.offer_deadline))
+        if len(s.order) == 1:
+            self._decide(now)
+
+    def _pick_for_sale(self) -> int | None:
+        """The untested contract that is worth least to this UAV (unreachable ones first)."""
+        s = self.session
+        candidates = [c for c in sorted(self.wallet.contracts) if c not in s.tested]
+        if not candidates:
+            return None
+        return min(candidates,
+                   key=lambda c: (self.valuer.reservation(self.wallet.contracts[c]), c))
+
+    def _decide(self, now: float) -> None:
+        s = self.session
+        offers = [(price, -bidder) for bidder, price in s.offers.items() if price is not None]
+        best = max(offers, default=None)
+        if best is None or best[0] - s.reserve <= self.config.min_gain:
+            self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
+            self._end_turn('no_sale', now)
+            return
+        s.phase = 'awarded'
+        self._publish(Award(s.auction, self.uav, s.contract, -best[1], best[0]))
+
+    # -- turns -----------------------------------------------------------------------------
+
+    def _start_turn(self, now: float) -> None:
+        s = self.session
+        if s.quiet >= len(s.order) or s.turn >= self.config.max_turns:
+            s.done, s.converged = True, s.quiet >= len(s.order)
+            return
+        s.auction = f'{s.id}:{s.turn}'
+        s.seller = s.order[s.turn % len(s.order)]
+        s.phase, s.contract, s.poi = 'wait', None, None
+        s.turn_deadline = now + self.config.turn_timeout
+        if s.seller == self.uav:
+            self._announce(now)
+
+    def _end_turn(self, outcome: str, now: float) -> None:
+        s = self.session
+        s.quiet = s.quiet + 1 if outcome == 'pass' else 0
+        if outcome == 'trade':
+            s.tested.clear()
+        s.turn += 1
+        self._start_turn(now)
+
+    def _publish(self, message: Message) -> None:
+        self.sent[type(message).__name__.lower()] += 1
+        self.bus.publish(message)
+
+
+class LocalBus:
+    """In-process broadcast: every message reaches every other agent, in publish order."""
+
+    def __init__(self):
+        self.agents: list[MarketAgent] = []
+        self.queue: deque = deque()
+        self.delivered = 0
+
+    def attach(self, agent: MarketAgent) -> None:
+        self.agents.append(agent)
+
+    def publish(self, message: Message) -> None:
+        self.queue.append(message)
+
+    def drain(self, now: float = 0.0) -> None:
+        while self.queue:
+            message = self.queue.popleft()
+            for agent in self.agents:
+                if agent.uav != message.sender:
+                    agent.on_message(message, now)
+                    self.delivered += 1
+
+
+def run_session(agents, session: int, now: float = 0.0) -> bool:
+    """Run one session among in-process agents sharing a :class:`LocalBus`; True if converged.
+
+    Starting an agent may already publish (the first seller's announcement), so each is
+    started and the bus drained in id order, exactly as messages would arrive over ROS.
+    """
+    agents = sorted(agents, key=lambda a: a.uav)
+    peers = [a.uav for a in agents]
+    bus = agents[0].bus
+    for agent in agents:
+        agent.begin(session, peers, now)
+    bus.drain(now)
+    return all(a.session.converged for a in agents)

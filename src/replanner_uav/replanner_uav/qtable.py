@@ -1,0 +1,115 @@
+"""One UAV's goal-conditioned Q-table, Q[cell, goal POI, action], and what it can tell.
+
+Besides acting, the table is the UAV's only source of route costs: :func:`greedy_legs`
+flies its own greedy policy in its head (the map and the move rules are public) and
+reports how many steps and how much distance each leg takes. A leg whose greedy policy
+does not arrive within the horizon is unreachable for this UAV.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from replanner_msgs_py.schema import InputError
+from replanner_world.fields import atomic_write
+from replanner_world.rules import N_ACTIONS
+from replanner_world.scenario import Scenario
+
+FORMAT = 'replanner.qtable/1'
+
+
+@dataclass
+class QTable:
+    """``values`` is (cells, goals, actions) float32; ``meta`` travels with the file."""
+
+    values: np.ndarray
+    meta: dict
+
+    @classmethod
+    def fresh(cls, scenario: Scenario, uav: int, q_init: float,
+              rng: np.random.Generator) -> 'QTable':
+        shape = (scenario.grid.n_cells, scenario.n_pois, N_ACTIONS)
+        values = rng.uniform(-q_init, q_init, size=shape).astype(np.float32)
+        meta = {'format': FORMAT, 'scenario': scenario.digest, 'uav': uav, 'episodes': 0}
+        return cls(values, meta)
+
+    def save(self, path) -> None:
+        def dump(tmp):
+            with open(tmp, 'wb') as handle:
+                np.savez(handle, values=self.values, meta=np.array(json.dumps(self.meta)))
+        atomic_write(path, dump)
+
+    @classmethod
+    def load(cls, path, scenario: Scenario, uav: int) -> 'QTable':
+        """Load and check that the table was made for this scenario's map and this UAV."""
+        name = str(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                values = data['values']
+                meta = json.loads(str(data['meta']))
+        except FileNotFoundError:
+            raise InputError(name, 'no such Q-table file') from None
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
+            raise InputError(name, f'not a REPlanner Q-table: {error}') from None
+        if not isinstance(meta, dict) or meta.get('format') != FORMAT:
+            raise InputError(f'{name}: meta.format', f'expected {FORMAT}')
+        if meta.get('scenario') != scenario.digest:
+            raise InputError(f'{name}: meta.scenario',
+                             f'table made for scenario {meta.get("scenario")}, '
+                             f'not {scenario.digest} ({scenario.name})')
+        if meta.get('uav') != uav:
+            raise InputError(f'{name}: meta.uav', f'table of UAV {meta.get("uav")}, not {uav}')
+        shape = (scenario.grid.n_cells, scenario.n_pois, N_ACTIONS)
+        if values.shape != shape or values.dtype != np.float32:
+            raise InputError(f'{name}: values', f'expected float32 {shape}, got '
+                             f'{values.dtype} {values.shape}')
+        if not np.isfinite(values).all():
+            raise InputError(f'{name}: values', 'holds non-finite numbers')
+        return cls(values, meta)
+
+    def ranked_actions(self, cell: int, goal: int) -> np.ndarray:
+        """Actions best first; ties go to the lower action index (stable sort)."""
+        return np.argsort(-self.values[cell, goal], kind='stable')
+
+
+@dataclass(frozen=True)
+class Legs:
+    """Greedy-policy legs from some sources to every goal: steps and distance (inf: none)."""
+
+    steps: np.ndarray
+    distance: np.ndarray
+
+
+def greedy_legs(values: np.ndarray, scenario: Scenario, sources: np.ndarray,
+                horizon: int) -> Legs:
+    """Fly the greedy policy from each source cell towards each goal POI for ``horizon`` steps.
+
+    ``values`` is one UAV's (cells, goals, actions) table; the result is (sources, goals).
+    """
+    grid = scenario.grid
+    sources = np.asarray(sources, dtype=np.int64)
+    n_goals = scenario.n_pois
+    goal_cells = scenario.poi_cells[None, :]
+    pos = np.repeat(sources[:, None], n_goals, axis=1)
+    goal_idx = np.broadcast_to(np.arange(n_goals)[None, :], pos.shape)
+    steps = np.where(pos == goal_cells, 0.0, np.inf)
+    distance = np.where(pos == goal_cells, 0.0, np.inf)
+    flown = np.zeros(pos.shape)
+    open_ = pos != goal_cells
+    for t in range(1, horizon + 1):
+        if not open_.any():
+            break
+        rows, cols = np.nonzero(open_)
+        cells = pos[rows, cols]
+        actions = np.argmax(values[cells, goal_idx[rows, cols]], axis=1)
+        nxt = grid.next_cell[cells, actions]
+        flown[rows, cols] += grid.travel[cells, actions]
+        stuck = nxt == cells  # a greedy policy that hovers or is refused never moves again
+        pos[rows, cols] = nxt
+        arrived = nxt == goal_cells[0, cols]
+        steps[rows[arrived], cols[arrived]] = t
+        distance[rows[arrived], cols[arrived]] = flown[rows[arrived], cols[arrived]]
+        open_[rows[arrived | stuck], cols[arrived | stuck]] = False
+    return Legs(steps, distance)

@@ -1,0 +1,110 @@
+"""A UAV's tour over the POIs of the contracts it holds, and what a contract is worth to it.
+
+Costs come from the UAV's own table (:func:`replanner_uav.qtable.greedy_legs`). The utility
+of a tour is what the reward function would pay for flying it: each visit's time-falling
+POI reward minus the cost of the steps and distance flown to make it. Visits the tour
+cannot make within the step limit earn nothing; legs the table cannot fly are skipped.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from replanner_world.reward import RewardConfig
+
+from .qtable import Legs
+
+
+@dataclass
+class CostModel:
+    """Leg costs as one UAV's table sees them, from where it is now."""
+
+    lead: Legs
+    """From the UAV's current cell to each POI: (pois,) steps and distance."""
+    legs: Legs
+    """From each POI to each POI: (pois, pois)."""
+    now: int
+    horizon: int
+    reward: RewardConfig
+
+    def __post_init__(self):
+        # Plain lists: the utility loop below runs thousands of times per market session.
+        self._lead = (self.lead.steps.tolist(), self.lead.distance.tolist())
+        self._legs = (self.legs.steps.tolist(), self.legs.distance.tolist())
+
+    def reachable(self, poi: int) -> bool:
+        return bool(self.now + self.lead.steps[poi] <= self.horizon)
+
+    def leg(self, prev: int | None, poi: int) -> tuple[float, float]:
+        if prev is None:
+            return self._lead[0][poi], self._lead[1][poi]
+        return self._legs[0][prev][poi], self._legs[1][prev][poi]
+
+
+def utility(model: CostModel, order) -> float:
+    """Reward the tour would earn minus the cost of flying it, as far as the limit allows."""
+    reward = model.reward
+    full, decay = reward.poi_reward, reward.poi_reward * reward.time_decay / model.horizon
+    value = 0.0
+    t = float(model.now)
+    prev = None
+    for poi in order:
+        steps, distance = model.leg(prev, poi)
+        if steps == math.inf:
+            continue
+        if t + steps > model.horizon:
+            break
+        t += steps
+        value += full - decay * t - reward.step_cost * steps - reward.move_cost * distance
+        prev = poi
+    return value
+
+
+class Tour:
+    """An ordered list of POIs with cheapest insertion, removal and relocation."""
+
+    def __init__(self, model: CostModel, order=()):
+        self.model = model
+        self.order: list[int] = list(order)
+
+    def value(self) -> float:
+        return utility(self.model, self.order)
+
+    def insertion(self, poi: int) -> tuple[float, int]:
+        """Best gain of inserting ``poi`` and where (the latest position on ties, so that a
+        POI the table cannot reach goes to the end instead of blocking the tour)."""
+        base = self.value()
+        best_gain, best_at = -math.inf, len(self.order)
+        for at in range(len(self.order), -1, -1):
+            gain = utility(self.model, self.order[:at] + [poi] + self.order[at:]) - base
+            if gain > best_gain + 1e-9:
+                best_gain, best_at = gain, at
+        return best_gain, best_at
+
+    def removal_loss(self, poi: int) -> float:
+        """What the tour loses without ``poi`` (negative: the POI is a burden)."""
+        return self.value() - utility(self.model, [p for p in self.order if p != poi])
+
+    def insert(self, poi: int) -> None:
+        _, at = self.insertion(poi)
+        self.order.insert(at, poi)
+
+    def remove(self, poi: int) -> None:
+        self.order.remove(poi)
+
+    def improve(self, max_passes: int = 10) -> None:
+        """Relocate single POIs while that raises the utility (or-opt with segments of 1)."""
+        for _ in range(max_passes):
+            improved = False
+            for poi in list(self.order):
+                before = self.value()
+                self.order.remove(poi)
+                gain, at = self.insertion(poi)
+                self.order.insert(at, poi)
+                if utility(self.model, self.order) > before + 1e-9:
+                    improved = True
+            if not improved:
+                return
+
+    def next_target(self) -> int | None:
+        return self.order[0] if self.order else None

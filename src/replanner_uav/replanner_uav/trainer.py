@@ -1,0 +1,192 @@
+"""The fast trainer: every UAV's table learns from batches of parallel episodes in numpy.
+
+Each step of a batch moves every UAV of every episode (:class:`BatchWorld`), and every
+transition updates the UAV's table for *all* goals at once: the move is the same whichever
+POI the UAV is heading for, only the reward differs (it arrives or not), so one transition
+teaches the table about every goal. The behaviour is each planner's own: ``qlearning`` heads
+for the open POI its table values most, ``economic`` follows its tour over the contracts the
+market gave it at the start of the batch. Exploration is epsilon-greedy, epsilon decayed
+per episode.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from replanner_world.reward import euclidean_to, step_reward
+from replanner_world.rules import HOVER, N_ACTIONS
+from replanner_world.scenario import Scenario
+from replanner_world.world import BatchWorld
+
+from .config import Settings
+from .mission import allocate
+from .qtable import QTable
+from .uav import PLANNERS
+
+
+@dataclass
+class TrainStats:
+    episodes: int = 0
+    agent_steps: int = 0
+    seconds: float = 0.0
+    ear: list = field(default_factory=list)
+    gc: list = field(default_factory=list)
+
+
+class Trainer:
+    """Trains one table per UAV of ``scenario`` for ``planner``."""
+
+    def __init__(self, scenario: Scenario, settings: Settings, planner: str,
+                 tables: list[QTable] | None = None):
+        if planner not in PLANNERS:
+            raise ValueError(f'planner must be one of {PLANNERS}')
+        self.scenario = scenario
+        self.settings = settings
+        self.planner = planner
+        cfg = settings.learning
+        self.rng = np.random.default_rng([cfg.seed, scenario.seed, PLANNERS.index(planner)])
+        if tables is None:
+            tables = [QTable.fresh(scenario, u, cfg.q_init, self.rng)
+                      for u in range(scenario.n_uavs)]
+        self.tables = tables
+        self.q = np.stack([t.values for t in tables])   # (uavs, cells, goals, actions)
+        for u, table in enumerate(tables):
+            table.values = self.q[u]                    # the tables view the trainer's array
+        self.episodes_done = int(tables[0].meta.get('episodes', 0))
+        self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
+
+    def train(self, episodes: int, progress=None) -> TrainStats:
+        stats = TrainStats()
+        started = time.perf_counter()
+        batch = self.settings.learning.parallel_episodes
+        left = episodes
+        while left > 0:
+            n = min(batch, left)
+            ear, gc, steps = self._batch(n)
+            stats.ear.extend(ear.tolist())
+            stats.gc.extend(gc.tolist())
+            stats.agent_steps += steps
+            stats.episodes += n
+            left -= n
+            if progress is not None:
+                progress(n)
+        stats.seconds = time.perf_counter() - started
+        for table in self.tables:
+            table.meta.update(episodes=self.episodes_done, planner=self.planner,
+                              settings=self.settings.to_json())
+        return stats
+
+    # -- one batch of parallel episodes --------------------------------------------------------
+
+    def _batch(self, n: int):
+        s, cfg = self.scenario, self.settings.learning
+        world = BatchWorld(s, n)
+        first = self.episodes_done
+        epsilon = cfg.epsilon * cfg.epsilon_decay ** np.arange(first, first + n)
+        self.episodes_done += n
+        behaviour = self._behaviour(n)
+        uav_rows = np.arange(s.n_uavs)[None, :]
+        total = np.zeros((n, s.n_uavs))
+        agent_steps = 0
+        q_here = self.q[uav_rows, world.cells]                 # (n, uavs, goals, actions)
+        for t in range(1, min(cfg.episode_steps, s.max_steps) + 1):
+            moving = world.alive & world.running[:, None]
+            targets, goals = behaviour.targets(world, q_here)
+            actions = self._explore(q_here, targets, epsilon)
+            old = world.cells
+            out = world.step(actions)
+            rewarded = (out.visited >= 0) & behaviour.rewards(out.visited)
+            total += step_reward(self.settings.reward, cfg.gamma, s.max_steps, t, self.dist,
+                                 old, out, targets, goals, rewarded, moving)
+            q_here = self._update(old, actions, out, t, moving)
+            agent_steps += int(moving.sum())
+            if not world.running.any():
+                break
+        gc = 100.0 * (1.0 - world.remaining.sum(axis=1) / s.total_visits)
+        return total.mean(axis=1), gc, agent_steps
+
+    def _explore(self, q_here, targets, epsilon) -> np.ndarray:
+        n, uavs = targets.shape
+        has = targets >= 0
+        picked = np.take_along_axis(q_here, np.maximum(targets, 0)[..., None, None], 2)[:, :, 0]
+        greedy = np.where(has, np.argmax(picked, axis=-1), HOVER)
+        explore = self.rng.random((n, uavs)) < epsilon[:, None]
+        random = self.rng.integers(0, N_ACTIONS, size=(n, uavs))
+        return np.where(explore, random, greedy)
+
+    def _update(self, old, actions, out, t, moving) -> np.ndarray:
+        """One Q-learning update per transition, for every goal; returns Q at the new cells."""
+        s, cfg, reward = self.scenario, self.settings.learning, self.settings.reward
+        uav_rows = np.arange(s.n_uavs)[None, :]
+        q_next = self.q[uav_rows, out.cells]                    # (n, uavs, goals, actions)
+        arrived = out.cells[..., None] == s.poi_cells[None, None, :]
+        r = reward.base(out.travel, out.violations, out.collisions)[..., None]
+        r = r + np.where(arrived, reward.poi_value(t, s.max_steps), 0.0)
+        r = r + reward.shaping(cfg.gamma, self.dist[old], self.dist[out.cells])
+        target = r + cfg.gamma * np.where(arrived, 0.0, q_next.max(axis=-1))
+        e, u = np.nonzero(moving)
+        rows, cells, acts = u, old[e, u], actions[e, u]
+        current = self.q[rows, cells, :, acts]
+        self.q[rows, cells, :, acts] = current + cfg.learning_rate * (target[e, u] - current)
+        return q_next
+
+    def _behaviour(self, n: int):
+        if self.planner == 'qlearning':
+            return _Greedy(self.scenario)
+        seed = int(self.rng.integers(2**31))
+        tours = allocate(self.scenario, [t.values for t in self.tables], self.settings, seed)
+        return _Tours(self.scenario, tours, n)
+
+
+class _Greedy:
+    """qlearning: head for the open POI the UAV's table values most; rewarded for any visit."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+
+    def targets(self, world: BatchWorld, q_here):
+        goals = (world.remaining[:, None, :] > 0) & ~world.visited
+        value = np.where(goals, q_here.max(axis=-1), -np.inf)
+        targets = np.where(goals.any(axis=-1), np.argmax(value, axis=-1), -1)
+        return targets, goals
+
+    def rewards(self, visited) -> np.ndarray:
+        return np.ones(visited.shape, dtype=bool)
+
+
+class _Tours:
+    """economic: follow the tour over held contracts; rewarded only for visits it holds."""
+
+    def __init__(self, scenario: Scenario, tours: list[list[int]], n: int):
+        length = max([len(t) for t in tours] + [1])
+        self.tour = np.full((scenario.n_uavs, length + 1), -1, dtype=np.int64)
+        self.held = np.zeros((scenario.n_uavs, scenario.n_pois), dtype=bool)
+        for u, tour in enumerate(tours):
+            self.tour[u, :len(tour)] = tour
+            self.held[u, tour] = True
+        self.pointer = np.zeros((n, scenario.n_uavs), dtype=np.int64)
+        self.uavs = np.arange(scenario.n_uavs)[None, :]
+
+    def targets(self, world: BatchWorld, q_here):
+        rows = np.arange(world.n)[:, None]
+        while True:  # skip tour entries already done (by this UAV or by enough others)
+            poi = self.tour[self.uavs, self.pointer]
+            at = np.maximum(poi, 0)
+            dead = (poi >= 0) & ((world.remaining[rows, at] == 0)
+                                 | world.visited[rows, self.uavs, at])
+            if not dead.any():
+                break
+            self.pointer += dead
+        goals = self.held[None] & (world.remaining[:, None, :] > 0) & ~world.visited
+        return poi, goals
+
+    def rewards(self, visited) -> np.ndarray:
+        return self.held[self.uavs, np.maximum(visited, 0)]
+
+
+def ideal_seconds(stats: TrainStats, episodes: int) -> float:
+    """Seconds ``episodes`` would take at the throughput measured in ``stats``."""
+    return math.inf if not stats.episodes else stats.seconds * episodes / stats.episodes

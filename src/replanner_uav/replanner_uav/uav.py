@@ -1,0 +1,156 @@
+"""One UAV's mind: its table, its wallet and tour, its market agent and how it picks moves.
+
+The same :class:`UavBrain` flies in the in-process engine and inside the ROS node; it only
+ever sees what a real UAV would: the public map, the world's broadcast state (positions,
+which POIs still need visits) and the market's messages.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from replanner_world.rules import HOVER
+from replanner_world.scenario import Scenario
+
+from .config import Settings
+from .market import Bus, MarketAgent, Wallet
+from .qtable import Legs, greedy_legs
+from .tour import CostModel, Tour
+
+PLANNERS = ('economic', 'qlearning')
+
+
+class UavBrain:
+    """Target choice, move choice and (economic planner) contract valuation for one UAV."""
+
+    def __init__(self, uav: int, scenario: Scenario, values: np.ndarray, planner: str,
+                 settings: Settings, bus: Bus | None = None):
+        if planner not in PLANNERS:
+            raise ValueError(f'planner must be one of {PLANNERS}, got {planner!r}')
+        self.uav = uav
+        self.scenario = scenario
+        self.values = values
+        self.planner = planner
+        self.settings = settings
+        self.cell = int(scenario.start_cells[uav])
+        self.step = 0
+        self.remaining = np.array(scenario.redundancy, dtype=np.int64)
+        self.visited = np.zeros(scenario.n_pois, dtype=bool)
+        self._legs: Legs | None = None
+        self.wallet = Wallet(capital=settings.market.capital)
+        self.tour = Tour(self._model())
+        self.market = MarketAgent(uav, self.wallet, self, settings.market, bus) \
+            if planner == 'economic' else None
+
+    # -- what the UAV knows ------------------------------------------------------------------
+
+    @property
+    def legs(self) -> Legs:
+        """POI-to-POI legs of this UAV's greedy policy; computed once per table."""
+        if self._legs is None:
+            self._legs = greedy_legs(self.values, self.scenario, self.scenario.poi_cells,
+                                     self.scenario.max_steps)
+        return self._legs
+
+    def forget_legs(self) -> None:
+        """The table has learned since; recompute the legs when next needed."""
+        self._legs = None
+
+    def _model(self) -> CostModel:
+        lead = greedy_legs(self.values, self.scenario, np.array([self.cell]),
+                           max(self.scenario.max_steps - self.step, 0))
+        return CostModel(Legs(lead.steps[0], lead.distance[0]), self.legs, self.step,
+                         self.scenario.max_steps, self.settings.reward)
+
+    def deal(self, contracts: dict[int, int]) -> None:
+        """Receive the initial contracts and plan a tour over them."""
+        self.wallet.contracts.update(contracts)
+        for contract in sorted(contracts):
+            self.tour.insert(contracts[contract])
+        self.tour.improve()
+
+    def observe(self, step: int, cell: int, remaining: np.ndarray, visited: np.ndarray) -> None:
+        """The world's state: drop contracts that are fulfilled or no longer needed."""
+        self.step, self.cell = step, int(cell)
+        self.remaining = np.asarray(remaining)
+        self.visited = np.asarray(visited, dtype=bool)
+        for contract, poi in list(self.wallet.contracts.items()):
+            if self.visited[poi] or self.remaining[poi] == 0:
+                del self.wallet.contracts[contract]
+                self.tour.remove(poi)
+
+    def open_goals(self) -> np.ndarray:
+        """POIs this UAV may still be rewarded for: its goal set."""
+        if self.planner == 'economic':
+            mask = np.zeros(self.scenario.n_pois, dtype=bool)
+            mask[list(self.wallet.contracts.values())] = True
+            return mask
+        return (self.remaining > 0) & ~self.visited
+
+    # -- the market's valuation (Valuer protocol) -------------------------------------------
+
+    def prepare_market(self) -> None:
+        """Re-cost the tour from where the UAV is now, and tidy its order."""
+        self.tour = Tour(self._model(), self.tour.order)
+        self.tour.improve()
+
+    def reservation(self, poi: int) -> float:
+        return self.tour.removal_loss(poi)
+
+    def marginal(self, poi: int) -> float:
+        return self.tour.insertion(poi)[0]
+
+    def can_serve(self, poi: int) -> bool:
+        return not self.visited[poi] and self.remaining[poi] > 0
+
+    def gain(self, poi: int) -> None:
+        self.tour.insert(poi)
+
+    def give(self, poi: int) -> None:
+        self.tour.remove(poi)
+
+    # -- flying ------------------------------------------------------------------------------
+
+    def target(self) -> int | None:
+        if self.planner == 'economic':
+            return self.tour.next_target()
+        goals = np.flatnonzero(self.open_goals())
+        if goals.size == 0:
+            return None
+        best = self.values[self.cell, goals].max(axis=1)
+        return int(goals[np.argmax(best)])
+
+    def priority(self) -> tuple[int, int]:
+        """Lower goes first: busy UAVs before idle ones, then by id."""
+        return (0 if self.target() is not None else 1, self.uav)
+
+    def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray) -> int:
+        """The best action of the table for the target that keeps clear of the other UAVs."""
+        goal = self.target()
+        if goal is None:
+            return HOVER
+        ranked = np.argsort(-self.values[self.cell, goal], kind='stable')
+        mine = priorities[self.uav]
+        others = [(int(cells[j]), priorities[j]) for j in range(len(cells))
+                  if j != self.uav and alive[j]]
+        return safe_action(self.scenario, self.cell, ranked, mine, others)
+
+
+def safe_action(scenario: Scenario, cell: int, ranked, priority, others) -> int:
+    """First action in ``ranked`` that cannot collide with any other UAV this step.
+
+    A UAV never moves into another UAV's cell, nor next to a UAV of higher priority (which
+    may move there). Hovering is always safe: no UAV moves into an occupied cell. Since the
+    higher-priority UAV of any pair keeps out of the other's cell and the lower-priority one
+    keeps out of everywhere the first can reach, no two UAVs share a cell or swap.
+    """
+    grid = scenario.grid
+    forbidden = set()
+    for other_cell, other_priority in others:
+        forbidden.add(other_cell)
+        if other_priority < priority:
+            forbidden.update(int(c) for c in grid.next_cell[other_cell])
+    for action in ranked:
+        target = int(grid.next_cell[cell, action])
+        if target == cell or target not in forbidden:
+            return int(action)
+    return HOVER

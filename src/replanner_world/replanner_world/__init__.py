@@ -1,0 +1,1 @@
+"""REPlanner world: the grid rules, scenarios, the mission world, metrics and plots."""

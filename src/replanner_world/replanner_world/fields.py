@@ -1,0 +1,78 @@
+"""Reading config and scenario files, and writing files atomically."""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import yaml
+
+from replanner_msgs_py.schema import InputError
+
+
+def read_yaml(path) -> dict:
+    """Read a YAML mapping; unreadable or malformed files name the path as the field."""
+    try:
+        text = Path(path).read_text()
+    except OSError as error:
+        raise InputError(str(path), f'cannot read: {error.strerror or error}') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise InputError(str(path), f'not valid YAML: {error}') from None
+    if not isinstance(data, dict):
+        raise InputError(str(path), 'expected a YAML mapping at the top level')
+    return data
+
+
+def read_json(path) -> dict:
+    try:
+        text = Path(path).read_text()
+    except OSError as error:
+        raise InputError(str(path), f'cannot read: {error.strerror or error}') from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise InputError(str(path), f'not valid JSON: {error}') from None
+    if not isinstance(data, dict):
+        raise InputError(str(path), 'expected a JSON object at the top level')
+    return data
+
+
+def ros_parameters(data: dict, path) -> dict:
+    """The ``ros__parameters`` block of a ROS 2 parameter file with exactly one node key."""
+    if len(data) != 1:
+        raise InputError(str(path), 'expected one node key holding ros__parameters')
+    (node, block), = data.items()
+    if not isinstance(block, dict) or set(block) != {'ros__parameters'}:
+        raise InputError(f'{node}', 'expected exactly the key ros__parameters')
+    params = block['ros__parameters']
+    if not isinstance(params, dict):
+        raise InputError(f'{node}.ros__parameters', 'expected a mapping')
+    return params
+
+
+def atomic_write(path, write) -> None:
+    """Write through ``write(file_path)`` into a temporary sibling, then rename over ``path``.
+
+    A crash or an error leaves the old file (or nothing) in place, never half a file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.', suffix='.tmp')
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json(path, data) -> None:
+    def dump(tmp):
+        with open(tmp, 'w') as handle:
+            json.dump(data, handle, indent=1, sort_keys=False)
+            handle.write('\n')
+    atomic_write(path, dump)

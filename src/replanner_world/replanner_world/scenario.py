@@ -1,0 +1,267 @@
+"""Scenarios: a config resolves, deterministically from its seed, to ``replanner.scenario/1``."""
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from replanner_msgs_py.schema import InputError, from_mapping, require
+
+from .fields import read_json, read_yaml, ros_parameters
+from .rules import Grid, shortest_steps
+
+FORMAT = 'replanner.scenario/1'
+Cell = tuple[int, int]
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """How to generate a scenario (the ``scenario`` block of a world parameter file)."""
+
+    name: str = 'scenario'
+    """Name written into the resolved scenario."""
+    width: int = 40
+    """Cells along x."""
+    length: int = 40
+    """Cells along y."""
+    uav_count: int = 3
+    """Number of UAVs."""
+    poi_count: int = 20
+    """Number of points of interest."""
+    nfz_fraction: float = 0.1
+    """Fraction of the grid covered by no-fly zones, laid as rectangular blocks."""
+    nfz_block_min: int = 2
+    """Smallest side of an NFZ block, in cells."""
+    nfz_block_max: int = 6
+    """Largest side of an NFZ block, in cells."""
+    redundancy: tuple[int, ...] = (1,)
+    """Distinct UAV visits each POI needs: one value for all POIs, or one per POI."""
+    max_steps: int = 200
+    """Step limit of a mission."""
+    seed: int = 7
+    """Seed of everything random in the scenario."""
+
+    def __post_init__(self):
+        require(1 <= self.width <= 1000, 'scenario.width', 'must be in 1..1000')
+        require(1 <= self.length <= 1000, 'scenario.length', 'must be in 1..1000')
+        require(self.uav_count >= 1, 'scenario.uav_count', 'must be at least 1')
+        require(self.poi_count >= 1, 'scenario.poi_count', 'must be at least 1')
+        require(0.0 <= self.nfz_fraction < 0.9, 'scenario.nfz_fraction', 'must be in [0, 0.9)')
+        require(self.nfz_block_min >= 1, 'scenario.nfz_block_min', 'must be at least 1')
+        require(self.nfz_block_max >= self.nfz_block_min, 'scenario.nfz_block_max',
+                'must be at least nfz_block_min')
+        require(len(self.redundancy) in (1, self.poi_count), 'scenario.redundancy',
+                'give one value or one per POI')
+        for i, k in enumerate(self.redundancy):
+            require(1 <= k <= self.uav_count, f'scenario.redundancy[{i}]',
+                    f'must be in 1..uav_count ({self.uav_count})')
+        require(self.max_steps >= 1, 'scenario.max_steps', 'must be at least 1')
+        require(self.seed >= 0, 'scenario.seed', 'must be non-negative')
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A fully resolved scenario; list index is the id of a UAV or a POI."""
+
+    name: str
+    seed: int
+    width: int
+    length: int
+    max_steps: int
+    uav_starts: tuple[Cell, ...]
+    pois: tuple[Cell, ...]
+    redundancy: tuple[int, ...]
+    no_fly_zones: tuple[Cell, ...]
+
+    @functools.cached_property
+    def grid(self) -> Grid:
+        return Grid.build(self.width, self.length, self.no_fly_zones)
+
+    @property
+    def n_uavs(self) -> int:
+        return len(self.uav_starts)
+
+    @property
+    def n_pois(self) -> int:
+        return len(self.pois)
+
+    @functools.cached_property
+    def poi_cells(self) -> np.ndarray:
+        return np.array([self.grid.index(p) for p in self.pois], dtype=np.int64)
+
+    @functools.cached_property
+    def start_cells(self) -> np.ndarray:
+        return np.array([self.grid.index(s) for s in self.uav_starts], dtype=np.int64)
+
+    @functools.cached_property
+    def poi_at(self) -> dict[int, int]:
+        """POI id by flat cell."""
+        return {int(c): j for j, c in enumerate(self.poi_cells)}
+
+    @property
+    def total_visits(self) -> int:
+        return int(sum(self.redundancy))
+
+    def to_json(self) -> dict:
+        return {
+            'format': FORMAT,
+            'name': self.name,
+            'seed': self.seed,
+            'width': self.width,
+            'length': self.length,
+            'max_steps': self.max_steps,
+            'uav_starts': [list(c) for c in self.uav_starts],
+            'pois': [list(c) for c in self.pois],
+            'redundancy': list(self.redundancy),
+            'no_fly_zones': [list(c) for c in self.no_fly_zones],
+        }
+
+    @functools.cached_property
+    def digest(self) -> str:
+        """Identity of the map a Q-table is made for (everything but the name)."""
+        body = {k: v for k, v in self.to_json().items() if k != 'name'}
+        return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def scenario_from_json(data: dict, field: str = 'scenario') -> Scenario:
+    """Validate a ``replanner.scenario/1`` document against the format and the world rules."""
+    if not isinstance(data, dict):
+        raise InputError(field, 'expected a JSON object')
+    require(data.get('format') == FORMAT, f'{field}.format', f'must be "{FORMAT}"')
+    known = {'format', 'name', 'seed', 'width', 'length', 'max_steps', 'uav_starts', 'pois',
+             'redundancy', 'no_fly_zones'}
+    for key in data:
+        require(key in known, f'{field}.{key}', 'unknown key')
+    body = dict(data)
+    body.pop('format')
+    body.setdefault('redundancy', [1] * len(body.get('pois', [])))
+    scenario = from_mapping(_ScenarioFields, body, field, partial=False)
+    scenario = Scenario(
+        name=scenario.name, seed=scenario.seed, width=scenario.width, length=scenario.length,
+        max_steps=scenario.max_steps,
+        uav_starts=_cells(scenario.uav_starts, f'{field}.uav_starts'),
+        pois=_cells(scenario.pois, f'{field}.pois'),
+        redundancy=scenario.redundancy,
+        no_fly_zones=_cells(scenario.no_fly_zones, f'{field}.no_fly_zones'),
+    )
+    validate(scenario, field)
+    return scenario
+
+
+@dataclass(frozen=True)
+class _ScenarioFields:
+    name: str
+    seed: int
+    width: int
+    length: int
+    max_steps: int
+    uav_starts: tuple[tuple[int, ...], ...]
+    pois: tuple[tuple[int, ...], ...]
+    redundancy: tuple[int, ...]
+    no_fly_zones: tuple[tuple[int, ...], ...]
+
+
+def _cells(items, field: str) -> tuple[Cell, ...]:
+    for i, c in enumerate(items):
+        require(len(c) == 2, f'{field}[{i}]', 'a cell is [x, y]')
+    return tuple((int(c[0]), int(c[1])) for c in items)
+
+
+def validate(s: Scenario, field: str = 'scenario') -> None:
+    """Raise :class:`InputError` unless ``s`` satisfies every rule of the format."""
+    require(1 <= s.width <= 1000, f'{field}.width', 'must be in 1..1000')
+    require(1 <= s.length <= 1000, f'{field}.length', 'must be in 1..1000')
+    require(s.max_steps >= 1, f'{field}.max_steps', 'must be at least 1')
+    require(s.n_uavs >= 1, f'{field}.uav_starts', 'needs at least one UAV')
+    require(s.n_pois >= 1, f'{field}.pois', 'needs at least one POI')
+    require(len(s.redundancy) == s.n_pois, f'{field}.redundancy', 'needs one value per POI')
+    for i, k in enumerate(s.redundancy):
+        require(1 <= k <= s.n_uavs, f'{field}.redundancy[{i}]', 'must be in 1..number of UAVs')
+    seen: dict[Cell, str] = {}
+    for key, cells in (('uav_starts', s.uav_starts), ('pois', s.pois),
+                       ('no_fly_zones', s.no_fly_zones)):
+        for i, (x, y) in enumerate(cells):
+            name = f'{field}.{key}[{i}]'
+            require(0 <= x < s.width and 0 <= y < s.length, name, 'outside the grid')
+            require((x, y) not in seen, name, f'coincides with {seen.get((x, y))}')
+            seen[(x, y)] = name
+    for u, start in enumerate(s.uav_starts):
+        reach = shortest_steps(s.grid, s.grid.index(start))
+        for j, poi in enumerate(s.pois):
+            require(reach[s.grid.index(poi)] >= 0, f'{field}.pois[{j}]',
+                    f'unreachable from uav_starts[{u}]')
+
+
+def generate(config: ScenarioConfig) -> Scenario:
+    """Lay NFZ blocks, then place starts and POIs in the largest connected free region."""
+    rng = np.random.default_rng(config.seed)
+    nfz = _lay_blocks(config, rng)
+    grid = Grid.build(config.width, config.length, list(zip(*np.nonzero(nfz))))
+    region = _largest_region(grid)
+    needed = config.uav_count + config.poi_count
+    if region.size < needed:
+        raise InputError('scenario.nfz_fraction',
+                         f'leaves a connected free region of {region.size} cells, '
+                         f'fewer than the {needed} UAVs and POIs need')
+    chosen = rng.choice(region, size=needed, replace=False)
+    cells = [grid.cell(c) for c in chosen]
+    redundancy = config.redundancy * config.poi_count if len(config.redundancy) == 1 \
+        else config.redundancy
+    scenario = Scenario(
+        name=config.name, seed=config.seed, width=config.width, length=config.length,
+        max_steps=config.max_steps,
+        uav_starts=tuple(cells[:config.uav_count]),
+        pois=tuple(cells[config.uav_count:]),
+        redundancy=tuple(redundancy),
+        no_fly_zones=tuple(grid.cell(c) for c in np.flatnonzero(grid.nfz.reshape(-1))),
+    )
+    validate(scenario)
+    return scenario
+
+
+def _lay_blocks(config: ScenarioConfig, rng: np.random.Generator) -> np.ndarray:
+    nfz = np.zeros((config.width, config.length), dtype=bool)
+    target = int(round(config.nfz_fraction * config.width * config.length))
+    for _ in range(100 * max(target, 1)):
+        if nfz.sum() >= target:
+            break
+        w = int(rng.integers(config.nfz_block_min, config.nfz_block_max + 1))
+        h = int(rng.integers(config.nfz_block_min, config.nfz_block_max + 1))
+        w, h = min(w, config.width), min(h, config.length)
+        x0 = int(rng.integers(0, config.width - w + 1))
+        y0 = int(rng.integers(0, config.length - h + 1))
+        nfz[x0:x0 + w, y0:y0 + h] = True
+    return nfz
+
+
+def _largest_region(grid: Grid) -> np.ndarray:
+    label = np.full(grid.n_cells, -1, dtype=np.int64)
+    free = grid.free_flat()
+    best = np.empty(0, dtype=np.int64)
+    for cell in np.flatnonzero(free):
+        if label[cell] >= 0:
+            continue
+        members = np.flatnonzero(shortest_steps(grid, int(cell)) >= 0)
+        label[members] = cell
+        if members.size > best.size:
+            best = members
+    return best
+
+
+def load_scenario(path) -> Scenario:
+    """Load a config YAML (ROS parameter file with a ``scenario`` block) or a scenario JSON."""
+    text_path = str(path)
+    if text_path.endswith('.json'):
+        return scenario_from_json(read_json(path))
+    if text_path.endswith(('.yaml', '.yml')):
+        return generate(load_scenario_config(path))
+    raise InputError('--scenario', f'{text_path}: expected a .yaml config or a .json scenario')
+
+
+def load_scenario_config(path) -> ScenarioConfig:
+    params = ros_parameters(read_yaml(path), path)
+    require('scenario' in params, f'{path}: scenario', 'missing')
+    return from_mapping(ScenarioConfig, params['scenario'], 'scenario')
