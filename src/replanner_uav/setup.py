@@ -10,7 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
     ],
-    install_requires=['setuptools', 'numpy', 'PyYAML', 'tqdm', 'replanner_world', 'replanner_msgs_py'],
+    install_requires=['setuptools', 'numpy', 'numba', 'PyYAML', 'tqdm', 'replanner_world', 'replanner_msgs_py'],
     zip_safe=True,
     description='REPlanner UAV: goal-conditioned Q-learning, contract wallet, market and the replanner CLI.',
     license='Apache-2.0',

@@ -74,6 +74,30 @@ class QTable:
         return np.argsort(-self.values[cell, goal], kind='stable')
 
 
+def action_max(q: np.ndarray) -> np.ndarray:
+    """``q.max(axis=-1)`` over the 9 actions, as 8 elementwise maxima.
+
+    numpy reduces a short last axis one element at a time, which made this the trainer's
+    bottleneck (1.2 ms against 70 us for a (256, 3, 20, 9) batch).
+    """
+    best = q[..., 0]
+    for action in range(1, q.shape[-1]):
+        best = np.maximum(best, q[..., action])
+    return best
+
+
+def action_argmax(q: np.ndarray) -> np.ndarray:
+    """``q.argmax(axis=-1)`` over the actions (first best on ties), elementwise like
+    :func:`action_max`."""
+    best = q[..., 0]
+    arg = np.zeros(best.shape, dtype=np.int64)
+    for action in range(1, q.shape[-1]):
+        better = q[..., action] > best
+        best = np.where(better, q[..., action], best)
+        arg[better] = action
+    return arg
+
+
 @dataclass(frozen=True)
 class Legs:
     """Greedy-policy legs from some sources to every goal: steps and distance (inf: none)."""

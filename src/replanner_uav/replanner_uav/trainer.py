@@ -23,7 +23,8 @@ from replanner_world.world import BatchWorld
 
 from .config import Settings
 from .mission import allocate
-from .qtable import QTable
+from .kernels import q_update
+from .qtable import QTable, action_argmax, action_max
 from .uav import PLANNERS
 
 
@@ -57,6 +58,8 @@ class Trainer:
             table.values = self.q[u]                    # the tables view the trainer's array
         self.episodes_done = int(tables[0].meta.get('episodes', 0))
         self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
+        self.poi_of_cell = np.full(scenario.grid.n_cells, -1, dtype=np.int64)
+        self.poi_of_cell[scenario.poi_cells] = np.arange(scenario.n_pois)
 
     def train(self, episodes: int, progress=None) -> TrainStats:
         stats = TrainStats()
@@ -88,50 +91,46 @@ class Trainer:
         epsilon = cfg.epsilon * cfg.epsilon_decay ** np.arange(first, first + n)
         self.episodes_done += n
         behaviour = self._behaviour(n)
-        uav_rows = np.arange(s.n_uavs)[None, :]
         total = np.zeros((n, s.n_uavs))
         agent_steps = 0
-        q_here = self.q[uav_rows, world.cells]                 # (n, uavs, goals, actions)
+        v_here = action_max(self.q[np.arange(s.n_uavs)[None, :], world.cells])
         for t in range(1, min(cfg.episode_steps, s.max_steps) + 1):
             moving = world.alive & world.running[:, None]
-            targets, goals = behaviour.targets(world, q_here)
-            actions = self._explore(q_here, targets, epsilon)
+            targets, goals = behaviour.targets(world, v_here)
+            actions = self._explore(world.cells, targets, epsilon)
             old = world.cells
             out = world.step(actions)
             rewarded = (out.visited >= 0) & behaviour.rewards(out.visited)
             total += step_reward(self.settings.reward, cfg.gamma, s.max_steps, t, self.dist,
                                  old, out, targets, goals, rewarded, moving)
-            q_here = self._update(old, actions, out, t, moving)
+            v_here = self._update(old, actions, out, t, moving)
             agent_steps += int(moving.sum())
             if not world.running.any():
                 break
         gc = 100.0 * (1.0 - world.remaining.sum(axis=1) / s.total_visits)
         return total.mean(axis=1), gc, agent_steps
 
-    def _explore(self, q_here, targets, epsilon) -> np.ndarray:
+    def _explore(self, cells, targets, epsilon) -> np.ndarray:
         n, uavs = targets.shape
-        has = targets >= 0
-        picked = np.take_along_axis(q_here, np.maximum(targets, 0)[..., None, None], 2)[:, :, 0]
-        greedy = np.where(has, np.argmax(picked, axis=-1), HOVER)
+        picked = self.q[np.arange(uavs)[None, :], cells, np.maximum(targets, 0)]  # (n, u, a)
+        greedy = np.where(targets >= 0, action_argmax(picked), HOVER)
         explore = self.rng.random((n, uavs)) < epsilon[:, None]
         random = self.rng.integers(0, N_ACTIONS, size=(n, uavs))
         return np.where(explore, random, greedy)
 
     def _update(self, old, actions, out, t, moving) -> np.ndarray:
-        """One Q-learning update per transition, for every goal; returns Q at the new cells."""
+        """One Q-learning update per transition, for every goal; returns V at the new cells
+        (the next step's behaviour reads it)."""
         s, cfg, reward = self.scenario, self.settings.learning, self.settings.reward
-        uav_rows = np.arange(s.n_uavs)[None, :]
-        q_next = self.q[uav_rows, out.cells]                    # (n, uavs, goals, actions)
-        arrived = out.cells[..., None] == s.poi_cells[None, None, :]
-        r = reward.base(out.travel, out.violations, out.collisions)[..., None]
-        r = r + np.where(arrived, reward.poi_value(t, s.max_steps), 0.0)
-        r = r + reward.shaping(cfg.gamma, self.dist[old], self.dist[out.cells])
-        target = r + cfg.gamma * np.where(arrived, 0.0, q_next.max(axis=-1))
-        e, u = np.nonzero(moving)
-        rows, cells, acts = u, old[e, u], actions[e, u]
-        current = self.q[rows, cells, :, acts]
-        self.q[rows, cells, :, acts] = current + cfg.learning_rate * (target[e, u] - current)
-        return q_next
+        n, uavs = old.shape
+        shared = reward.base(out.travel, out.violations, out.collisions).astype(np.float32)
+        v_next = np.empty((n * uavs, s.n_pois), dtype=np.float32)
+        q_update(self.q, np.tile(np.arange(uavs), n), old.ravel(), actions.ravel(),
+                 out.cells.ravel(), moving.ravel(), shared.ravel(), self.dist,
+                 self.poi_of_cell[out.cells].ravel(), np.float32(reward.poi_value(t, s.max_steps)),
+                 np.float32(cfg.gamma), np.float32(reward.alpha), np.float32(cfg.learning_rate),
+                 v_next)
+        return v_next.reshape(n, uavs, s.n_pois)
 
     def _behaviour(self, n: int):
         if self.planner == 'qlearning':
@@ -147,10 +146,12 @@ class _Greedy:
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
 
-    def targets(self, world: BatchWorld, q_here):
+    def targets(self, world: BatchWorld, v_here):
         goals = (world.remaining[:, None, :] > 0) & ~world.visited
-        value = np.where(goals, q_here.max(axis=-1), -np.inf)
-        targets = np.where(goals.any(axis=-1), np.argmax(value, axis=-1), -1)
+        value = np.where(goals, v_here, -np.inf)
+        best = np.argmax(value, axis=-1)
+        some = np.take_along_axis(goals, best[..., None], axis=-1)[..., 0]
+        targets = np.where(some, best, -1)
         return targets, goals
 
     def rewards(self, visited) -> np.ndarray:
@@ -170,7 +171,7 @@ class _Tours:
         self.pointer = np.zeros((n, scenario.n_uavs), dtype=np.int64)
         self.uavs = np.arange(scenario.n_uavs)[None, :]
 
-    def targets(self, world: BatchWorld, q_here):
+    def targets(self, world: BatchWorld, v_here):
         rows = np.arange(world.n)[:, None]
         while True:  # skip tour entries already done (by this UAV or by enough others)
             poi = self.tour[self.uavs, self.pointer]

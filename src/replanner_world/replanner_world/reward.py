@@ -67,7 +67,7 @@ def euclidean_to(grid_width: int, grid_length: int, targets: np.ndarray) -> np.n
     """Straight-line distance from every flat cell to each target flat cell: (cells, targets)."""
     xs, ys = np.divmod(np.arange(grid_width * grid_length), grid_length)
     tx, ty = np.divmod(np.asarray(targets), grid_length)
-    return np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :])
+    return np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]).astype(np.float32)
 
 
 def others_nearer(dist: np.ndarray, cells: np.ndarray, goals: np.ndarray,
@@ -75,14 +75,16 @@ def others_nearer(dist: np.ndarray, cells: np.ndarray, goals: np.ndarray,
     """Per world and UAV, the share of its goals that another live UAV is strictly nearer to.
 
     ``dist`` is (cells, goals); ``cells`` and ``alive`` are (worlds, uavs); ``goals`` is a
-    (worlds, uavs, goals) mask. UAVs without goals get 0.
+    (worlds, uavs, goals) mask. UAVs without goals get 0. Some other UAV is strictly nearer
+    to a goal exactly when this UAV is farther than the nearest of all of them.
     """
     d = dist[cells]                                                # (w, u, g)
-    n = cells.shape[1]
-    other = alive[:, None, :] & ~np.eye(n, dtype=bool)[None]       # (w, u, v)
-    others = np.where(other[..., None], d[:, None, :, :], np.inf).min(axis=2)
-    count = goals.sum(axis=2)
-    nearer = ((others < d) & goals).sum(axis=2)
+    nearest = np.full(d[:, 0].shape, np.inf, dtype=d.dtype)
+    for u in range(cells.shape[1]):  # a loop over the few UAVs beats reducing a short axis
+        nearest = np.minimum(nearest, np.where(alive[:, u, None], d[:, u], np.inf))
+    ones = np.ones(goals.shape[2], dtype=np.float32)
+    count = goals.astype(np.float32) @ ones
+    nearer = ((d > nearest[:, None, :]) & goals).astype(np.float32) @ ones
     return np.where(count > 0, nearer / np.maximum(count, 1), 0.0)
 
 
@@ -97,9 +99,8 @@ def step_reward(cfg: RewardConfig, gamma: float, max_steps: int, step: int,
     """
     r = cfg.base(out.travel, out.violations, out.collisions)
     r = r + np.where(rewarded, cfg.poi_value(step, max_steps), 0.0)
-    has = targets >= 0
     target = np.maximum(targets, 0)
-    r = r + np.where(has, cfg.shaping(gamma, np.take_along_axis(dist[old_cells], target[..., None], 2)[..., 0],
-                                      np.take_along_axis(dist[out.cells], target[..., None], 2)[..., 0]), 0.0)
+    before, after = dist[old_cells, target], dist[out.cells, target]
+    r = r + np.where(targets >= 0, cfg.shaping(gamma, before, after), 0.0)
     r = r - cfg.beta * others_nearer(dist, out.cells, goals, moving)
     return np.where(moving, r, 0.0)

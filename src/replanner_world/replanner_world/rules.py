@@ -96,14 +96,15 @@ def collisions_of(old: np.ndarray, new: np.ndarray,
     Returns per-UAV collision counts (worlds, uavs) and colliding pairs per world. A pair
     collides when both end in one cell, or when they swap cells in the step.
     """
-    same = new[:, :, None] == new[:, None, :]
-    swap = (new[:, :, None] == old[:, None, :]) & (new[:, None, :] == old[:, :, None])
-    swap &= old[:, :, None] != old[:, None, :]
-    both = alive[:, :, None] & alive[:, None, :]
+    per_uav = np.zeros(old.shape, dtype=np.int64)
     n = old.shape[1]
-    off_diagonal = ~np.eye(n, dtype=bool)[None]
-    hit = (same | swap) & both & off_diagonal
-    per_uav = hit.sum(axis=2)
+    for i in range(n):  # pairs in a loop: a handful of UAVs, hundreds of worlds
+        for j in range(i + 1, n):
+            same = new[:, i] == new[:, j]
+            swap = (new[:, i] == old[:, j]) & (new[:, j] == old[:, i]) & (old[:, i] != old[:, j])
+            hit = (same | swap) & alive[:, i] & alive[:, j]
+            per_uav[:, i] += hit
+            per_uav[:, j] += hit
     return per_uav, per_uav.sum(axis=1) // 2
 
 

@@ -1,0 +1,206 @@
+"""``replanner``: resolve scenarios, train the tables, fly missions, check results, benchmark.
+
+Bad input of any kind ends with one line ``replanner: error: <field>: <problem>`` and exit
+code 2; nothing is left half-written.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from replanner_msgs_py.schema import InputError
+from replanner_world.fields import read_json, write_json
+from replanner_world.metrics import replay
+from replanner_world.scenario import load_scenario
+
+from .config import Settings, load_settings
+from .store import DEFAULT_CACHE, atomic_text, cached_tables, table_dir, train_tables
+from .uav import PLANNERS
+
+AUTHORS_AGENT_STEPS = 100_000
+"""Agent-steps/s of the authors' pure-Python loop on a 20x20 map (their NFZ-blind table)."""
+
+
+def _common(parser: argparse.ArgumentParser, scenario_required: bool = True) -> None:
+    parser.add_argument('--scenario', required=scenario_required, metavar='FILE',
+                        default=None if scenario_required else 'config/case_study.yaml',
+                        help='config YAML (ROS parameter file with a scenario block) or a '
+                             'resolved replanner.scenario/1 JSON')
+    parser.add_argument('--config', metavar='FILE', default=None,
+                        help='learning/reward/market parameters (default: built-in, the '
+                             'same as config/replanner.yaml)')
+    parser.add_argument('--episodes', type=_non_negative, default=None,
+                        help='training episodes (default: learning.episodes, 25000)')
+
+
+def _non_negative(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected an integer, got {text!r}') from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'must be non-negative, got {value}')
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='replanner',
+        description='Economic reinforcement learning for UAV swarms (REPlanner): '
+                    'train, fly and measure missions in-process.')
+    sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+
+    p = sub.add_parser('scenario', help='resolve a scenario config into replanner.scenario/1 JSON',
+                       description='Resolve a scenario config (deterministic from its seed) '
+                                   'and write the replanner.scenario/1 JSON.')
+    p.add_argument('--scenario', required=True, metavar='FILE', help='config YAML or JSON')
+    p.add_argument('--out', required=True, metavar='FILE', help='scenario JSON to write')
+
+    p = sub.add_parser('train', help='train every UAV table of a scenario',
+                       description='Train one goal-conditioned Q-table per UAV with the fast '
+                                   'batched trainer; write the tables and the learning curve '
+                                   '(EAR and GC per episode, CSV).')
+    _common(p)
+    p.add_argument('--planner', choices=PLANNERS, default='economic',
+                   help='behaviour during training (default: economic)')
+    p.add_argument('--tables', metavar='DIR', default=None,
+                   help=f'where to write the tables (default: under {DEFAULT_CACHE})')
+    p.add_argument('--resume', action='store_true',
+                   help='continue training the tables in --tables (a further iteration)')
+    p.add_argument('--curve', metavar='FILE', default=None,
+                   help='also copy the learning curve CSV here')
+
+    p = sub.add_parser('fly', help='fly one mission in-process and write the result',
+                       description='Fly one mission with the trained tables (training first '
+                                   'if none are cached) and write a replanner.result/1 JSON '
+                                   'and a trajectory PNG.')
+    _common(p)
+    p.add_argument('--planner', choices=PLANNERS, required=True)
+    p.add_argument('--out', required=True, metavar='FILE', help='result JSON to write')
+    p.add_argument('--png', metavar='FILE', default=None,
+                   help='trajectory figure (default: the --out path with .png)')
+    p.add_argument('--tables', metavar='DIR', default=None,
+                   help=f'tables to fly with (default: cached under {DEFAULT_CACHE})')
+    p.add_argument('--seed', type=_non_negative, default=None,
+                   help="seed of the mission's initial contract deal (default: scenario seed)")
+
+    p = sub.add_parser('check', help="replay a result's paths under the rules and compare",
+                       description='Recompute dt, gc, ttr, visits and collisions from the '
+                                   'paths of a replanner.result/1 JSON; exit 1 on mismatch.')
+    p.add_argument('result', metavar='RESULT', help='result JSON')
+
+    p = sub.add_parser('bench', help='print training throughput',
+                       description='Train fresh tables for a while and print agent-steps/s, '
+                                   'episodes/s and the time of one paper iteration.')
+    _common(p, scenario_required=False)
+    p.add_argument('--planner', choices=PLANNERS + ('both',), default='both')
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except InputError as error:
+        print(f'replanner: error: {error}', file=sys.stderr)
+        return 2
+
+
+def _settings(args) -> Settings:
+    settings = load_settings(args.config)
+    if getattr(args, 'episodes', None) is not None:
+        settings = settings.with_learning(episodes=args.episodes)
+    return settings
+
+
+def cmd_scenario(args) -> int:
+    scenario = load_scenario(args.scenario)
+    write_json(args.out, scenario.to_json())
+    print(f'{args.out}: {scenario.name} ({scenario.digest})')
+    return 0
+
+
+def cmd_train(args) -> int:
+    scenario = load_scenario(args.scenario)
+    settings = _settings(args)
+    directory = Path(args.tables) if args.tables else \
+        table_dir(DEFAULT_CACHE, scenario, settings, args.planner)
+    _, stats = train_tables(scenario, settings, args.planner, directory, resume=args.resume)
+    if args.curve:
+        atomic_text(args.curve, (directory / 'curve.csv').read_text())
+    last = stats.ear[-100:]
+    print(f'{directory}: {stats.episodes} episodes in {stats.seconds:.1f} s, '
+          f'{stats.agent_steps / max(stats.seconds, 1e-9):,.0f} agent-steps/s, '
+          f'EAR of the last {len(last)}: {sum(last) / max(len(last), 1):.1f}')
+    return 0
+
+
+def cmd_fly(args) -> int:
+    from replanner_world.plot import plot_result
+
+    from .mission import fly
+    from .store import load_tables
+
+    scenario = load_scenario(args.scenario)
+    settings = _settings(args)
+    tables = load_tables(args.tables, scenario) if args.tables else \
+        cached_tables(scenario, settings, args.planner)
+    result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed)
+    png = args.png or str(Path(args.out).with_suffix('.png'))
+    write_json(args.out, result)
+    plot_result(result, png)
+    print(f"{args.out}: {args.planner} GC {result['gc']:.1f}% TTR {result['ttr']} "
+          f"DT {result['dt']:.1f} EAR {result['ear']:.1f} collisions {result['collisions']} "
+          f"NFZ violations {result['nfz_violations']}; figure {png}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    result = read_json(args.result)
+    try:
+        again = replay(result)
+    except (KeyError, TypeError, ValueError) as error:
+        if isinstance(error, InputError):
+            raise
+        raise InputError(args.result, f'not a replanner.result/1 document: {error}') from None
+    bad = [k for k in ('dt', 'gc', 'ttr', 'collisions', 'visits') if again[k] != result.get(k)]
+    for key in bad:
+        print(f'{key}: result says {json.dumps(result.get(key))}, '
+              f'the paths give {json.dumps(again[key])}')
+    print(f'{args.result}: ' + ('consistent with its paths' if not bad else 'MISMATCH'))
+    return 1 if bad else 0
+
+
+def cmd_bench(args) -> int:
+    scenario = load_scenario(args.scenario)
+    settings = _settings(args)
+    episodes = args.episodes if args.episodes is not None else 4 * settings.learning.parallel_episodes
+    planners = PLANNERS if args.planner == 'both' else (args.planner,)
+    print(f'scenario {scenario.name}: {scenario.width}x{scenario.length}, '
+          f'{scenario.n_uavs} UAVs, {scenario.n_pois} POIs, {len(scenario.no_fly_zones)} NFZ '
+          f'cells; {settings.learning.parallel_episodes} parallel episodes')
+    from .trainer import Trainer
+    for planner in planners:
+        Trainer(scenario, settings, planner).train(settings.learning.parallel_episodes)  # JIT
+        trainer = Trainer(scenario, settings, planner)
+        started = time.perf_counter()
+        stats = trainer.train(episodes)
+        seconds = time.perf_counter() - started
+        rate = stats.agent_steps / seconds
+        iteration = seconds * settings.learning.episodes / max(stats.episodes, 1)
+        print(f'{planner:>9}: {rate:,.0f} agent-steps/s '
+              f'({rate / AUTHORS_AGENT_STEPS:.1f}x the authors\' ~100k), '
+              f'{stats.episodes / seconds:,.0f} episodes/s, '
+              f'one paper iteration ({settings.learning.episodes} episodes) ~{iteration:.1f} s')
+    return 0
+
+
+COMMANDS = {'scenario': cmd_scenario, 'train': cmd_train, 'fly': cmd_fly, 'check': cmd_check,
+            'bench': cmd_bench}
+
+if __name__ == '__main__':
+    sys.exit(main())
