@@ -143,10 +143,11 @@ def decode(text: str | bytes) -> Message:
 def from_dict(data) -> Message:
     if not isinstance(data, dict):
         raise InputError('message', 'expected a JSON object')
-    if data.get('schema') != SCHEMA_VERSION:
-        raise InputError('message.schema', f'expected {SCHEMA_VERSION}, got {data.get("schema")!r}')
+    schema = data.get('schema')
+    if type(schema) is not int or schema != SCHEMA_VERSION:
+        raise InputError('message.schema', f'expected {SCHEMA_VERSION}, got {schema!r}')
     kind = data.get('type')
-    if kind not in TYPES:
+    if not isinstance(kind, str) or kind not in TYPES:
         raise InputError('message.type', f'unknown message type {kind!r}')
     body = {k: v for k, v in data.items() if k not in ('schema', 'type')}
     return from_mapping(TYPES[kind], body, f'message({kind})', partial=False)

@@ -31,7 +31,7 @@ class Bus(Protocol):
 
 
 class Valuer(Protocol):
-    """What a UAV's contracts are worth to it; see :class:`replanner_uav.uav.UavBrain`."""
+    """What a UAV's contracts are worth to it; see :class:`replanner_uav.tour.TourValuer`."""
 
     def reservation(self, poi: int) -> float: ...
     def marginal(self, poi: int) -> float: ...
@@ -59,19 +59,19 @@ def contract_pois(redundancy) -> list[int]:
 def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     """Deal every contract at random and evenly, never two contracts of one POI to one UAV.
 
-    A pure function of the scenario seed and the UAV set, so that every UAV computes the
-    same deal on its own.
+    POIs come in random order and each gives its contracts to that many of the least-loaded
+    UAVs, so holdings never differ by more than one. A pure function of the scenario seed and
+    the UAV set, so that every UAV computes the same deal on its own.
     """
     rng = np.random.default_rng([seed, 0x5EED])
-    pois = contract_pois(redundancy)
     uavs = sorted(uavs)
-    rank = {u: r for r, u in enumerate(rng.permutation(len(uavs)))}
+    rank = dict(zip(uavs, rng.permutation(len(uavs)).tolist()))
+    first = np.cumsum([0] + list(redundancy))
     held: dict[int, dict[int, int]] = {u: {} for u in uavs}
-    for contract in rng.permutation(len(pois)):
-        poi = pois[contract]
-        free = [u for u in uavs if poi not in held[u].values()]
-        owner = min(free, key=lambda u: (len(held[u]), rank[uavs.index(u)]))
-        held[owner][int(contract)] = poi
+    for poi in rng.permutation(len(redundancy)).tolist():
+        takers = sorted(uavs, key=lambda u: (len(held[u]), rank[u]))[:redundancy[poi]]
+        for copy, uav in enumerate(takers):
+            held[uav][int(first[poi]) + copy] = poi
     return held
 
 

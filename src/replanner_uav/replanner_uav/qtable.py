@@ -8,6 +8,7 @@ does not arrive within the horizon is unreachable for this UAV.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,7 +52,7 @@ class QTable:
                 meta = json.loads(str(data['meta']))
         except FileNotFoundError:
             raise InputError(name, 'no such Q-table file') from None
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as error:
+        except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile) as error:
             raise InputError(name, f'not a REPlanner Q-table: {error}') from None
         if not isinstance(meta, dict) or meta.get('format') != FORMAT:
             raise InputError(f'{name}: meta.format', f'expected {FORMAT}')

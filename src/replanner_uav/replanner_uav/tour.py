@@ -108,3 +108,27 @@ class Tour:
 
     def next_target(self) -> int | None:
         return self.order[0] if self.order else None
+
+
+class TourValuer:
+    """The market's view of a UAV (see :class:`replanner_uav.market.Valuer`): what a contract's
+    POI is worth to its tour, and the tour kept in step with what the wallet holds."""
+
+    def __init__(self, tour: Tour, can_serve=None):
+        self.tour = tour
+        self._can_serve = can_serve
+
+    def reservation(self, poi: int) -> float:
+        return self.tour.removal_loss(poi)
+
+    def marginal(self, poi: int) -> float:
+        return self.tour.insertion(poi)[0]
+
+    def can_serve(self, poi: int) -> bool:
+        return self._can_serve is None or self._can_serve(poi)
+
+    def gain(self, poi: int) -> None:
+        self.tour.insert(poi)
+
+    def give(self, poi: int) -> None:
+        self.tour.remove(poi)

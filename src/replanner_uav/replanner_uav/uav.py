@@ -14,13 +14,13 @@ from replanner_world.scenario import Scenario
 from .config import Settings
 from .market import Bus, MarketAgent, Wallet
 from .qtable import Legs, greedy_legs
-from .tour import CostModel, Tour
+from .tour import CostModel, Tour, TourValuer
 
 PLANNERS = ('economic', 'qlearning')
 
 
 class UavBrain:
-    """Target choice, move choice and (economic planner) contract valuation for one UAV."""
+    """Target choice and move choice for one UAV, and (economic planner) its market side."""
 
     def __init__(self, uav: int, scenario: Scenario, values: np.ndarray, planner: str,
                  settings: Settings, bus: Bus | None = None):
@@ -37,8 +37,8 @@ class UavBrain:
         self.visited = np.zeros(scenario.n_pois, dtype=bool)
         self._legs: Legs | None = None
         self.wallet = Wallet(capital=settings.market.capital)
-        self.tour = Tour(self._model())
-        self.market = MarketAgent(uav, self.wallet, self, settings.market, bus) \
+        self.valuer = TourValuer(Tour(self._model()), self.can_serve)
+        self.market = MarketAgent(uav, self.wallet, self.valuer, settings.market, bus) \
             if planner == 'economic' else None
 
     # -- what the UAV knows ------------------------------------------------------------------
@@ -86,27 +86,19 @@ class UavBrain:
             return mask
         return (self.remaining > 0) & ~self.visited
 
-    # -- the market's valuation (Valuer protocol) -------------------------------------------
+    # -- the market's valuation ------------------------------------------------------------
+
+    @property
+    def tour(self) -> Tour:
+        return self.valuer.tour
 
     def prepare_market(self) -> None:
         """Re-cost the tour from where the UAV is now, and tidy its order."""
-        self.tour = Tour(self._model(), self.tour.order)
+        self.valuer.tour = Tour(self._model(), self.tour.order)
         self.tour.improve()
-
-    def reservation(self, poi: int) -> float:
-        return self.tour.removal_loss(poi)
-
-    def marginal(self, poi: int) -> float:
-        return self.tour.insertion(poi)[0]
 
     def can_serve(self, poi: int) -> bool:
         return not self.visited[poi] and self.remaining[poi] > 0
-
-    def gain(self, poi: int) -> None:
-        self.tour.insert(poi)
-
-    def give(self, poi: int) -> None:
-        self.tour.remove(poi)
 
     # -- flying ------------------------------------------------------------------------------
 

@@ -1,0 +1,15 @@
+# The paper's evaluation grid: a 40x40 map with 3 UAVs and 20 POIs, 200 steps.
+world:
+  ros__parameters:
+    scenario:
+      name: paper-40x40-3uav-20poi
+      width: 40
+      length: 40
+      uav_count: 3
+      poi_count: 20
+      nfz_fraction: 0.1
+      nfz_block_min: 2
+      nfz_block_max: 6
+      redundancy: [1]
+      max_steps: 200
+      seed: 7

@@ -1,0 +1,121 @@
+"""Scenario generation (deterministic, reachable) and validation of scenario files."""
+import json
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from replanner_msgs_py.schema import InputError
+from replanner_world.rules import shortest_steps
+from replanner_world.scenario import (ScenarioConfig, generate, load_scenario,
+                                      scenario_from_json)
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+
+
+def test_same_seed_same_scenario_other_seed_other_scenario():
+    a = generate(ScenarioConfig(seed=11))
+    b = generate(ScenarioConfig(seed=11))
+    c = generate(ScenarioConfig(seed=12))
+    assert json.dumps(a.to_json()) == json.dumps(b.to_json())
+    assert a.to_json() != c.to_json()
+
+
+def test_json_round_trip_is_exact():
+    s = generate(ScenarioConfig(seed=5, redundancy=(2,)))
+    again = scenario_from_json(json.loads(json.dumps(s.to_json())))
+    assert again == s and again.digest == s.digest
+
+
+@settings(max_examples=25, deadline=None)
+@given(width=st.integers(4, 24), length=st.integers(4, 24), uavs=st.integers(1, 4),
+       pois=st.integers(1, 8), fraction=st.floats(0.0, 0.35), seed=st.integers(0, 10_000))
+def test_generated_scenarios_obey_the_format(width, length, uavs, pois, fraction, seed):
+    config = ScenarioConfig(width=width, length=length, uav_count=uavs, poi_count=pois,
+                            nfz_fraction=fraction, nfz_block_min=1, nfz_block_max=3, seed=seed)
+    try:
+        s = generate(config)
+    except InputError as error:   # a map too blocked for the UAVs and POIs is refused
+        assert error.field == 'scenario.nfz_fraction'
+        return
+    cells = list(s.uav_starts) + list(s.pois) + list(s.no_fly_zones)
+    assert len(cells) == len(set(cells))
+    for start in s.start_cells:
+        reach = shortest_steps(s.grid, int(start))
+        assert (reach[s.poi_cells] >= 0).all()
+    assert abs(len(s.no_fly_zones) - fraction * width * length) <= 9 + 0.2 * width * length
+
+
+def test_presets_are_the_papers_settings():
+    case = load_scenario(CONFIG / 'case_study.yaml')
+    assert (case.width, case.length, case.n_uavs, case.n_pois, case.max_steps) == \
+        (40, 40, 3, 20, 200)
+    grid = sorted(p.name for p in (CONFIG / 'evaluation').glob('*.yaml'))
+    assert len(grid) == 9
+    seen = set()
+    for path in (CONFIG / 'evaluation').glob('*.yaml'):
+        s = load_scenario(path)
+        seen.add((s.n_uavs, s.n_pois))
+        assert (s.width, s.length) == (40, 40)
+    assert seen == {(u, p) for u in (3, 6, 9) for p in (15, 20, 25)}
+
+
+@pytest.mark.parametrize('change, field', [
+    ({'width': 0}, 'scenario.width'),
+    ({'uav_count': 'three'}, 'scenario.uav_count'),
+    ({'nfz_fraction': 0.95}, 'scenario.nfz_fraction'),
+    ({'redundancy': [4]}, 'scenario.redundancy[0]'),
+    ({'redundancy': [1, 1]}, 'scenario.redundancy'),
+    ({'colour': 'red'}, 'scenario.colour'),
+    ({'seed': 1.5}, 'scenario.seed'),
+])
+def test_bad_configs_name_the_field(tmp_path, change, field):
+    body = {'width': 10, 'length': 10, 'uav_count': 3, 'poi_count': 5, **change}
+    path = tmp_path / 'bad.yaml'
+    path.write_text(json.dumps({'world': {'ros__parameters': {'scenario': body}}}))
+    with pytest.raises(InputError) as caught:
+        load_scenario(path)
+    assert caught.value.field == field
+
+
+def test_impossible_scenario_is_refused():
+    with pytest.raises(InputError) as caught:
+        generate(ScenarioConfig(width=5, length=5, uav_count=3, poi_count=30, nfz_fraction=0.0))
+    assert caught.value.field == 'scenario.nfz_fraction'
+
+
+def _valid():
+    return generate(ScenarioConfig(width=8, length=8, uav_count=2, poi_count=3,
+                                   nfz_fraction=0.1, nfz_block_min=1, nfz_block_max=2)).to_json()
+
+
+@pytest.mark.parametrize('mutate, field', [
+    (lambda d: d.update(format='other/1'), 'scenario.format'),
+    (lambda d: d['pois'].__setitem__(2, d['uav_starts'][0]), 'scenario.pois[2]'),
+    (lambda d: d['pois'].__setitem__(0, [99, 0]), 'scenario.pois[0]'),
+    (lambda d: d['uav_starts'].__setitem__(0, [1]), 'scenario.uav_starts[0]'),
+    (lambda d: d.update(max_steps='many'), 'scenario.max_steps'),
+    (lambda d: d.update(extra=1), 'scenario.extra'),
+    (lambda d: d.pop('width'), 'scenario.width'),
+])
+def test_bad_scenario_json_names_the_field(mutate, field):
+    data = _valid()
+    mutate(data)
+    with pytest.raises(InputError) as caught:
+        scenario_from_json(data)
+    assert caught.value.field == field
+
+
+def test_unreachable_poi_in_json_is_refused():
+    data = {'format': 'replanner.scenario/1', 'name': 'walled', 'seed': 0, 'width': 5,
+            'length': 5, 'max_steps': 10, 'uav_starts': [[0, 0]], 'pois': [[4, 4]],
+            'no_fly_zones': [[2, y] for y in range(5)]}
+    with pytest.raises(InputError) as caught:
+        scenario_from_json(data)
+    assert caught.value.field == 'scenario.pois[0]'
+
+
+def test_redundancy_defaults_to_one_each():
+    data = _valid()
+    del data['redundancy']
+    assert scenario_from_json(data).redundancy == (1, 1, 1)
