@@ -9,7 +9,8 @@
       learning_rate: 0.1
       episode_steps: 200
       episodes: 25000
-      parallel_episodes: 256
+      parallel_episodes: 1024
+      exploring_starts: 0.5
       q_init: 0.01
       seed: 0
     reward:

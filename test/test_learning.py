@@ -25,13 +25,13 @@ def wall_settings(episodes):
 
 @pytest.mark.parametrize('planner', ['qlearning', 'economic'])
 def test_learns_the_shortest_route_around_a_wall(planner):
-    trainer = Trainer(WALL, wall_settings(800), planner)
-    stats = trainer.train(800)
-    assert stats.episodes == 800 and stats.agent_steps > 0
+    trainer = Trainer(WALL, wall_settings(2000), planner)
+    stats = trainer.train(2000)
+    assert stats.episodes == 2000 and stats.agent_steps > 0
     legs = greedy_legs(trainer.q[0], WALL, WALL.start_cells, WALL.max_steps)
     shortest = shortest_steps(WALL.grid, int(WALL.start_cells[0]))[WALL.poi_cells[0]]
     assert legs.steps[0, 0] == shortest
-    result = fly(WALL, [trainer.q[0]], planner, wall_settings(800))
+    result = fly(WALL, [trainer.q[0]], planner, wall_settings(2000))
     assert result['gc'] == 100.0 and result['ttr'] == shortest
     assert result['nfz_violations'] == 0
     assert max(y for _, y in result['paths'][0]) >= 7    # it went round the wall's end

@@ -16,12 +16,13 @@ from replanner_world.fields import read_json, write_json
 from replanner_world.metrics import replay
 from replanner_world.scenario import load_scenario
 
-from .config import Settings, load_settings
+from .config import LearningConfig, Settings, load_settings
 from .store import DEFAULT_CACHE, atomic_text, cached_tables, table_dir, train_tables
 from .uav import PLANNERS
 
 AUTHORS_AGENT_STEPS = 100_000
 """Agent-steps/s of the authors' pure-Python loop on a 20x20 map (their NFZ-blind table)."""
+PAPER_EPISODES = LearningConfig().episodes
 
 
 def _common(parser: argparse.ArgumentParser, scenario_required: bool = True) -> None:
@@ -67,7 +68,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--planner', choices=PLANNERS, default='economic',
                    help='behaviour during training (default: economic)')
     p.add_argument('--tables', metavar='DIR', default=None,
-                   help=f'where to write the tables (default: under {DEFAULT_CACHE})')
+                   help=f'where to write the tables (default: the cache, under {DEFAULT_CACHE})')
     p.add_argument('--resume', action='store_true',
                    help='continue training the tables in --tables (a further iteration)')
     p.add_argument('--curve', metavar='FILE', default=None,
@@ -83,7 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--png', metavar='FILE', default=None,
                    help='trajectory figure (default: the --out path with .png)')
     p.add_argument('--tables', metavar='DIR', default=None,
-                   help=f'tables to fly with (default: cached under {DEFAULT_CACHE})')
+                   help='fly with the tables in DIR (as `replanner train --tables` wrote them)')
+    p.add_argument('--cache', metavar='DIR', default=str(DEFAULT_CACHE),
+                   help='where trained tables are cached, per scenario, settings and planner '
+                        f'(default: {DEFAULT_CACHE})')
     p.add_argument('--seed', type=_non_negative, default=None,
                    help="seed of the mission's initial contract deal (default: scenario seed)")
 
@@ -148,7 +152,7 @@ def cmd_fly(args) -> int:
     scenario = load_scenario(args.scenario)
     settings = _settings(args)
     tables = load_tables(args.tables, scenario) if args.tables else \
-        cached_tables(scenario, settings, args.planner)
+        cached_tables(scenario, settings, args.planner, args.cache)
     result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed)
     png = args.png or str(Path(args.out).with_suffix('.png'))
     write_json(args.out, result)
@@ -191,11 +195,11 @@ def cmd_bench(args) -> int:
         stats = trainer.train(episodes)
         seconds = time.perf_counter() - started
         rate = stats.agent_steps / seconds
-        iteration = seconds * settings.learning.episodes / max(stats.episodes, 1)
+        iteration = seconds * PAPER_EPISODES / max(stats.episodes, 1)
         print(f'{planner:>9}: {rate:,.0f} agent-steps/s '
               f'({rate / AUTHORS_AGENT_STEPS:.1f}x the authors\' ~100k), '
               f'{stats.episodes / seconds:,.0f} episodes/s, '
-              f'one paper iteration ({settings.learning.episodes} episodes) ~{iteration:.1f} s')
+              f'one paper iteration ({PAPER_EPISODES:,} episodes) ~{iteration:.1f} s')
     return 0
 
 

@@ -29,8 +29,12 @@ class LearningConfig:
     """Steps of a training episode (paper: 200)."""
     episodes: int = 25000
     """Episodes of one training iteration (paper: 25,000)."""
-    parallel_episodes: int = 256
+    parallel_episodes: int = 1024
     """Episodes simulated side by side in one numpy batch; they share the tables."""
+    exploring_starts: float = 0.5
+    """Share of training episodes whose UAVs start from random free cells instead of the
+    scenario's starts, so that each table learns routes from everywhere it may fly to, not
+    only along the routes it happened to fly (exploring starts, Sutton and Barto 5.3)."""
     q_init: float = 0.01
     """Tables start uniform in [-q_init, q_init] (paper: random)."""
     seed: int = 0
@@ -44,6 +48,8 @@ class LearningConfig:
         require(self.episode_steps >= 1, 'learning.episode_steps', 'must be at least 1')
         require(self.episodes >= 0, 'learning.episodes', 'must be non-negative')
         require(self.parallel_episodes >= 1, 'learning.parallel_episodes', 'must be at least 1')
+        require(0.0 <= self.exploring_starts <= 1.0, 'learning.exploring_starts',
+                'must be in [0, 1]')
         require(self.q_init >= 0.0, 'learning.q_init', 'must be non-negative')
         require(self.seed >= 0, 'learning.seed', 'must be non-negative')
 

@@ -38,13 +38,14 @@ def save_tables(directory, scenario: Scenario, tables: list[QTable]) -> None:
 
 
 def write_curve(path, stats: TrainStats, first_episode: int = 0) -> None:
-    """The learning curve: EAR and GC per training episode, as CSV."""
+    """The learning curve: EAR and GC per training episode, as CSV (exploring-start
+    episodes flagged: they do not start where the mission does)."""
     def dump(tmp):
         with open(tmp, 'w', newline='') as handle:
             writer = csv.writer(handle)
-            writer.writerow(['episode', 'ear', 'gc'])
-            for i, (ear, gc) in enumerate(zip(stats.ear, stats.gc)):
-                writer.writerow([first_episode + i + 1, f'{ear:.4f}', f'{gc:.2f}'])
+            writer.writerow(['episode', 'ear', 'gc', 'exploring_start'])
+            for i, (ear, gc, exploring) in enumerate(zip(stats.ear, stats.gc, stats.exploring)):
+                writer.writerow([first_episode + i + 1, f'{ear:.4f}', f'{gc:.2f}', int(exploring)])
     atomic_write(path, dump)
 
 

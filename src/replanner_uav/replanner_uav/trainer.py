@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from replanner_world.reward import euclidean_to, step_reward
-from replanner_world.rules import HOVER, N_ACTIONS
+from replanner_world.rules import HOVER, N_ACTIONS, shortest_steps
 from replanner_world.scenario import Scenario
 from replanner_world.world import BatchWorld
 
@@ -35,6 +35,8 @@ class TrainStats:
     seconds: float = 0.0
     ear: list = field(default_factory=list)
     gc: list = field(default_factory=list)
+    exploring: list = field(default_factory=list)
+    """Per episode: did it start from random cells (exploring starts)?"""
 
 
 class Trainer:
@@ -58,6 +60,9 @@ class Trainer:
             table.values = self.q[u]                    # the tables view the trainer's array
         self.episodes_done = int(tables[0].meta.get('episodes', 0))
         self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
+        region = shortest_steps(scenario.grid, int(scenario.start_cells[0])) >= 0
+        region[scenario.poi_cells] = False
+        self.start_region = np.flatnonzero(region)
         self.poi_of_cell = np.full(scenario.grid.n_cells, -1, dtype=np.int64)
         self.poi_of_cell[scenario.poi_cells] = np.arange(scenario.n_pois)
 
@@ -68,9 +73,10 @@ class Trainer:
         left = episodes
         while left > 0:
             n = min(batch, left)
-            ear, gc, steps = self._batch(n)
+            ear, gc, exploring, steps = self._batch(n)
             stats.ear.extend(ear.tolist())
             stats.gc.extend(gc.tolist())
+            stats.exploring.extend(exploring.tolist())
             stats.agent_steps += steps
             stats.episodes += n
             left -= n
@@ -87,28 +93,48 @@ class Trainer:
     def _batch(self, n: int):
         s, cfg = self.scenario, self.settings.learning
         world = BatchWorld(s, n)
+        exploring = self.rng.random(n) < cfg.exploring_starts
+        world.reset(self._starts(exploring))
         first = self.episodes_done
         epsilon = cfg.epsilon * cfg.epsilon_decay ** np.arange(first, first + n)
         self.episodes_done += n
         behaviour = self._behaviour(n)
         total = np.zeros((n, s.n_uavs))
+        remaining = np.zeros((n, s.n_pois), dtype=np.int64)
+        live = np.arange(n)                     # batch rows still simulated -> episode ids
         agent_steps = 0
         v_here = action_max(self.q[np.arange(s.n_uavs)[None, :], world.cells])
         for t in range(1, min(cfg.episode_steps, s.max_steps) + 1):
             moving = world.alive & world.running[:, None]
             targets, goals = behaviour.targets(world, v_here)
-            actions = self._explore(world.cells, targets, epsilon)
+            actions = self._explore(world.cells, targets, epsilon[live])
             old = world.cells
             out = world.step(actions)
             rewarded = (out.visited >= 0) & behaviour.rewards(out.visited)
-            total += step_reward(self.settings.reward, cfg.gamma, s.max_steps, t, self.dist,
-                                 old, out, targets, goals, rewarded, moving)
-            v_here = self._update(old, actions, out, t, moving)
+            total[live] += step_reward(self.settings.reward, cfg.gamma, s.max_steps, t,
+                                       self.dist, old, out, targets, goals, rewarded, moving)
+            v_here = self._update(old, actions, out, moving)
             agent_steps += int(moving.sum())
+            if 2 * world.running.sum() < world.n:  # shed finished episodes: less work per step
+                remaining[live] = world.remaining
+                keep = np.flatnonzero(world.running)
+                world.select(keep)
+                behaviour.select(keep)
+                v_here, live = v_here[keep], live[keep]
             if not world.running.any():
                 break
-        gc = 100.0 * (1.0 - world.remaining.sum(axis=1) / s.total_visits)
-        return total.mean(axis=1), gc, agent_steps
+        remaining[live] = world.remaining
+        gc = 100.0 * (1.0 - remaining.sum(axis=1) / s.total_visits)
+        return total.mean(axis=1), gc, exploring, agent_steps
+
+    def _starts(self, exploring: np.ndarray) -> np.ndarray:
+        """The scenario's starts, or for exploring episodes distinct random free cells of
+        the region the UAVs fly in (never a POI: a visit must be flown to)."""
+        s = self.scenario
+        starts = np.repeat(s.start_cells[None, :], len(exploring), axis=0)
+        for e in np.flatnonzero(exploring):
+            starts[e] = self.rng.choice(self.start_region, size=s.n_uavs, replace=False)
+        return starts
 
     def _explore(self, cells, targets, epsilon) -> np.ndarray:
         n, uavs = targets.shape
@@ -118,16 +144,19 @@ class Trainer:
         random = self.rng.integers(0, N_ACTIONS, size=(n, uavs))
         return np.where(explore, random, greedy)
 
-    def _update(self, old, actions, out, t, moving) -> np.ndarray:
+    def _update(self, old, actions, out, moving) -> np.ndarray:
         """One Q-learning update per transition, for every goal; returns V at the new cells
         (the next step's behaviour reads it)."""
         s, cfg, reward = self.scenario, self.settings.learning, self.settings.reward
         n, uavs = old.shape
-        shared = reward.base(out.travel, out.violations, out.collisions).astype(np.float32)
+        # The table has no clock: the POI reward's fall with time is learned as its
+        # equivalent, a constant cost per step until arrival (see replanner_world.reward).
+        shared = (reward.base(out.travel, out.violations, out.collisions)
+                  - reward.time_cost(s.max_steps)).astype(np.float32)
         v_next = np.empty((n * uavs, s.n_pois), dtype=np.float32)
         q_update(self.q, np.tile(np.arange(uavs), n), old.ravel(), actions.ravel(),
                  out.cells.ravel(), moving.ravel(), shared.ravel(), self.dist,
-                 self.poi_of_cell[out.cells].ravel(), np.float32(reward.poi_value(t, s.max_steps)),
+                 self.poi_of_cell[out.cells].ravel(), np.float32(reward.poi_reward),
                  np.float32(cfg.gamma), np.float32(reward.alpha), np.float32(cfg.learning_rate),
                  v_next)
         return v_next.reshape(n, uavs, s.n_pois)
@@ -137,7 +166,7 @@ class Trainer:
             return _Greedy(self.scenario)
         seed = int(self.rng.integers(2**31))
         tours = allocate(self.scenario, [t.values for t in self.tables], self.settings, seed)
-        return _Tours(self.scenario, tours, n)
+        return _Tours(self.scenario, tours, n, self.rng)
 
 
 class _Greedy:
@@ -157,11 +186,19 @@ class _Greedy:
     def rewards(self, visited) -> np.ndarray:
         return np.ones(visited.shape, dtype=bool)
 
+    def select(self, rows) -> None:
+        pass
+
 
 class _Tours:
-    """economic: follow the tour over held contracts; rewarded only for visits it holds."""
+    """economic: follow the tour over held contracts; rewarded only for visits it holds.
 
-    def __init__(self, scenario: Scenario, tours: list[list[int]], n: int):
+    A UAV whose tour is done practises instead of hovering: it flies to a POI drawn at
+    random, then another, so that its table also learns routes it may need after a trade.
+    """
+
+    def __init__(self, scenario: Scenario, tours: list[list[int]], n: int,
+                 rng: np.random.Generator):
         length = max([len(t) for t in tours] + [1])
         self.tour = np.full((scenario.n_uavs, length + 1), -1, dtype=np.int64)
         self.held = np.zeros((scenario.n_uavs, scenario.n_pois), dtype=bool)
@@ -170,6 +207,9 @@ class _Tours:
             self.held[u, tour] = True
         self.pointer = np.zeros((n, scenario.n_uavs), dtype=np.int64)
         self.uavs = np.arange(scenario.n_uavs)[None, :]
+        self.rng = rng
+        self.poi_cells = scenario.poi_cells
+        self.practice = rng.integers(0, scenario.n_pois, size=(n, scenario.n_uavs))
 
     def targets(self, world: BatchWorld, v_here):
         rows = np.arange(world.n)[:, None]
@@ -181,11 +221,18 @@ class _Tours:
             if not dead.any():
                 break
             self.pointer += dead
+        there = self.poi_cells[self.practice] == world.cells
+        if there.any():
+            self.practice[there] = self.rng.integers(0, len(self.poi_cells), size=int(there.sum()))
         goals = self.held[None] & (world.remaining[:, None, :] > 0) & ~world.visited
-        return poi, goals
+        return np.where(poi >= 0, poi, self.practice), goals
 
     def rewards(self, visited) -> np.ndarray:
         return self.held[self.uavs, np.maximum(visited, 0)]
+
+    def select(self, rows) -> None:
+        self.pointer = self.pointer[rows]
+        self.practice = self.practice[rows]
 
 
 def ideal_seconds(stats: TrainStats, episodes: int) -> float:

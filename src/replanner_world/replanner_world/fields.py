@@ -20,7 +20,10 @@ def read_yaml(path) -> dict:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as error:
-        raise InputError(str(path), f'not valid YAML: {error}') from None
+        mark = getattr(error, 'problem_mark', None)
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
+        problem = getattr(error, 'problem', None) or 'unparsable'
+        raise InputError(str(path), f'not valid YAML{where}: {problem}') from None
     if not isinstance(data, dict):
         raise InputError(str(path), 'expected a YAML mapping at the top level')
     return data

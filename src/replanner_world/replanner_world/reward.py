@@ -12,6 +12,8 @@ Per UAV and step:
 (Ng et al., 1999), so it speeds learning without changing which routes are best. The beta
 term compares the UAV's goals with the others' positions; the goal-conditioned table has no
 other UAVs in its state, so this term enters the episode reward (EAR) but not the Q-target.
+Nor has the table a clock: it learns the falling POI reward as the equivalent cost per step
+(:meth:`RewardConfig.time_cost`) plus the full reward on arrival.
 """
 from __future__ import annotations
 
@@ -53,6 +55,12 @@ class RewardConfig:
     def poi_value(self, step, max_steps: int):
         """Reward of a visit made at ``step`` (scalar or array)."""
         return self.poi_reward * (1.0 - self.time_decay * np.minimum(step, max_steps) / max_steps)
+
+    def time_cost(self, max_steps: int) -> float:
+        """What a step of delay takes off a visit's reward: a reward falling linearly with
+        time is, summed over an approach, a constant cost per step until arrival. The
+        goal-conditioned table, whose state has no clock, learns the fall in this form."""
+        return self.poi_reward * self.time_decay / max_steps
 
     def base(self, travel, violations, collisions):
         """The part of the reward that every goal shares."""

@@ -36,14 +36,23 @@ class BatchWorld:
         self._poi_of_cell[scenario.poi_cells] = np.arange(scenario.n_pois)
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, starts: np.ndarray | None = None) -> None:
+        """Start every world afresh, from the scenario's starts or from ``starts`` (worlds,
+        uavs) flat cells."""
         s, n = self.scenario, self.n
-        self.cells = np.repeat(s.start_cells[None, :], n, axis=0)
+        self.cells = np.repeat(s.start_cells[None, :], n, axis=0) if starts is None \
+            else np.array(starts, dtype=np.int64)
         self.alive = np.ones((n, s.n_uavs), dtype=bool)
         self.remaining = np.repeat(np.array(s.redundancy, dtype=np.int64)[None, :], n, axis=0)
         self.visited = np.zeros((n, s.n_uavs, s.n_pois), dtype=bool)
         self.running = np.ones(n, dtype=bool)
         self.step_count = 0
+
+    def select(self, rows: np.ndarray) -> None:
+        """Keep only the worlds ``rows`` (in that order): a batch sheds finished worlds."""
+        for name in ('cells', 'alive', 'remaining', 'visited', 'running'):
+            setattr(self, name, getattr(self, name)[rows])
+        self.n = len(rows)
 
     def step(self, actions: np.ndarray) -> BatchStep:
         """Move every live UAV of every running world; finished worlds stay frozen."""

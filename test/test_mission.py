@@ -1,0 +1,54 @@
+"""Whole missions in-process: replayable, reproducible, and the planners' guarantees."""
+import json
+
+import pytest
+
+from replanner_uav.mission import fly
+from replanner_world.metrics import replay
+
+from conftest import small_settings
+
+
+@pytest.mark.parametrize('planner', ['economic', 'qlearning'])
+def test_result_replays_under_the_rules(small_scenario, small_tables, planner):
+    result = fly(small_scenario, small_tables[planner], planner, small_settings())
+    assert result['format'] == 'replanner.result/1'
+    assert result['scenario'] == small_scenario.to_json()
+    again = replay(result)
+    for key in ('dt', 'gc', 'ttr', 'collisions', 'visits'):
+        assert again[key] == result[key], key
+    assert len(result['paths']) == small_scenario.n_uavs
+    assert all(len(p) == result['steps'] + 1 for p in result['paths'])
+
+
+@pytest.mark.parametrize('planner', ['economic', 'qlearning'])
+def test_same_seed_gives_byte_identical_results(small_scenario, small_tables, planner):
+    texts = {json.dumps(fly(small_scenario, small_tables[planner], planner, small_settings()))
+             for _ in range(2)}
+    assert len(texts) == 1
+
+
+def test_other_deal_seed_changes_the_economic_mission(small_scenario, small_tables):
+    seeds = [fly(small_scenario, small_tables['economic'], 'economic', small_settings(), s)
+             for s in range(4)]
+    assert len({json.dumps(r['messages']) for r in seeds}) > 1
+
+
+def test_economic_mission_is_complete_safe_and_its_market_consistent(small_scenario,
+                                                                    small_tables):
+    result = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
+    assert result['gc'] == 100.0
+    assert result['collisions'] == 0 and result['nfz_violations'] == 0
+    m = result['messages']
+    assert m['sessions'] >= 1 and m['converged_sessions'] == m['sessions']
+    assert m['awards'] == m['auctions'] and m['acks'] == m['trades']
+    assert m['offers'] + m['passes'] == m['auctions'] * (small_scenario.n_uavs - 1)
+
+
+def test_trading_flies_less_distance_than_uncoordinated_pursuit(small_scenario,
+                                                                 small_tables):
+    # Time is not compared here: on this small map greedy pursuit finishes a step or two
+    # sooner (the case-study test and the evaluation compare both).
+    eco = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
+    ql = fly(small_scenario, small_tables['qlearning'], 'qlearning', small_settings())
+    assert eco['dt'] < ql['dt']
