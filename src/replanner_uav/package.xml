@@ -9,6 +9,7 @@
   <exec_depend>replanner_world</exec_depend>
   <exec_depend>replanner_msgs_py</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>

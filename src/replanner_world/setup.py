@@ -10,7 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
     ],
-    install_requires=['setuptools', 'numpy', 'PyYAML', 'matplotlib', 'replanner_msgs_py'],
+    install_requires=['setuptools', 'numpy', 'numba', 'PyYAML', 'matplotlib', 'replanner_msgs_py'],
     zip_safe=True,
     description='REPlanner world: grid rules, scenarios, metrics and the mission plot.',
     license='Apache-2.0',

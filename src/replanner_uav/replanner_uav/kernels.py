@@ -50,3 +50,56 @@ def q_update_reference(q, uavs, old, actions, new, moving, shared, dist, reached
     current = q[uavs[k], old[k], :, actions[k]]
     q[uavs[k], old[k], :, actions[k]] = current + learning_rate * (target[k] - current)
     return v_next
+
+
+@numba.njit(cache=True, nogil=True)
+def greedy_actions(q, cells, targets, hover):
+    """Per (episode, uav): argmax_a Q[uav, cell, target, a] (first on ties); ``hover``
+    where the UAV has no target."""
+    n, uavs = cells.shape
+    out = np.empty((n, uavs), dtype=np.int64)
+    for e in range(n):
+        for u in range(uavs):
+            g = targets[e, u]
+            if g < 0:
+                out[e, u] = hover
+                continue
+            row = q[u, cells[e, u], g]
+            best = 0
+            for a in range(1, row.shape[0]):
+                if row[a] > row[best]:
+                    best = a
+            out[e, u] = best
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def best_goals(values, goals):
+    """Per (episode, uav): the goal with the highest value among ``goals`` (first on ties),
+    -1 when there is none."""
+    n, uavs, n_goals = values.shape
+    out = np.full((n, uavs), -1, dtype=np.int64)
+    for e in range(n):
+        for u in range(uavs):
+            for g in range(n_goals):
+                if goals[e, u, g] and (out[e, u] < 0 or values[e, u, g] > values[e, u, out[e, u]]):
+                    out[e, u] = g
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def tour_targets(tours, pointer, remaining, visited, fallback):
+    """Per (episode, uav): advance ``pointer`` past tour entries already done (visited by
+    this UAV, or needing no more visits) and return the POI it points at; ``fallback``
+    where the tour is done. ``tours`` is (uavs, length) padded with -1."""
+    n, uavs = pointer.shape
+    out = np.empty((n, uavs), dtype=np.int64)
+    for e in range(n):
+        for u in range(uavs):
+            p = pointer[e, u]
+            while tours[u, p] >= 0 and (remaining[e, tours[u, p]] == 0
+                                        or visited[e, u, tours[u, p]]):
+                p += 1
+            pointer[e, u] = p
+            out[e, u] = tours[u, p] if tours[u, p] >= 0 else fallback[e, u]
+    return out

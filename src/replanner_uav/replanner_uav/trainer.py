@@ -23,8 +23,8 @@ from replanner_world.world import BatchWorld
 
 from .config import Settings
 from .mission import allocate
-from .kernels import q_update
-from .qtable import QTable, action_argmax, action_max
+from .kernels import best_goals, greedy_actions, q_update, tour_targets
+from .qtable import QTable, action_max
 from .uav import PLANNERS
 
 
@@ -138,8 +138,7 @@ class Trainer:
 
     def _explore(self, cells, targets, epsilon) -> np.ndarray:
         n, uavs = targets.shape
-        picked = self.q[np.arange(uavs)[None, :], cells, np.maximum(targets, 0)]  # (n, u, a)
-        greedy = np.where(targets >= 0, action_argmax(picked), HOVER)
+        greedy = greedy_actions(self.q, cells, targets, HOVER)
         explore = self.rng.random((n, uavs)) < epsilon[:, None]
         random = self.rng.integers(0, N_ACTIONS, size=(n, uavs))
         return np.where(explore, random, greedy)
@@ -177,11 +176,7 @@ class _Greedy:
 
     def targets(self, world: BatchWorld, v_here):
         goals = (world.remaining[:, None, :] > 0) & ~world.visited
-        value = np.where(goals, v_here, -np.inf)
-        best = np.argmax(value, axis=-1)
-        some = np.take_along_axis(goals, best[..., None], axis=-1)[..., 0]
-        targets = np.where(some, best, -1)
-        return targets, goals
+        return best_goals(v_here, goals), goals
 
     def rewards(self, visited) -> np.ndarray:
         return np.ones(visited.shape, dtype=bool)
@@ -212,20 +207,13 @@ class _Tours:
         self.practice = rng.integers(0, scenario.n_pois, size=(n, scenario.n_uavs))
 
     def targets(self, world: BatchWorld, v_here):
-        rows = np.arange(world.n)[:, None]
-        while True:  # skip tour entries already done (by this UAV or by enough others)
-            poi = self.tour[self.uavs, self.pointer]
-            at = np.maximum(poi, 0)
-            dead = (poi >= 0) & ((world.remaining[rows, at] == 0)
-                                 | world.visited[rows, self.uavs, at])
-            if not dead.any():
-                break
-            self.pointer += dead
         there = self.poi_cells[self.practice] == world.cells
         if there.any():
             self.practice[there] = self.rng.integers(0, len(self.poi_cells), size=int(there.sum()))
+        targets = tour_targets(self.tour, self.pointer, world.remaining, world.visited,
+                               self.practice)
         goals = self.held[None] & (world.remaining[:, None, :] > 0) & ~world.visited
-        return np.where(poi >= 0, poi, self.practice), goals
+        return targets, goals
 
     def rewards(self, visited) -> np.ndarray:
         return self.held[self.uavs, np.maximum(visited, 0)]

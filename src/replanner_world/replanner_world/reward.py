@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from replanner_msgs_py.schema import require
@@ -78,22 +79,32 @@ def euclidean_to(grid_width: int, grid_length: int, targets: np.ndarray) -> np.n
     return np.hypot(xs[:, None] - tx[None, :], ys[:, None] - ty[None, :]).astype(np.float32)
 
 
-def others_nearer(dist: np.ndarray, cells: np.ndarray, goals: np.ndarray,
-                  alive: np.ndarray) -> np.ndarray:
+@numba.njit(cache=True, nogil=True)
+def others_nearer(dist, cells, goals, alive):
     """Per world and UAV, the share of its goals that another live UAV is strictly nearer to.
 
     ``dist`` is (cells, goals); ``cells`` and ``alive`` are (worlds, uavs); ``goals`` is a
-    (worlds, uavs, goals) mask. UAVs without goals get 0. Some other UAV is strictly nearer
-    to a goal exactly when this UAV is farther than the nearest of all of them.
+    (worlds, uavs, goals) mask. UAVs without goals get 0. (Plain loops, compiled: in numpy
+    this one term cost as much as the rest of a training step.)
     """
-    d = dist[cells]                                                # (w, u, g)
-    nearest = np.full(d[:, 0].shape, np.inf, dtype=d.dtype)
-    for u in range(cells.shape[1]):  # a loop over the few UAVs beats reducing a short axis
-        nearest = np.minimum(nearest, np.where(alive[:, u, None], d[:, u], np.inf))
-    ones = np.ones(goals.shape[2], dtype=np.float32)
-    count = goals.astype(np.float32) @ ones
-    nearer = ((d > nearest[:, None, :]) & goals).astype(np.float32) @ ones
-    return np.where(count > 0, nearer / np.maximum(count, 1), 0.0)
+    worlds, uavs, n_goals = goals.shape
+    share = np.zeros((worlds, uavs))
+    for w in range(worlds):
+        for u in range(uavs):
+            count = 0
+            nearer = 0
+            for g in range(n_goals):
+                if not goals[w, u, g]:
+                    continue
+                count += 1
+                mine = dist[cells[w, u], g]
+                for v in range(uavs):
+                    if v != u and alive[w, v] and dist[cells[w, v], g] < mine:
+                        nearer += 1
+                        break
+            if count:
+                share[w, u] = nearer / count
+    return share
 
 
 def step_reward(cfg: RewardConfig, gamma: float, max_steps: int, step: int,
