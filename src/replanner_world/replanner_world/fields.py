@@ -11,12 +11,23 @@ import yaml
 from replanner_msgs_py.schema import InputError
 
 
+def _read_text(path) -> str:
+    try:
+        return Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as error:
+        reason = getattr(error, 'strerror', None) or error
+        raise InputError(str(path), f'cannot read: {reason}') from None
+
+
+def _mapping(data, path, kind: str) -> dict:
+    if not isinstance(data, dict):
+        raise InputError(str(path), f'expected a {kind} mapping at the top level')
+    return data
+
+
 def read_yaml(path) -> dict:
     """Read a YAML mapping; unreadable or malformed files name the path as the field."""
-    try:
-        text = Path(path).read_text()
-    except OSError as error:
-        raise InputError(str(path), f'cannot read: {error.strerror or error}') from None
+    text = _read_text(path)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as error:
@@ -24,23 +35,17 @@ def read_yaml(path) -> dict:
         where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark else ''
         problem = getattr(error, 'problem', None) or 'unparsable'
         raise InputError(str(path), f'not valid YAML{where}: {problem}') from None
-    if not isinstance(data, dict):
-        raise InputError(str(path), 'expected a YAML mapping at the top level')
-    return data
+    return _mapping(data, path, 'YAML')
 
 
 def read_json(path) -> dict:
-    try:
-        text = Path(path).read_text()
-    except OSError as error:
-        raise InputError(str(path), f'cannot read: {error.strerror or error}') from None
+    """Read a JSON object; unreadable or malformed files name the path as the field."""
+    text = _read_text(path)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as error:
         raise InputError(str(path), f'not valid JSON: {error}') from None
-    if not isinstance(data, dict):
-        raise InputError(str(path), 'expected a JSON object at the top level')
-    return data
+    return _mapping(data, path, 'JSON')
 
 
 def ros_parameters(data: dict, path) -> dict:
