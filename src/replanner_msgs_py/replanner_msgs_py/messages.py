@@ -104,11 +104,50 @@ class Heartbeat:
         return self.uav
 
 
-Message = Announce | Offer | Pass | Award | Ack | Heartbeat
+@dataclass(frozen=True)
+class Tick:
+    """The world's state at the start of ``step``: what every UAV may know of the others."""
+
+    step: int
+    cells: tuple[tuple[int, ...], ...]
+    """Each UAV's cell ``[x, y]``."""
+    alive: tuple[bool, ...]
+    remaining: tuple[int, ...]
+    """Visits each POI still needs."""
+    visited: tuple[tuple[int, ...], ...]
+    """The POIs each UAV's visits have counted for."""
+    idle: tuple[bool, ...]
+    """Each UAV's report with its last action: it had nothing to fly to."""
+    done: bool
+
+    @property
+    def sender(self) -> int:
+        return -1
+
+
+@dataclass(frozen=True)
+class ActionReport:
+    """A UAV's move for ``step``, with what the world needs to score it."""
+
+    uav: int
+    step: int
+    action: int
+    target: int
+    """The POI the UAV flies towards, -1 for none."""
+    goals: tuple[int, ...]
+    """The POIs the UAV would be rewarded for (its contracts, or every open POI)."""
+    idle: bool
+
+    @property
+    def sender(self) -> int:
+        return self.uav
+
+
+Message = Announce | Offer | Pass | Award | Ack | Heartbeat | Tick | ActionReport
 
 TYPES: dict[str, type] = {
     'announce': Announce, 'offer': Offer, 'pass': Pass, 'award': Award, 'ack': Ack,
-    'heartbeat': Heartbeat,
+    'heartbeat': Heartbeat, 'tick': Tick, 'action': ActionReport,
 }
 TYPE_NAMES = {cls: name for name, cls in TYPES.items()}
 
@@ -116,15 +155,17 @@ TYPE_NAMES = {cls: name for name, cls in TYPES.items()}
 TOPICS: dict[type, str] = {
     Announce: 'market/auction', Offer: 'market/offer', Pass: 'market/offer',
     Award: 'market/award', Ack: 'market/ack', Heartbeat: 'market/heartbeat',
+    Tick: 'world/tick', ActionReport: 'world/action',
 }
 
 
 def to_dict(message: Message) -> dict:
-    body = dataclasses.asdict(message)
-    for key, value in body.items():
-        if isinstance(value, tuple):
-            body[key] = list(value)
+    body = {k: _plain(v) for k, v in dataclasses.asdict(message).items()}
     return {'schema': SCHEMA_VERSION, 'type': TYPE_NAMES[type(message)], **body}
+
+
+def _plain(value):
+    return [_plain(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
 def encode(message: Message) -> str:

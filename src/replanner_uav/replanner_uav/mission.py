@@ -6,12 +6,8 @@ market session is due, and each returns one action.
 """
 from __future__ import annotations
 
-import numpy as np
-
-from replanner_world.metrics import build_result
-from replanner_world.reward import euclidean_to, step_reward
+from replanner_world.referee import Referee
 from replanner_world.scenario import Scenario
-from replanner_world.world import World
 
 from .config import Settings
 from .market import LocalBus, initial_deal, run_session
@@ -48,36 +44,24 @@ def allocate(scenario: Scenario, tables, settings: Settings, seed: int) -> list[
 
 def fly(scenario: Scenario, tables, planner: str, settings: Settings,
         seed: int | None = None) -> dict:
-    """Fly one mission and return its ``replanner.result/1`` document."""
+    """Fly one mission and return its ``replanner.result/1`` document.
+
+    Exactly the protocol of the ROS nodes, in one process: the referee ticks, every brain
+    observes the tick, trades when a session is due, and reports its move.
+    """
     seed = scenario.seed if seed is None else seed
-    world = World(scenario)
+    referee = Referee(scenario, settings.reward, settings.learning.gamma)
     brains = make_brains(scenario, tables, planner, settings, seed)
-    dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
-    gamma = settings.learning.gamma
-    period = settings.market.period
-    rewards = np.zeros(scenario.n_uavs)
     sessions = converged = 0
-    while not world.done:
-        step = world.step_count
+    while not referee.done:
+        tick = referee.tick()
         for brain in brains:
-            brain.observe(step, world.cells[brain.uav], world.remaining, world.visited[brain.uav])
-        if planner == 'economic' and (step == 0 or (period and step % period == 0)):
+            brain.observe_tick(tick)
+        if brains[0].market_due(tick.step):
             sessions += 1
-            converged += trade(brains, step)
-        targets = np.array([[-1 if (g := b.target()) is None else g for b in brains]])
-        goals = np.array([[b.open_goals() for b in brains]])
-        held = goals[0].copy()
-        priorities = [b.priority() for b in brains]
-        actions = [b.act(world.cells, priorities, world.alive) for b in brains]
-        old, alive = world.cells[None].copy(), world.alive[None].copy()
-        out = world.step(actions)
-        visited = out.visited[0]
-        rewarded = (visited >= 0) & (held[np.arange(len(brains)), np.maximum(visited, 0)]
-                                     if planner == 'economic' else True)
-        rewards += step_reward(settings.reward, gamma, scenario.max_steps, world.step_count,
-                               dist, old, out, targets, goals, rewarded[None], alive)[0]
-    messages = _message_counts(brains, sessions, converged)
-    return build_result(scenario, planner, world, rewards, messages)
+            converged += trade(brains, tick.step)
+        referee.apply({b.uav: b.report(tick) for b in brains})
+    return referee.result(planner, _message_counts(brains, sessions, converged))
 
 
 def _message_counts(brains: list[UavBrain], sessions: int, converged: int) -> dict:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from replanner_msgs_py.messages import ActionReport, Tick
 from replanner_world.rules import HOVER
 from replanner_world.scenario import Scenario
 
@@ -111,9 +112,28 @@ class UavBrain:
         best = self.values[self.cell, goals].max(axis=1)
         return int(goals[np.argmax(best)])
 
-    def priority(self) -> tuple[int, int]:
-        """Lower goes first: busy UAVs before idle ones, then by id."""
-        return (0 if self.target() is not None else 1, self.uav)
+    def observe_tick(self, tick: Tick) -> None:
+        visited = np.zeros(self.scenario.n_pois, dtype=bool)
+        visited[list(tick.visited[self.uav])] = True
+        cell = self.scenario.grid.index(tick.cells[self.uav])
+        self.observe(tick.step, cell, np.array(tick.remaining), visited)
+
+    def market_due(self, step: int) -> bool:
+        """Economic UAVs trade at step 0 and every ``market.period`` steps."""
+        period = self.settings.market.period
+        return self.market is not None and (step == 0 or (period > 0 and step % period == 0))
+
+    def report(self, tick: Tick) -> ActionReport:
+        """This step's move, chosen with the priorities every UAV derives from the tick:
+        busy UAVs before idle ones (as each reported with its last move), then by id."""
+        grid = self.scenario.grid
+        cells = np.array([grid.index(c) for c in tick.cells])
+        priorities = [(int(idle), j) for j, idle in enumerate(tick.idle)]
+        goal = self.target()
+        action = self.act(cells, priorities, np.array(tick.alive))
+        return ActionReport(self.uav, tick.step, action, -1 if goal is None else goal,
+                            tuple(int(j) for j in np.flatnonzero(self.open_goals())),
+                            goal is None)
 
     def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray) -> int:
         """The best action of the table for the target that keeps clear of the other UAVs."""
