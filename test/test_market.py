@@ -177,3 +177,35 @@ def test_tour_utility_prices_time_like_the_reward():
         - 6 * REWARD.move_cost
     assert value == pytest.approx(expected)
     assert utility(model, [1, 0]) < value
+
+
+@settings(max_examples=40, deadline=None)
+@given(market_cases, st.integers(0, 2**32 - 1))
+def test_any_delivery_order_gives_the_same_outcome(case, order_seed):
+    """Topics do not keep causal order between them: deliver in a random order."""
+    n_uavs, n_pois, horizon, seed, k = case
+    redundancy = [min(k, n_uavs)] * n_pois
+    fifo = make_market(n_uavs, n_pois, redundancy, horizon, seed)
+    run_session(fifo, 0)
+    shuffled = make_market(n_uavs, n_pois, redundancy, horizon, seed)
+    bus = shuffled[0].bus
+    rng = np.random.default_rng(order_seed)
+    for agent in shuffled:
+        agent.begin(0, range(n_uavs), 0.0)
+    inboxes = {a.uav: [] for a in shuffled}
+    while bus.queue or any(inboxes.values()):
+        while bus.queue:
+            message = bus.queue.popleft()
+            for a in shuffled:
+                if a.uav != message.sender:
+                    inboxes[a.uav].append(message)
+        ready = [u for u, box in inboxes.items() if box]
+        if not ready:
+            break
+        u = ready[rng.integers(len(ready))]
+        box = inboxes[u]
+        message = box.pop(rng.integers(len(box)))
+        shuffled[u].on_message(message, 0.0)
+    assert [(a.wallet.contracts, a.wallet.capital) for a in shuffled] == \
+        [(a.wallet.contracts, a.wallet.capital) for a in fifo]
+    assert all(a.session.converged for a in shuffled)

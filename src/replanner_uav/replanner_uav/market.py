@@ -95,6 +95,10 @@ class _Session:
     converged: bool = False
 
 
+MAX_PENDING = 1000
+"""Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
+
+
 class MarketAgent:
     """One UAV's side of the market."""
 
@@ -109,6 +113,7 @@ class MarketAgent:
         self.trades = 0
         self.auctions = 0
         self.session: _Session | None = None
+        self.pending: list[Message] = []
 
     # -- session control -------------------------------------------------------------------
 
@@ -116,6 +121,7 @@ class MarketAgent:
         order = tuple(sorted(set(peers) | {self.uav}))
         self.session = _Session(session, order)
         self._start_turn(now)
+        self._drain_pending(now)
 
     @property
     def active(self) -> bool:
@@ -132,32 +138,59 @@ class MarketAgent:
             if s.phase == 'awarded' and s.seller == self.uav:
                 self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
             self._end_turn('pass', now)
+        self._drain_pending(now)
 
     # -- messages --------------------------------------------------------------------------
 
     def on_message(self, message: Message, now: float) -> None:
-        s = self.session
-        if not self.active or getattr(message, 'auction', None) != s.auction \
-                or message.sender == self.uav:
+        """Handle one market message. Topics need not keep causal order between them, so a
+        message that comes early (an ack before its award, the next turn's announcement, the
+        next session) waits in a buffer until the state it needs; stale ones are dropped."""
+        if message.sender == self.uav or not hasattr(message, 'auction'):
             return
-        handler = {Announce: self._on_announce, Offer: self._on_answer, Pass: self._on_answer,
-                   Award: self._on_award, Ack: self._on_ack}.get(type(message))
-        if handler is not None:
-            handler(message, now)
+        self.pending.append(message)
+        self._drain_pending(now)
 
-    def _on_announce(self, m: Announce, now: float) -> None:
+    def _drain_pending(self, now: float) -> None:
+        progress = True
+        while progress and self.pending:
+            progress = False
+            for message in list(self.pending):
+                verdict = self._try(message, now)
+                if verdict != 'wait':
+                    self.pending.remove(message)
+                    progress = progress or verdict == 'done'
+        del self.pending[:-MAX_PENDING]
+
+    def _try(self, message: Message, now: float) -> str:
+        """'done' (applied), 'drop' (stale or irrelevant) or 'wait' (too early)."""
+        try:
+            session, turn = (int(part) for part in message.auction.split(':'))
+        except ValueError:
+            return 'drop'
+        s = self.session
+        if s is None or session > s.id or (session == s.id and turn > s.turn):
+            return 'wait'
+        if session < s.id or turn < s.turn or s.done:
+            return 'drop'
+        handler = {Announce: self._on_announce, Offer: self._on_answer, Pass: self._on_answer,
+                   Award: self._on_award, Ack: self._on_ack}[type(message)]
+        return handler(message, now)
+
+    def _on_announce(self, m: Announce, now: float) -> str:
         s = self.session
         if m.seller != s.seller or s.phase != 'wait':
-            return
+            return 'drop'
         if m.contract is None:
             self._end_turn('pass', now)
-            return
+            return 'done'
         s.contract, s.poi, s.phase = m.contract, m.poi, 'bidding'
         price = self._bid(m.poi)
         if price is None:
             self._publish(Pass(m.auction, self.uav))
         else:
             self._publish(Offer(m.auction, self.uav, price))
+        return 'done'
 
     def _bid(self, poi: int) -> float | None:
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi):
@@ -165,24 +198,28 @@ class MarketAgent:
         price = min(self.valuer.marginal(poi), self.wallet.capital)
         return round(price, 6) if price > 0 else None
 
-    def _on_answer(self, m: Offer | Pass, now: float) -> None:
+    def _on_answer(self, m: Offer | Pass, now: float) -> str:
         s = self.session
-        if s.phase != 'selling' or m.bidder not in s.order:
-            return
+        if s.phase != 'selling' or m.bidder not in s.order or m.bidder in s.offers:
+            return 'drop'
         s.offers[m.bidder] = m.price if isinstance(m, Offer) else None
         if len(s.offers) == len(s.order) - 1:
             self._decide(now)
+        return 'done'
 
-    def _on_award(self, m: Award, now: float) -> None:
+    def _on_award(self, m: Award, now: float) -> str:
         s = self.session
         if m.seller != s.seller:
-            return
+            return 'drop'
+        if s.phase == 'wait':
+            return 'wait'   # the announcement is still on its way
         if m.winner is None:
             self._end_turn('no_sale', now)
         elif m.winner == self.uav:
             self._accept(m, now)
         else:
             s.phase = 'awarded'
+        return 'done'
 
     def _accept(self, m: Award, now: float) -> None:
         poi = self.session.poi
@@ -195,10 +232,14 @@ class MarketAgent:
         self._publish(Ack(m.auction, self.uav, m.seller, m.contract, m.price, ok))
         self._end_turn('trade' if ok else 'no_sale', now)
 
-    def _on_ack(self, m: Ack, now: float) -> None:
+    def _on_ack(self, m: Ack, now: float) -> str:
         s = self.session
-        if s.phase != 'awarded' or m.seller != s.seller:
-            return
+        if m.seller != s.seller:
+            return 'drop'
+        if s.phase in ('wait', 'bidding'):
+            return 'wait'   # the award is still on its way
+        if s.phase != 'awarded':
+            return 'drop'
         if m.seller == self.uav and m.accepted:
             del self.wallet.contracts[m.contract]
             self.wallet.capital += m.price
@@ -206,6 +247,7 @@ class MarketAgent:
         if m.accepted:
             self.trades += self.uav == m.seller
         self._end_turn('trade' if m.accepted else 'no_sale', now)
+        return 'done'
 
     # -- the seller's side -----------------------------------------------------------------
 
