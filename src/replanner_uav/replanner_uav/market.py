@@ -321,6 +321,8 @@ class LocalBus:
 
     def __init__(self):
         self.agents: list[MarketAgent] = []
+        self.listeners: list = []
+        """Called with every published message (the world's audit listens here)."""
         self.queue: deque = deque()
         self.delivered = 0
 
@@ -329,6 +331,8 @@ class LocalBus:
 
     def publish(self, message: Message) -> None:
         self.queue.append(message)
+        for listener in self.listeners:
+            listener(message)
 
     def drain(self, now: float = 0.0) -> None:
         while self.queue:

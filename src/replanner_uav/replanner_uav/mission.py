@@ -6,6 +6,7 @@ market session is due, and each returns one action.
 """
 from __future__ import annotations
 
+from replanner_world.audit import MarketAudit
 from replanner_world.referee import Referee
 from replanner_world.scenario import Scenario
 
@@ -47,36 +48,20 @@ def fly(scenario: Scenario, tables, planner: str, settings: Settings,
     """Fly one mission and return its ``replanner.result/1`` document.
 
     Exactly the protocol of the ROS nodes, in one process: the referee ticks, every brain
-    observes the tick, trades when a session is due, and reports its move.
+    observes the tick, trades when a session is due, and reports its move; the world's
+    audit hears every market message.
     """
     seed = scenario.seed if seed is None else seed
     referee = Referee(scenario, settings.reward, settings.learning.gamma)
     brains = make_brains(scenario, tables, planner, settings, seed)
-    sessions = converged = 0
+    audit = MarketAudit()
+    brains[0].bus.listeners.append(audit.hear)
     while not referee.done:
         tick = referee.tick()
         for brain in brains:
             brain.observe_tick(tick)
         if brains[0].market_due(tick.step):
-            sessions += 1
-            converged += trade(brains, tick.step)
+            audit.session_peers(tick.step, len(brains))
+            trade(brains, tick.step)
         referee.apply({b.uav: b.report(tick) for b in brains})
-    return referee.result(planner, _message_counts(brains, sessions, converged))
-
-
-def _message_counts(brains: list[UavBrain], sessions: int, converged: int) -> dict:
-    counts = {'auctions': 0, 'offers': 0, 'passes': 0, 'awards': 0, 'acks': 0,
-              'turn_passes': 0, 'trades': 0, 'sessions': sessions,
-              'converged_sessions': converged}
-    for brain in brains:
-        if brain.market is None:
-            continue
-        sent = brain.market.sent
-        counts['offers'] += sent['offer']
-        counts['passes'] += sent['pass']
-        counts['awards'] += sent['award']
-        counts['acks'] += sent['ack']
-        counts['trades'] += brain.market.trades
-        counts['auctions'] += brain.market.auctions
-        counts['turn_passes'] += sent['announce'] - brain.market.auctions
-    return counts
+    return referee.result(planner, audit.summary())

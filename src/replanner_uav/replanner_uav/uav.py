@@ -28,6 +28,7 @@ class UavBrain:
         if planner not in PLANNERS:
             raise ValueError(f'planner must be one of {PLANNERS}, got {planner!r}')
         self.uav = uav
+        self.bus = bus
         self.scenario = scenario
         self.values = values
         self.planner = planner
