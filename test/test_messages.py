@@ -16,7 +16,7 @@ EXAMPLES = [
     Award('3:7', 2, 11, 1, 42.25),
     Award('3:7', 2, 11, None, 0.0),
     Ack('3:7', 1, 2, 11, 42.25, True),
-    Heartbeat(1, 40, (3, 11), 957.75),
+    Heartbeat(1, 40, (3, 11), 957.75, False),
 ]
 
 
@@ -45,7 +45,7 @@ def test_every_type_has_a_topic():
     ('{"schema": 1, "type": "offer", "auction": "a", "bidder": 1, "price": 1, "x": 0}',
      'message(offer).x'),
     ('{"schema": 1, "type": "heartbeat", "uav": 1, "step": 2, "contracts": [1, "a"], '
-     '"capital": 3}', 'message(heartbeat).contracts[1]'),
+     '"capital": 3, "trading": false}', 'message(heartbeat).contracts[1]'),
 ])
 def test_malformed_messages_name_the_field(text, field):
     with pytest.raises(InputError) as caught:

@@ -14,5 +14,6 @@ setup(
     zip_safe=True,
     description='REPlanner UAV: goal-conditioned Q-learning, contract wallet, market and the replanner CLI.',
     license='Apache-2.0',
-    entry_points={'console_scripts': ['replanner = replanner_uav.cli:main']},
+    entry_points={'console_scripts': ['replanner = replanner_uav.cli:main',
+                                     'uav_node = replanner_uav.uav_node:main']},
 )

@@ -98,6 +98,8 @@ class Heartbeat:
     step: int
     contracts: tuple[int, ...]
     capital: float
+    trading: bool
+    """A market session is under way: the holdings may be mid-trade."""
 
     @property
     def sender(self) -> int:

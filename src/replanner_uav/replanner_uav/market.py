@@ -51,11 +51,6 @@ class Wallet:
         return poi in self.contracts.values()
 
 
-def contract_pois(redundancy) -> list[int]:
-    """Contract id -> POI id: one contract per required visit of each POI."""
-    return [poi for poi, k in enumerate(redundancy) for _ in range(k)]
-
-
 def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     """Deal every contract at random and evenly, never two contracts of one POI to one UAV.
 
@@ -103,8 +98,10 @@ class MarketAgent:
     """One UAV's side of the market."""
 
     def __init__(self, uav: int, wallet: Wallet, valuer: Valuer, config: MarketConfig,
-                 bus: Bus):
+                 bus: Bus, contract_pois=None):
         self.uav = uav
+        self.contract_pois = contract_pois
+        """Contract id -> POI id, to drop announcements that do not add up (None: trust)."""
         self.wallet = wallet
         self.valuer = valuer
         self.config = config
@@ -179,7 +176,7 @@ class MarketAgent:
 
     def _on_announce(self, m: Announce, now: float) -> str:
         s = self.session
-        if m.seller != s.seller or s.phase != 'wait':
+        if m.seller != s.seller or s.phase != 'wait' or not self._consistent(m):
             return 'drop'
         if m.contract is None:
             self._end_turn('pass', now)
@@ -192,15 +189,22 @@ class MarketAgent:
             self._publish(Offer(m.auction, self.uav, price))
         return 'done'
 
+    def _consistent(self, m: Announce) -> bool:
+        if m.contract is None:
+            return m.poi is None
+        known = self.contract_pois
+        return known is None or (0 <= m.contract < len(known) and known[m.contract] == m.poi)
+
     def _bid(self, poi: int) -> float | None:
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi):
             return None
         price = min(self.valuer.marginal(poi), self.wallet.capital)
-        return round(price, 6) if price > 0 else None
+        return round(float(price), 6) if price > 0 else None
 
     def _on_answer(self, m: Offer | Pass, now: float) -> str:
         s = self.session
-        if s.phase != 'selling' or m.bidder not in s.order or m.bidder in s.offers:
+        if s.phase != 'selling' or m.bidder not in s.order or m.bidder in s.offers \
+                or (isinstance(m, Offer) and m.price < 0):
             return 'drop'
         s.offers[m.bidder] = m.price if isinstance(m, Offer) else None
         if len(s.offers) == len(s.order) - 1:
@@ -213,6 +217,8 @@ class MarketAgent:
             return 'drop'
         if s.phase == 'wait':
             return 'wait'   # the announcement is still on its way
+        if m.contract != s.contract or m.price < 0:
+            return 'drop'
         if m.winner is None:
             self._end_turn('no_sale', now)
         elif m.winner == self.uav:
@@ -229,7 +235,7 @@ class MarketAgent:
             self.wallet.contracts[m.contract] = poi
             self.wallet.capital -= m.price
             self.valuer.gain(poi)
-        self._publish(Ack(m.auction, self.uav, m.seller, m.contract, m.price, ok))
+        self._publish(Ack(m.auction, self.uav, m.seller, m.contract, m.price, bool(ok)))
         self._end_turn('trade' if ok else 'no_sale', now)
 
     def _on_ack(self, m: Ack, now: float) -> str:
@@ -238,7 +244,7 @@ class MarketAgent:
             return 'drop'
         if s.phase in ('wait', 'bidding'):
             return 'wait'   # the award is still on its way
-        if s.phase != 'awarded':
+        if s.phase != 'awarded' or m.contract != s.contract:
             return 'drop'
         if m.seller == self.uav and m.accepted:
             del self.wallet.contracts[m.contract]

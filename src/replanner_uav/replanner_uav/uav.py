@@ -40,7 +40,8 @@ class UavBrain:
         self._legs: Legs | None = None
         self.wallet = Wallet(capital=settings.market.capital)
         self.valuer = TourValuer(Tour(self._model()), self.can_serve)
-        self.market = MarketAgent(uav, self.wallet, self.valuer, settings.market, bus) \
+        self.market = MarketAgent(uav, self.wallet, self.valuer, settings.market, bus,
+                                  scenario.contract_pois) \
             if planner == 'economic' else None
 
     # -- what the UAV knows ------------------------------------------------------------------
@@ -100,7 +101,7 @@ class UavBrain:
         self.tour.improve()
 
     def can_serve(self, poi: int) -> bool:
-        return not self.visited[poi] and self.remaining[poi] > 0
+        return bool(not self.visited[poi] and self.remaining[poi] > 0)
 
     # -- flying ------------------------------------------------------------------------------
 

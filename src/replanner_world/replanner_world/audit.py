@@ -19,7 +19,8 @@ class MarketAudit:
         self.counts: Counter = Counter()
         self._turns: dict[int, list[bool]] = defaultdict(list)   # session -> turn passed?
         self._peers: dict[int, int] = {}
-        self.holdings: dict[int, tuple[int, ...]] = {}
+        self.holdings: dict[int, tuple[int, tuple[int, ...]]] = {}
+        """UAV -> (step, contracts) of its last settled heartbeat."""
 
     def hear(self, message) -> None:
         kind = type(message)
@@ -30,7 +31,8 @@ class MarketAudit:
             self.counts['acks'] += 1
             self.counts['trades'] += message.accepted
         elif kind is Heartbeat:
-            self.holdings[message.uav] = message.contracts
+            if not message.trading:
+                self.holdings[message.uav] = (message.step, message.contracts)
         elif kind in COUNTED:
             self.counts[COUNTED[kind]] += 1
 
@@ -48,13 +50,20 @@ class MarketAudit:
         summary.update(sessions=len(self._turns), converged_sessions=converged)
         return summary
 
-    def breaches(self, needed: set[int]) -> list[str]:
-        """Contracts held twice, or needed and held by nobody, by the last heartbeats."""
+    def breaches(self, step: int, alive, remaining, contract_pois) -> list[str]:
+        """Breaches by the settled heartbeats of ``step`` (empty if some live UAV has not
+        sent one yet): a contract held twice, or a POI needing more visits than the live
+        UAVs hold contracts for."""
+        live = [u for u, a in enumerate(alive) if a]
+        if any(self.holdings.get(u, (-1,))[0] != step for u in live):
+            return []
         owners: dict[int, list[int]] = defaultdict(list)
-        for uav, contracts in sorted(self.holdings.items()):
-            for contract in contracts:
+        for uav in live:
+            for contract in self.holdings[uav][1]:
                 owners[contract].append(uav)
         found = [f'contract {c} held by UAVs {u}' for c, u in sorted(owners.items())
                  if len(u) > 1]
-        found += [f'contract {c} held by nobody' for c in sorted(needed - set(owners))]
+        held = Counter(contract_pois[c] for c in owners if 0 <= c < len(contract_pois))
+        found += [f'POI {j} needs {r} more visits but live UAVs hold {held[j]} contracts'
+                  for j, r in enumerate(remaining) if r > held[j]]
         return found

@@ -101,6 +101,11 @@ class Scenario:
         """POI id by flat cell."""
         return {int(c): j for j, c in enumerate(self.poi_cells)}
 
+    @functools.cached_property
+    def contract_pois(self) -> tuple[int, ...]:
+        """Contract id -> POI id: one contract per required visit of each POI."""
+        return tuple(poi for poi, k in enumerate(self.redundancy) for _ in range(k))
+
     @property
     def total_visits(self) -> int:
         return int(sum(self.redundancy))

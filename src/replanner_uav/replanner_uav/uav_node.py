@@ -1,0 +1,143 @@
+"""One UAV as a ROS 2 node: its own table, wallet and market agent, on shared topics.
+
+On each ``world/tick`` the UAV observes the world; when a market session is due it trades
+with the live UAVs over ``market/*`` until the session ends; then it reports its move on
+``world/action``. It sends a heartbeat with its holdings five times a second, and always
+right before it reports (then marked settled, for the world's audit).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from replanner_msgs_py.messages import Heartbeat, Tick
+from replanner_msgs_py.ros import MessageLink, declare_dataclass
+from replanner_msgs_py.schema import InputError, require
+from replanner_world.scenario import ScenarioConfig, generate, load_scenario
+
+from replanner_world.reward import RewardConfig
+
+from .config import LearningConfig, MarketConfig, Settings
+from .market import initial_deal
+from .qtable import QTable
+from .uav import PLANNERS, UavBrain
+
+MARKET_TOPICS = {'market/auction', 'market/offer', 'market/award', 'market/ack'}
+
+
+@dataclass(frozen=True)
+class UavParams:
+    """The UAV node's own parameters."""
+
+    uav_id: int = 0
+    planner: str = 'economic'
+    table: str = ''
+    """The UAV's Q-table (.npz, as `replanner train` writes them)."""
+    scenario_file: str = ''
+    """A resolved scenario JSON or a config YAML; empty: generate from ``scenario.*``."""
+    deal_seed: int = -1
+    """Seed of the initial contract deal, the same for every UAV (-1: the scenario seed)."""
+    heartbeat_period: float = 0.2
+    exit_on_done: bool = False
+
+    def __post_init__(self):
+        require(self.uav_id >= 0, 'uav_id', 'must be non-negative')
+        require(self.planner in PLANNERS, 'planner', f'must be one of {PLANNERS}')
+        require(bool(self.table), 'table', 'give the path of the UAV\'s Q-table')
+        require(self.heartbeat_period > 0, 'heartbeat_period', 'must be positive')
+
+
+class UavNode(Node):
+    def __init__(self, name: str = 'uav', **kwargs):
+        super().__init__(name, **kwargs)
+        self.params = p = declare_dataclass(self, '', UavParams)
+        self.scenario = load_scenario(p.scenario_file) if p.scenario_file \
+            else generate(declare_dataclass(self, 'scenario', ScenarioConfig))
+        require(p.uav_id < self.scenario.n_uavs, 'uav_id', 'no such UAV in the scenario')
+        self.settings = Settings(declare_dataclass(self, 'learning', LearningConfig),
+                                 declare_dataclass(self, 'reward', RewardConfig),
+                                 declare_dataclass(self, 'market', MarketConfig))
+        table = QTable.load(p.table, self.scenario, p.uav_id)
+        self.link = MessageLink(self, MARKET_TOPICS | {'world/action', 'market/heartbeat'},
+                                MARKET_TOPICS | {'world/tick'}, self._on_message)
+        self.brain = UavBrain(p.uav_id, self.scenario, table.values, p.planner, self.settings,
+                              self.link)
+        if self.brain.market is not None:
+            seed = self.scenario.seed if p.deal_seed < 0 else p.deal_seed
+            self.brain.deal(initial_deal(self.scenario.redundancy,
+                                         range(self.scenario.n_uavs), seed)[p.uav_id])
+        self.tick: Tick | None = None
+        self.answered = -1
+        self.finished = False
+        self.create_timer(0.005, self._poll)
+        self.create_timer(p.heartbeat_period, self._heartbeat)
+
+    def _on_message(self, message) -> None:
+        if isinstance(message, Tick):
+            self._on_tick(message)
+        elif self.brain.market is not None:
+            self.brain.market.on_message(message, time.monotonic())
+        self._poll()
+
+    def _on_tick(self, tick: Tick) -> None:
+        if len(tick.cells) != self.scenario.n_uavs:
+            raise InputError('tick.cells', 'not one cell per UAV')
+        if tick.done:
+            self.finished = True
+            return
+        if tick.step <= self.answered or (self.tick is not None and tick.step == self.tick.step):
+            if self.tick is not None and tick.step == self.tick.step:
+                self.tick = tick   # the same step again: a UAV was lost meanwhile
+            return
+        self.tick = tick
+        if not tick.alive[self.brain.uav]:
+            return
+        self.brain.observe_tick(tick)
+        if self.brain.market_due(tick.step):
+            self.brain.prepare_market()
+            peers = [u for u, alive in enumerate(tick.alive) if alive]
+            self.brain.market.begin(tick.step, peers, time.monotonic())
+
+    def _poll(self) -> None:
+        """Answer the pending tick once no market session holds the UAV back."""
+        market = self.brain.market
+        if market is not None:
+            market.tick(time.monotonic())
+        tick = self.tick
+        if tick is None or tick.step <= self.answered or not tick.alive[self.brain.uav]:
+            return
+        if market is not None and market.active:
+            return
+        self._heartbeat(settled=True)
+        self.link.publish(self.brain.report(tick))
+        self.answered = tick.step
+
+    def _heartbeat(self, settled: bool = False) -> None:
+        market = self.brain.market
+        trading = not settled and market is not None and market.active
+        step = self.tick.step if self.tick is not None else -1
+        self.link.publish(Heartbeat(self.brain.uav, step,
+                                    tuple(sorted(self.brain.wallet.contracts)),
+                                    round(self.brain.wallet.capital, 6), trading))
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = UavNode()
+        while rclpy.ok() and not (node.finished and node.params.exit_on_done):
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except InputError as error:
+        print(f'uav_node: error: {error}')
+        raise SystemExit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,151 @@
+"""The world node and one node per UAV, spun in this process on a private DDS domain."""
+import json
+import os
+import time
+
+import pytest
+from rclpy.parameter import Parameter
+
+rclpy = pytest.importorskip('rclpy')
+
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from replanner_msgs_py import qos  # noqa: E402
+from replanner_uav.mission import fly  # noqa: E402
+from replanner_uav.store import save_tables  # noqa: E402
+from replanner_uav.trainer import Trainer  # noqa: E402
+from replanner_uav.uav_node import UavNode  # noqa: E402
+from replanner_world.fields import write_json  # noqa: E402
+from replanner_world.world_node import WorldNode  # noqa: E402
+
+from conftest import small_settings  # noqa: E402
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+DOMAIN = 100 + os.getpid() % 100
+
+
+@pytest.fixture(scope='module')
+def files(tmp_path_factory, small_scenario):
+    root = tmp_path_factory.mktemp('ros')
+    write_json(root / 'scenario.json', small_scenario.to_json())
+    tables = {}
+    for planner in ('economic', 'qlearning'):
+        trainer = Trainer(small_scenario, small_settings(1500), planner)
+        trainer.train(1500)
+        save_tables(root / planner, small_scenario, trainer.tables)
+        tables[planner] = [t.values for t in trainer.tables]
+    return root, tables
+
+
+@pytest.fixture
+def context():
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def overrides(values: dict):
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def settings_overrides(settings):
+    out = {}
+    for section, body in settings.to_json().items():
+        for key, value in body.items():
+            out[f'{section}.{key}'] = value
+    return out
+
+
+def spin_until(executor, condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=0.05)
+    return condition()
+
+
+def start_swarm(context, root, planner, n_uavs, settings, out_dir=''):
+    world = WorldNode(context=context, parameter_overrides=overrides({
+        'world.scenario_file': str(root / 'scenario.json'), 'world.planner': planner,
+        'world.out_dir': str(out_dir), 'reward.alpha': settings.reward.alpha,
+        'learning.gamma': settings.learning.gamma,
+        **{f'reward.{k}': v for k, v in settings.to_json()['reward'].items()}}))
+    uavs = [UavNode(f'uav_{u}', context=context, parameter_overrides=overrides({
+        'uav_id': u, 'planner': planner, 'table': str(root / planner / f'uav_{u}.npz'),
+        'scenario_file': str(root / 'scenario.json'), **settings_overrides(settings)}))
+        for u in range(n_uavs)]
+    executor = SingleThreadedExecutor(context=context)
+    for node in [world, *uavs]:
+        executor.add_node(node)
+    return world, uavs, executor
+
+
+def stop_swarm(executor, nodes):
+    for node in nodes:
+        executor.remove_node(node)
+        node.destroy_node()
+    executor.shutdown()
+
+
+@pytest.mark.parametrize('planner', ['economic', 'qlearning'])
+def test_world_and_uav_nodes_fly_the_same_mission_as_the_engine(context, files, tmp_path,
+                                                                small_scenario, planner):
+    root, tables = files
+    settings = small_settings(1500)
+    world, uavs, executor = start_swarm(context, root, planner, small_scenario.n_uavs,
+                                        settings, tmp_path)
+    try:
+        assert spin_until(executor, lambda: world.finished, timeout=60.0)
+    finally:
+        stop_swarm(executor, [world, *uavs])
+    expected = fly(small_scenario, tables[planner], planner, settings)
+    assert world.result == expected
+    written = json.loads((tmp_path / 'result.json').read_text())
+    assert written == expected and (tmp_path / 'result.png').exists()
+    assert world.breaches == []
+    assert sum(world.link.bad.values()) == 0
+
+
+def test_malformed_messages_are_counted_and_dropped(context, files, small_scenario):
+    root, _ = files
+    settings = small_settings(1500)
+    world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
+                                        settings)
+    spammer = rclpy.create_node('spammer', context=context)
+    executor.add_node(spammer)
+    topics = ['world/tick', 'world/action', 'market/auction', 'market/offer', 'market/award',
+              'market/ack', 'market/heartbeat']
+    from replanner_msgs_py.ros import QOS_OF_TOPIC
+    pubs = {t: spammer.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in topics}
+    garbage = ['not json', '{"schema": 1, "type": "tick"}', '[]',
+               '{"schema": 1, "type": "heartbeat", "uav": 99, "step": 0, "contracts": [],'
+               ' "capital": 1.0, "trading": false}',
+               '{"schema": 1, "type": "action", "uav": 0, "step": 0, "action": 42,'
+               ' "target": -1, "goals": [], "idle": true}']
+    try:
+        assert spin_until(executor, lambda: all(
+            p.get_subscription_count() > 0 for p in pubs.values()), timeout=10.0)
+        for topic, pub in pubs.items():
+            for text in garbage:
+                pub.publish(String(data=text))
+
+        def counted():
+            bad_world = sum(world.link.bad.values())
+            bad_uavs = [sum(u.link.bad.values()) for u in uavs]
+            return bad_world >= 5 * 6 and all(b >= 5 * 5 for b in bad_uavs)
+        assert spin_until(executor, counted, timeout=20.0)
+        assert spin_until(executor, lambda: world.finished, timeout=60.0)
+    finally:
+        stop_swarm(executor, [world, *uavs, spammer])
+    assert world.result['gc'] == 100.0
+
+
+def test_every_publisher_matches_its_subscribers_qos():
+    from replanner_msgs_py.ros import QOS_OF_TOPIC
+    for topic, profile in QOS_OF_TOPIC.items():
+        assert profile.reliability == qos.MARKET.reliability, topic
+        assert profile.durability == qos.MARKET.durability, topic
