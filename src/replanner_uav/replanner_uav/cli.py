@@ -91,6 +91,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--seed', type=_non_negative, default=None,
                    help="seed of the mission's initial contract deal (default: scenario seed)")
 
+    p = sub.add_parser('tables', help='print the directory of the cached tables (training '
+                                      'them first if none are cached)',
+                       description='Make sure tables are cached for this scenario, settings '
+                                   'and planner (training them if not) and print their '
+                                   'directory; scripts/mission.sh gives it to the UAV nodes.')
+    _common(p)
+    p.add_argument('--planner', choices=PLANNERS, required=True)
+    p.add_argument('--cache', metavar='DIR', default=str(DEFAULT_CACHE),
+                   help=f'the table cache (default: {DEFAULT_CACHE})')
+
     p = sub.add_parser('check', help="replay a result's paths under the rules and compare",
                        description='Recompute dt, gc, ttr, visits and collisions from the '
                                    'paths of a replanner.result/1 JSON; exit 1 on mismatch.')
@@ -163,6 +173,14 @@ def cmd_fly(args) -> int:
     return 0
 
 
+def cmd_tables(args) -> int:
+    scenario = load_scenario(args.scenario)
+    settings = _settings(args)
+    cached_tables(scenario, settings, args.planner, args.cache)
+    print(table_dir(args.cache, scenario, settings, args.planner))
+    return 0
+
+
 def cmd_check(args) -> int:
     result = read_json(args.result)
     try:
@@ -203,7 +221,8 @@ def cmd_bench(args) -> int:
     return 0
 
 
-COMMANDS = {'scenario': cmd_scenario, 'train': cmd_train, 'fly': cmd_fly, 'check': cmd_check,
+COMMANDS = {'scenario': cmd_scenario, 'train': cmd_train, 'fly': cmd_fly, 'tables': cmd_tables,
+            'check': cmd_check,
             'bench': cmd_bench}
 
 if __name__ == '__main__':

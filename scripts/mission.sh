@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# Fly one mission as separate processes: the world node and one node per UAV.
+set -euo pipefail
+usage() {
+  cat <<'USAGE'
+Usage: scripts/mission.sh --scenario FILE --out DIR [--planner economic|qlearning]
+                          [--timeout SECONDS] [-- REPLANNER_ARGS...]
+
+Makes sure the UAV tables are trained (the same cache as `replanner fly`), starts the world
+node and one process per UAV on a DDS domain of its own (kept on this machine), waits for
+the mission to end, and writes DIR/result.json, DIR/result.png, DIR/scenario.json and the
+nodes' logs under DIR/logs. It stops every process it started, by PID, and exits non-zero
+if the mission did not finish within the timeout (default 300 s).
+Arguments after -- go to `replanner tables` (e.g. -- --episodes 5000).
+USAGE
+}
+scenario='' out='' planner=economic timeout=300
+while [ $# -gt 0 ]; do
+  case "$1" in
+    -h|--help) usage; exit 0 ;;
+    --scenario) scenario="${2:?--scenario needs a file}"; shift 2 ;;
+    --out) out="${2:?--out needs a directory}"; shift 2 ;;
+    --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
+    --timeout) timeout="${2:?--timeout needs seconds}"; shift 2 ;;
+    --) shift; break ;;
+    *) echo "mission.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
+  esac
+done
+[ -n "$scenario" ] && [ -n "$out" ] || { echo "mission.sh: --scenario and --out are required" >&2; exit 2; }
+case "$planner" in economic|qlearning) ;; *) echo "mission.sh: --planner must be economic or qlearning" >&2; exit 2 ;; esac
+case "$timeout" in ''|*[!0-9]*) echo "mission.sh: --timeout must be whole seconds" >&2; exit 2 ;; esac
+# A domain of this run's own, so that parallel missions never hear each other.
+export REPLANNER_DEFAULT_DOMAIN=$(( $$ % 90 + 110 ))
+source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
+
+mkdir -p "$out/logs"
+out="$(realpath "$out")"
+"$venv_bin/replanner" scenario --scenario "$scenario" --out "$out/scenario.json" >/dev/null
+tables="$("$venv_bin/replanner" tables --scenario "$out/scenario.json" --planner "$planner" "$@")"
+uavs="$("$venv_bin/python" -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["uav_starts"]))' "$out/scenario.json")"
+rm -f "$out/result.json" "$out/result.png"
+
+pids=()
+cleanup() {
+  for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null || true; done
+  for pid in "${pids[@]}"; do
+    for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL "$pid" 2>/dev/null || true
+  done
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+
+"$venv_bin/world_node" --ros-args --params-file "$root/config/replanner.yaml" \
+  -p "world.scenario_file:=$out/scenario.json" -p "world.planner:=$planner" \
+  -p "world.out_dir:=$out" -p world.exit_on_done:=true >"$out/logs/world.log" 2>&1 &
+world=$!
+pids+=("$world")
+for ((u = 0; u < uavs; u++)); do
+  "$venv_bin/uav_node" --ros-args -r "__node:=uav_$u" --params-file "$root/config/replanner.yaml" \
+    -p "uav_id:=$u" -p "planner:=$planner" -p "table:=$tables/uav_$u.npz" \
+    -p "scenario_file:=$out/scenario.json" -p exit_on_done:=true >"$out/logs/uav_$u.log" 2>&1 &
+  pids+=("$!")
+done
+echo "mission.sh: world pid $world, $uavs UAV processes, ROS_DOMAIN_ID=$ROS_DOMAIN_ID" >&2
+
+deadline=$(( SECONDS + timeout ))
+while kill -0 "$world" 2>/dev/null; do
+  if [ "$SECONDS" -ge "$deadline" ]; then
+    echo "mission.sh: the mission did not finish within ${timeout} s (logs in $out/logs)" >&2
+    exit 1
+  fi
+  sleep 0.2
+done
+status=0
+wait "$world" || status=$?
+if [ "$status" -ne 0 ] || [ ! -s "$out/result.json" ]; then
+  echo "mission.sh: the world node failed (exit $status); see $out/logs/world.log" >&2
+  exit 1
+fi
+"$venv_bin/python" - "$out/result.json" <<'PY'
+import json, sys
+r = json.load(open(sys.argv[1]))
+print(f"{sys.argv[1]}: {r['planner']} GC {r['gc']}% TTR {r['ttr']} DT {r['dt']} "
+      f"collisions {r['collisions']} NFZ violations {r['nfz_violations']}")
+PY

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Start the world node (one mission, lock-step) in the foreground.
+set -euo pipefail
+usage() {
+  cat <<'USAGE'
+Usage: scripts/world.sh --scenario FILE [--planner NAME] [--out DIR] [--exit-on-done]
+                        [-- ROS_ARGS...]
+
+Starts the replanner_world node with config/replanner.yaml. It waits for every UAV of the
+scenario to send a heartbeat, runs the mission, and writes DIR/result.json and
+DIR/result.png. DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) on
+ROS_DOMAIN_ID (default 42); start the UAVs (scripts/uav.sh) on the same domain.
+Arguments after -- go to the node, e.g. -- -p world.rate:=5.0
+USAGE
+}
+scenario='' planner=economic out='' exit_on_done=false
+while [ $# -gt 0 ]; do
+  case "$1" in
+    -h|--help) usage; exit 0 ;;
+    --scenario) scenario="${2:?--scenario needs a file}"; shift 2 ;;
+    --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
+    --out) out="${2:?--out needs a directory}"; shift 2 ;;
+    --exit-on-done) exit_on_done=true; shift ;;
+    --) shift; break ;;
+    *) echo "world.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
+  esac
+done
+[ -n "$scenario" ] || { echo "world.sh: --scenario is required" >&2; exit 2; }
+source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
+exec "$venv_bin/world_node" --ros-args --params-file "$root/config/replanner.yaml" \
+  -p "world.scenario_file:=$(realpath "$scenario")" -p "world.planner:=$planner" \
+  -p "world.out_dir:=$out" -p "world.exit_on_done:=$exit_on_done" "$@"
