@@ -5,7 +5,8 @@ from hypothesis import given, settings, strategies as st
 
 from replanner_msgs_py.messages import Announce, Award
 from replanner_uav.config import MarketConfig
-from replanner_uav.market import LocalBus, MarketAgent, Wallet, initial_deal, run_session
+from replanner_uav.market import (LocalBus, MarketAgent, Wallet, adopt_orphans, initial_deal,
+                                  run_session)
 from replanner_uav.qtable import Legs
 from replanner_uav.tour import CostModel, Tour, TourValuer, utility
 from replanner_world.reward import RewardConfig
@@ -209,3 +210,14 @@ def test_any_delivery_order_gives_the_same_outcome(case, order_seed):
     assert [(a.wallet.contracts, a.wallet.capital) for a in shuffled] == \
         [(a.wallet.contracts, a.wallet.capital) for a in fifo]
     assert all(a.session.converged for a in shuffled)
+
+
+def test_orphans_go_to_the_least_loaded_able_uav():
+    pois = (0, 0, 1, 2, 3)                  # POI 0 needs two visits: contracts 0 and 1
+    shares = adopt_orphans(pois, orphans=[1, 3, 4, 2], live=[0, 2],
+                           holdings={0: (0,), 2: ()}, visited={0: (), 2: (3,)})
+    # Contract 1 (POI 0) cannot go to UAV 0, which holds POI 0's contract 0; contract 2 ties
+    # on load and goes to the lower id; contract 4 (POI 3) cannot go to UAV 2, which visited
+    # POI 3 already.
+    assert shares == {0: [2, 4], 2: [1, 3]}
+    assert adopt_orphans(pois, [2], [0, 2], {0: (), 2: (2,)}, {}) == {0: [], 2: []}

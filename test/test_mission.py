@@ -39,6 +39,7 @@ def test_economic_mission_is_complete_safe_and_its_market_consistent(small_scena
     result = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
     assert result['gc'] == 100.0
     assert result['collisions'] == 0 and result['nfz_violations'] == 0
+    assert result['market_breaches'] == []      # audited every step, from the heartbeats
     m = result['messages']
     assert m['sessions'] >= 1 and m['converged_sessions'] == m['sessions']
     assert m['awards'] == m['auctions'] and m['acks'] == m['trades']

@@ -106,7 +106,7 @@ def test_world_and_uav_nodes_fly_the_same_mission_as_the_engine(context, files, 
     assert world.result == expected
     written = json.loads((tmp_path / 'result.json').read_text())
     assert written == expected and (tmp_path / 'result.png').exists()
-    assert world.breaches == []
+    assert world.result['market_breaches'] == []
     assert sum(world.link.bad.values()) == 0
 
 

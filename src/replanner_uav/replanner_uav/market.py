@@ -70,6 +70,29 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
+def adopt_orphans(contract_pois, orphans, live, holdings, visited) -> dict[int, list[int]]:
+    """Share out the contracts of lost UAVs among the live ones, the same way on every UAV.
+
+    Each orphan goes to the live UAV with the fewest contracts (then the lowest id) that
+    neither holds a contract of its POI nor has visited it; the next market session then
+    re-auctions them like any other. ``holdings`` maps each live UAV to its contracts and
+    ``visited`` to the POIs its visits counted for.
+    """
+    held = {u: set(holdings.get(u, ())) for u in sorted(live)}
+    taken = set().union(*held.values()) if held else set()
+    shares: dict[int, list[int]] = {u: [] for u in held}
+    for contract in sorted(set(orphans) - taken):
+        poi = contract_pois[contract]
+        able = [u for u in held if poi not in {contract_pois[c] for c in held[u]}
+                and poi not in visited.get(u, ())]
+        if not able:
+            continue
+        owner = min(able, key=lambda u: (len(held[u]), u))
+        held[owner].add(contract)
+        shares[owner].append(contract)
+    return shares
+
+
 @dataclass
 class _Session:
     id: int

@@ -6,7 +6,6 @@ market session is due, and each returns one action.
 """
 from __future__ import annotations
 
-from replanner_world.audit import MarketAudit
 from replanner_world.referee import Referee
 from replanner_world.scenario import Scenario
 
@@ -52,16 +51,17 @@ def fly(scenario: Scenario, tables, planner: str, settings: Settings,
     audit hears every market message.
     """
     seed = scenario.seed if seed is None else seed
-    referee = Referee(scenario, settings.reward, settings.learning.gamma)
+    referee = Referee(scenario, settings.reward, settings.learning.gamma, planner)
     brains = make_brains(scenario, tables, planner, settings, seed)
-    audit = MarketAudit()
-    brains[0].bus.listeners.append(audit.hear)
+    brains[0].bus.listeners.append(referee.hear)
     while not referee.done:
         tick = referee.tick()
         for brain in brains:
             brain.observe_tick(tick)
         if brains[0].market_due(tick.step):
-            audit.session_peers(tick.step, len(brains))
+            referee.audit.session_peers(tick.step, len(brains))
             trade(brains, tick.step)
+        for brain in brains:
+            referee.hear(brain.heartbeat(tick.step, trading=False))
         referee.apply({b.uav: b.report(tick) for b in brains})
-    return referee.result(planner, audit.summary())
+    return referee.result()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from replanner_msgs_py.messages import ActionReport, Tick
+from replanner_msgs_py.messages import ActionReport, Heartbeat, Tick
 from replanner_world.rules import HOVER
 from replanner_world.scenario import Scenario
 
@@ -70,6 +70,12 @@ class UavBrain:
         for contract in sorted(contracts):
             self.tour.insert(contracts[contract])
         self.tour.improve()
+
+    def adopt(self, contracts: dict[int, int]) -> None:
+        """Take over contracts of a lost UAV (the market re-auctions them next)."""
+        for contract, poi in sorted(contracts.items()):
+            self.wallet.contracts[contract] = poi
+            self.tour.insert(poi)
 
     def observe(self, step: int, cell: int, remaining: np.ndarray, visited: np.ndarray) -> None:
         """The world's state: drop contracts that are fulfilled or no longer needed."""
@@ -136,6 +142,10 @@ class UavBrain:
         return ActionReport(self.uav, tick.step, action, -1 if goal is None else goal,
                             tuple(int(j) for j in np.flatnonzero(self.open_goals())),
                             goal is None)
+
+    def heartbeat(self, step: int, trading: bool) -> Heartbeat:
+        return Heartbeat(self.uav, step, tuple(sorted(self.wallet.contracts)),
+                         round(float(self.wallet.capital), 6), trading)
 
     def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray) -> int:
         """The best action of the table for the target that keeps clear of the other UAVs."""

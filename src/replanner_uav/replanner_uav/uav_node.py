@@ -22,7 +22,7 @@ from replanner_world.scenario import ScenarioConfig, generate, load_scenario
 from replanner_world.reward import RewardConfig
 
 from .config import LearningConfig, MarketConfig, Settings
-from .market import initial_deal
+from .market import adopt_orphans, initial_deal
 from .qtable import QTable
 from .uav import PLANNERS, UavBrain
 
@@ -63,7 +63,8 @@ class UavNode(Node):
                                  declare_dataclass(self, 'market', MarketConfig))
         table = QTable.load(p.table, self.scenario, p.uav_id)
         self.link = MessageLink(self, MARKET_TOPICS | {'world/action', 'market/heartbeat'},
-                                MARKET_TOPICS | {'world/tick'}, self._on_message)
+                                MARKET_TOPICS | {'world/tick', 'market/heartbeat'},
+                                self._on_message)
         self.brain = UavBrain(p.uav_id, self.scenario, table.values, p.planner, self.settings,
                               self.link)
         if self.brain.market is not None:
@@ -71,6 +72,8 @@ class UavNode(Node):
             self.brain.deal(initial_deal(self.scenario.redundancy,
                                          range(self.scenario.n_uavs), seed)[p.uav_id])
         self.tick: Tick | None = None
+        self.alive_seen: tuple[bool, ...] | None = None
+        self.peer_holdings: dict[int, tuple[int, ...]] = {}
         self.answered = -1
         self.finished = False
         self.create_timer(0.005, self._poll)
@@ -79,6 +82,8 @@ class UavNode(Node):
     def _on_message(self, message) -> None:
         if isinstance(message, Tick):
             self._on_tick(message)
+        elif isinstance(message, Heartbeat):
+            self._on_heartbeat(message)
         elif self.brain.market is not None:
             self.brain.market.on_message(message, time.monotonic())
         self._poll()
@@ -97,10 +102,39 @@ class UavNode(Node):
         if not tick.alive[self.brain.uav]:
             return
         self.brain.observe_tick(tick)
-        if self.brain.market_due(tick.step):
+        lost = self._adopt_from_lost(tick)
+        if self.brain.market_due(tick.step) or (lost and self.brain.market is not None):
             self.brain.prepare_market()
             peers = [u for u, alive in enumerate(tick.alive) if alive]
             self.brain.market.begin(tick.step, peers, time.monotonic())
+
+    def _on_heartbeat(self, beat: Heartbeat) -> None:
+        if not 0 <= beat.uav < self.scenario.n_uavs:
+            raise InputError('heartbeat.uav', f'no UAV {beat.uav}')
+        for contract in beat.contracts:
+            if not 0 <= contract < len(self.scenario.contract_pois):
+                raise InputError('heartbeat.contracts', f'no contract {contract}')
+        if not beat.trading and beat.uav != self.brain.uav:
+            self.peer_holdings[beat.uav] = beat.contracts
+
+    def _adopt_from_lost(self, tick: Tick) -> list[int]:
+        """UAVs lost since the last tick: share out their contracts (every UAV computes the
+        same shares from the heartbeats) and take this UAV's share."""
+        seen, self.alive_seen = self.alive_seen, tick.alive
+        lost = [u for u, was in enumerate(seen or ()) if was and not tick.alive[u]]
+        if not lost or self.brain.market is None:
+            return lost
+        live = [u for u, alive in enumerate(tick.alive) if alive]
+        holdings = {u: self.peer_holdings.get(u, ()) for u in live}
+        holdings[self.brain.uav] = tuple(self.brain.wallet.contracts)
+        orphans = [c for u in lost for c in self.peer_holdings.get(u, ())]
+        visited = {u: tick.visited[u] for u in live}
+        pois = self.scenario.contract_pois
+        mine = adopt_orphans(pois, orphans, live, holdings, visited)[self.brain.uav]
+        self.brain.adopt({c: pois[c] for c in mine})
+        if mine:
+            self.get_logger().info(f'took over contracts {mine} of lost UAVs {lost}')
+        return lost
 
     def _poll(self) -> None:
         """Answer the pending tick once no market session holds the UAV back."""
@@ -120,9 +154,7 @@ class UavNode(Node):
         market = self.brain.market
         trading = not settled and market is not None and market.active
         step = self.tick.step if self.tick is not None else -1
-        self.link.publish(Heartbeat(self.brain.uav, step,
-                                    tuple(sorted(self.brain.wallet.contracts)),
-                                    round(self.brain.wallet.capital, 6), trading))
+        self.link.publish(self.brain.heartbeat(step, trading))
 
 
 def main(args=None) -> None:

@@ -1,6 +1,6 @@
 """The world's side of a mission, with no transport: publish a tick, take every live UAV's
-action report, step the world, score it. The in-process engine and the world node both run
-a mission through a :class:`Referee`.
+action report, step the world, score it, and audit the market it overhears. The in-process
+engine and the world node both run a mission through a :class:`Referee`.
 """
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 
 from replanner_msgs_py.messages import ActionReport, Tick
 
+from .audit import MarketAudit
 from .metrics import build_result
 from .reward import RewardConfig, euclidean_to, step_reward
 from .rules import HOVER
@@ -18,8 +19,12 @@ from .world import World
 class Referee:
     """One mission: the world, the UAVs' last reports, and the reward each UAV has earned."""
 
-    def __init__(self, scenario: Scenario, reward: RewardConfig, gamma: float):
+    def __init__(self, scenario: Scenario, reward: RewardConfig, gamma: float, planner: str):
         self.scenario = scenario
+        self.planner = planner
+        self.audit = MarketAudit()
+        self.breaches: list[str] = []
+        """Market audit findings, as ``step N: ...``."""
         self.reward = reward
         self.gamma = gamma
         self.world = World(scenario)
@@ -34,6 +39,10 @@ class Referee:
     @property
     def step(self) -> int:
         return self.world.step_count
+
+    def hear(self, message) -> None:
+        """A market message or heartbeat the world overheard."""
+        self.audit.hear(message)
 
     def tick(self) -> Tick:
         w, grid = self.world, self.scenario.grid
@@ -53,6 +62,7 @@ class Referee:
     def apply(self, reports: dict[int, ActionReport]) -> None:
         """Step the world with the reports of this step; a live UAV without one hovers."""
         s, w = self.scenario, self.world
+        self._check_market()
         actions = np.full(s.n_uavs, HOVER, dtype=np.int64)
         targets = np.full((1, s.n_uavs), -1, dtype=np.int64)
         goals = np.zeros((1, s.n_uavs, s.n_pois), dtype=bool)
@@ -69,5 +79,17 @@ class Referee:
                                     self.dist, old, out, targets, goals, rewarded[None],
                                     alive)[0]
 
-    def result(self, planner: str, messages: dict) -> dict:
-        return build_result(self.scenario, planner, self.world, self.rewards, messages)
+    def _check_market(self) -> None:
+        """Audit the holdings the UAVs settled on for this step (economic planner only)."""
+        if self.planner != 'economic':
+            return
+        w = self.world
+        found = self.audit.breaches(w.step_count, w.alive, w.remaining,
+                                    self.scenario.contract_pois)
+        self.breaches.extend(f'step {w.step_count}: {b}' for b in found)
+
+    def result(self) -> dict:
+        result = build_result(self.scenario, self.planner, self.world, self.rewards,
+                              self.audit.summary())
+        result['market_breaches'] = list(self.breaches)
+        return result

@@ -27,7 +27,6 @@ from replanner_msgs_py.messages import ActionReport, Announce, Heartbeat
 from replanner_msgs_py.ros import MessageLink, declare_dataclass
 from replanner_msgs_py.schema import InputError, require
 
-from .audit import MarketAudit
 from .fields import write_json
 from .referee import Referee
 from .reward import RewardConfig
@@ -90,13 +89,11 @@ class WorldNode(Node):
     # -- mission control ---------------------------------------------------------------------
 
     def _reset(self) -> None:
-        self.referee = Referee(self.scenario, self.reward, self.gamma)
-        self.audit = MarketAudit()
+        self.referee = Referee(self.scenario, self.reward, self.gamma, self.params.planner)
         self.reports: dict[int, ActionReport] = {}
         self.last_heard: dict[int, float] = {}
         self.running = False
         self.finished = False
-        self.breaches: list[tuple[int, str]] = []
         self.created = time.monotonic()
         self.next_tick_at = 0.0
 
@@ -128,9 +125,11 @@ class WorldNode(Node):
         live = {u for u in range(self.scenario.n_uavs) if self.referee.world.alive[u]}
         if live - set(self.reports) or now < self.next_tick_at:
             return
-        self._audit(live)
+        breaches = len(self.referee.breaches)
         self.referee.apply({u: r for u, r in self.reports.items() if u in live})
         self.reports = {}
+        for breach in self.referee.breaches[breaches:]:
+            self.get_logger().error(f'market audit: {breach}')
         self._publish_views()
         if self.referee.done:
             self._finish()
@@ -138,17 +137,6 @@ class WorldNode(Node):
         if self.params.rate > 0:
             self.next_tick_at = now + 1.0 / self.params.rate
         self._publish_tick()
-
-    def _audit(self, live) -> None:
-        """Check the holdings the UAVs settled on for this step (planner economic)."""
-        if self.params.planner != 'economic':
-            return
-        w = self.referee.world
-        found = self.audit.breaches(self.referee.step, w.alive, w.remaining,
-                                    self.scenario.contract_pois)
-        for breach in found:
-            self.get_logger().error(f'market audit, step {self.referee.step}: {breach}')
-        self.breaches.extend((self.referee.step, b) for b in found)
 
     def _lose_silent(self, now: float) -> None:
         for uav in range(self.scenario.n_uavs):
@@ -162,7 +150,7 @@ class WorldNode(Node):
 
     def _publish_tick(self) -> None:
         tick = self.referee.tick()
-        self.audit.session_peers(tick.step, sum(tick.alive))
+        self.referee.audit.session_peers(tick.step, sum(tick.alive))
         self.link.publish(tick)
 
     # -- what the world hears ----------------------------------------------------------------
@@ -174,7 +162,7 @@ class WorldNode(Node):
         elif isinstance(message, ActionReport):
             self._on_report(message)
         if not isinstance(message, ActionReport):
-            self.audit.hear(message)
+            self.referee.hear(message)
         if isinstance(message, Announce):
             self._check_uav(message.seller)
 
@@ -197,8 +185,7 @@ class WorldNode(Node):
     def _finish(self) -> None:
         self.running = False
         self.finished = True
-        result = self.referee.result(self.params.planner, self.audit.summary())
-        self.result = result
+        result = self.result = self.referee.result()
         if self.params.out_dir:
             from .plot import plot_result
             out = Path(self.params.out_dir)
