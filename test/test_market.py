@@ -5,8 +5,7 @@ from hypothesis import given, settings, strategies as st
 
 from replanner_msgs_py.messages import Announce, Award
 from replanner_uav.config import MarketConfig
-from replanner_uav.market import (LocalBus, MarketAgent, Wallet, adopt_orphans, initial_deal,
-                                  run_session)
+from replanner_uav.market import LocalBus, MarketAgent, Wallet, initial_deal, run_session
 from replanner_uav.qtable import Legs
 from replanner_uav.tour import CostModel, Tour, TourValuer, utility
 from replanner_world.reward import RewardConfig
@@ -212,12 +211,30 @@ def test_any_delivery_order_gives_the_same_outcome(case, order_seed):
     assert all(a.session.converged for a in shuffled)
 
 
-def test_orphans_go_to_the_least_loaded_able_uav():
-    pois = (0, 0, 1, 2, 3)                  # POI 0 needs two visits: contracts 0 and 1
-    shares = adopt_orphans(pois, orphans=[1, 3, 4, 2], live=[0, 2],
-                           holdings={0: (0,), 2: ()}, visited={0: (), 2: (3,)})
-    # Contract 1 (POI 0) cannot go to UAV 0, which holds POI 0's contract 0; contract 2 ties
-    # on load and goes to the lower id; contract 4 (POI 3) cannot go to UAV 2, which visited
-    # POI 3 already.
-    assert shares == {0: [2, 4], 2: [1, 3]}
-    assert adopt_orphans(pois, [2], [0, 2], {0: (), 2: (2,)}, {}) == {0: [], 2: []}
+@settings(max_examples=40, deadline=None)
+@given(market_cases, st.integers(0, 4))
+def test_orphans_of_a_lost_uav_find_exactly_one_new_holder(case, victim_pick):
+    n_uavs, n_pois, horizon, seed, k = case
+    if n_uavs < 2:
+        return
+    redundancy = [min(k, n_uavs - 1)] * n_pois
+    agents = make_market(n_uavs, n_pois, redundancy, horizon, seed)
+    victim = agents[victim_pick % n_uavs]
+    orphans = dict(victim.wallet.contracts)
+    live = [a for a in agents if a is not victim]
+    live[0].take_orphans(orphans)                      # the lowest live id auctions them
+    capital = sum(a.wallet.capital for a in live)
+    for a in live:
+        a.bus.agents = live
+    assert run_session(live, 1)
+    owners = holders(live)
+    for contract in orphans:
+        assert len(owners.get(contract, [])) <= 1
+    placed = [c for c in orphans if c in owners]
+    assert len(placed) + len(live[0].orphans) == len(orphans)
+    # An orphan stays in the auctioneer's trust only if it cannot hold it itself (it holds
+    # the POI) and no other UAV valued it.
+    for c in live[0].orphans:
+        assert live[0].wallet.holds_poi(orphans[c])
+    assert sum(a.wallet.capital for a in live) == pytest.approx(capital)
+    assert all(len(set(a.wallet.contracts.values())) == len(a.wallet.contracts) for a in live)

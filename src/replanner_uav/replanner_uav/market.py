@@ -70,29 +70,6 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-def adopt_orphans(contract_pois, orphans, live, holdings, visited) -> dict[int, list[int]]:
-    """Share out the contracts of lost UAVs among the live ones, the same way on every UAV.
-
-    Each orphan goes to the live UAV with the fewest contracts (then the lowest id) that
-    neither holds a contract of its POI nor has visited it; the next market session then
-    re-auctions them like any other. ``holdings`` maps each live UAV to its contracts and
-    ``visited`` to the POIs its visits counted for.
-    """
-    held = {u: set(holdings.get(u, ())) for u in sorted(live)}
-    taken = set().union(*held.values()) if held else set()
-    shares: dict[int, list[int]] = {u: [] for u in held}
-    for contract in sorted(set(orphans) - taken):
-        poi = contract_pois[contract]
-        able = [u for u in held if poi not in {contract_pois[c] for c in held[u]}
-                and poi not in visited.get(u, ())]
-        if not able:
-            continue
-        owner = min(able, key=lambda u: (len(held[u]), u))
-        held[owner].add(contract)
-        shares[owner].append(contract)
-    return shares
-
-
 @dataclass
 class _Session:
     id: int
@@ -106,6 +83,7 @@ class _Session:
     contract: int | None = None
     poi: int | None = None
     reserve: float = 0.0
+    orphan: bool = False
     offers: dict = field(default_factory=dict)
     offer_deadline: float = 0.0
     turn_deadline: float = 0.0
@@ -134,6 +112,8 @@ class MarketAgent:
         self.auctions = 0
         self.session: _Session | None = None
         self.pending: list[Message] = []
+        self.orphans: dict[int, int] = {}
+        """Contracts of lost UAVs this UAV auctions on their behalf (contract -> POI)."""
 
     # -- session control -------------------------------------------------------------------
 
@@ -270,9 +250,12 @@ class MarketAgent:
         if s.phase != 'awarded' or m.contract != s.contract:
             return 'drop'
         if m.seller == self.uav and m.accepted:
-            del self.wallet.contracts[m.contract]
-            self.wallet.capital += m.price
-            self.valuer.give(s.poi)
+            if s.orphan:
+                self.orphans.pop(m.contract)
+            else:
+                del self.wallet.contracts[m.contract]
+                self.wallet.capital += m.price
+                self.valuer.give(s.poi)
         if m.accepted:
             self.trades += self.uav == m.seller
         self._end_turn('trade' if m.accepted else 'no_sale', now)
@@ -280,15 +263,23 @@ class MarketAgent:
 
     # -- the seller's side -----------------------------------------------------------------
 
+    def take_orphans(self, contracts: dict[int, int]) -> None:
+        """Auction these contracts of lost UAVs on their behalf, ahead of this UAV's own."""
+        held = set(self.wallet.contracts)
+        self.orphans.update({c: p for c, p in contracts.items() if c not in held})
+
     def _announce(self, now: float) -> None:
         s = self.session
-        contract = self._pick_for_sale()
+        orphans = [c for c in sorted(self.orphans) if c not in s.tested]
+        contract = orphans[0] if orphans else self._pick_for_sale()
         if contract is None:
             self._publish(Announce(s.auction, s.id, s.turn, self.uav, None, None, now))
             self._end_turn('pass', now)
             return
-        s.contract, s.poi = contract, self.wallet.contracts[contract]
-        s.reserve = self.valuer.reservation(s.poi)
+        s.orphan = bool(orphans)
+        s.contract = contract
+        s.poi = self.orphans[contract] if s.orphan else self.wallet.contracts[contract]
+        s.reserve = 0.0 if s.orphan else self.valuer.reservation(s.poi)
         s.tested.add(contract)
         self.auctions += 1
         s.phase, s.offers = 'selling', {}
@@ -311,12 +302,35 @@ class MarketAgent:
         s = self.session
         offers = [(price, -bidder) for bidder, price in s.offers.items() if price is not None]
         best = max(offers, default=None)
+        if s.orphan:
+            self._place_orphan(best, now)
+            return
         if best is None or best[0] - s.reserve <= self.config.min_gain:
             self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
             self._end_turn('no_sale', now)
             return
         s.phase = 'awarded'
         self._publish(Award(s.auction, self.uav, s.contract, -best[1], best[0]))
+
+    def _place_orphan(self, best, now: float) -> None:
+        """An orphan goes, for nothing, to whoever values it most, this UAV included; with no
+        offer this UAV keeps it if it can, whatever it is worth (someone must fly there)."""
+        s = self.session
+        able = not self.wallet.holds_poi(s.poi) and self.valuer.can_serve(s.poi)
+        own = self.valuer.marginal(s.poi) if able else None
+        if able and (best is None or own >= best[0]):
+            self._publish(Award(s.auction, self.uav, s.contract, self.uav, 0.0))
+            self.orphans.pop(s.contract)
+            self.wallet.contracts[s.contract] = s.poi
+            self.valuer.gain(s.poi)
+            self._publish(Ack(s.auction, self.uav, self.uav, s.contract, 0.0, True))
+            self._end_turn('trade', now)
+        elif best is not None:
+            s.phase = 'awarded'
+            self._publish(Award(s.auction, self.uav, s.contract, -best[1], 0.0))
+        else:
+            self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
+            self._end_turn('no_sale', now)
 
     # -- turns -----------------------------------------------------------------------------
 

@@ -71,12 +71,6 @@ class UavBrain:
             self.tour.insert(contracts[contract])
         self.tour.improve()
 
-    def adopt(self, contracts: dict[int, int]) -> None:
-        """Take over contracts of a lost UAV (the market re-auctions them next)."""
-        for contract, poi in sorted(contracts.items()):
-            self.wallet.contracts[contract] = poi
-            self.tour.insert(poi)
-
     def observe(self, step: int, cell: int, remaining: np.ndarray, visited: np.ndarray) -> None:
         """The world's state: drop contracts that are fulfilled or no longer needed."""
         self.step, self.cell = step, int(cell)
@@ -144,7 +138,9 @@ class UavBrain:
                             goal is None)
 
     def heartbeat(self, step: int, trading: bool) -> Heartbeat:
-        return Heartbeat(self.uav, step, tuple(sorted(self.wallet.contracts)),
+        """Holdings for the audit: its contracts, and lost UAVs' ones it auctions in trust."""
+        held = set(self.wallet.contracts) | set(self.market.orphans if self.market else ())
+        return Heartbeat(self.uav, step, tuple(sorted(held)),
                          round(float(self.wallet.capital), 6), trading)
 
     def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray) -> int:

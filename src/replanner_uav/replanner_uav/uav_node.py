@@ -22,7 +22,7 @@ from replanner_world.scenario import ScenarioConfig, generate, load_scenario
 from replanner_world.reward import RewardConfig
 
 from .config import LearningConfig, MarketConfig, Settings
-from .market import adopt_orphans, initial_deal
+from .market import initial_deal
 from .qtable import QTable
 from .uav import PLANNERS, UavBrain
 
@@ -118,22 +118,19 @@ class UavNode(Node):
             self.peer_holdings[beat.uav] = beat.contracts
 
     def _adopt_from_lost(self, tick: Tick) -> list[int]:
-        """UAVs lost since the last tick: share out their contracts (every UAV computes the
-        same shares from the heartbeats) and take this UAV's share."""
+        """UAVs lost since the last tick: the lowest-id live UAV auctions their contracts
+        (as their last settled heartbeats list them) in the session that follows."""
         seen, self.alive_seen = self.alive_seen, tick.alive
         lost = [u for u, was in enumerate(seen or ()) if was and not tick.alive[u]]
-        if not lost or self.brain.market is None:
-            return lost
         live = [u for u, alive in enumerate(tick.alive) if alive]
-        holdings = {u: self.peer_holdings.get(u, ()) for u in live}
-        holdings[self.brain.uav] = tuple(self.brain.wallet.contracts)
-        orphans = [c for u in lost for c in self.peer_holdings.get(u, ())]
-        visited = {u: tick.visited[u] for u in live}
+        if not lost or self.brain.market is None or live[0] != self.brain.uav:
+            return lost
+        held = {c for u in live for c in self.peer_holdings.get(u, ())}
         pois = self.scenario.contract_pois
-        mine = adopt_orphans(pois, orphans, live, holdings, visited)[self.brain.uav]
-        self.brain.adopt({c: pois[c] for c in mine})
-        if mine:
-            self.get_logger().info(f'took over contracts {mine} of lost UAVs {lost}')
+        orphans = {c: pois[c] for u in lost for c in self.peer_holdings.get(u, ())
+                   if c not in held}
+        self.brain.market.take_orphans(orphans)
+        self.get_logger().info(f'auctioning contracts {sorted(orphans)} of lost UAVs {lost}')
         return lost
 
     def _poll(self) -> None:

@@ -30,6 +30,7 @@ class Referee:
         self.world = World(scenario)
         self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
         self.rewards = np.zeros(scenario.n_uavs)
+        self._alive_checked = tuple([True] * scenario.n_uavs)
         self.idle = np.zeros(scenario.n_uavs, dtype=bool)
 
     @property
@@ -81,9 +82,10 @@ class Referee:
 
     def _check_market(self) -> None:
         """Audit the holdings the UAVs settled on for this step (economic planner only)."""
-        if self.planner != 'economic':
-            return
         w = self.world
+        changed, self._alive_checked = self._alive_checked != tuple(w.alive), tuple(w.alive)
+        if self.planner != 'economic' or changed:
+            return   # a UAV was just lost: its contracts are shared out at the next tick
         found = self.audit.breaches(w.step_count, w.alive, w.remaining,
                                     self.scenario.contract_pois)
         self.breaches.extend(f'step {w.step_count}: {b}' for b in found)

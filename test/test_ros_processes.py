@@ -1,0 +1,141 @@
+"""The swarm as separate processes: one world process, one process per UAV."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rclpy.context import Context  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from replanner_msgs_py import qos  # noqa: E402
+from replanner_uav.store import save_tables  # noqa: E402
+from replanner_uav.trainer import Trainer  # noqa: E402
+from replanner_world.fields import write_json  # noqa: E402
+
+from conftest import small_settings  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+DOMAIN = 10 + os.getpid() % 90
+
+
+def ros_env():
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(DOMAIN))
+    env['AMENT_PREFIX_PATH'] = str(BIN.parent)
+    return env
+
+
+@pytest.fixture(scope='module')
+def mission_files(tmp_path_factory, small_scenario):
+    root = tmp_path_factory.mktemp('procs')
+    write_json(root / 'scenario.json', small_scenario.to_json())
+    trainer = Trainer(small_scenario, small_settings(1500), 'economic')
+    trainer.train(1500)
+    save_tables(root / 'tables', small_scenario, trainer.tables)
+    return root
+
+
+def start(root, n_uavs, rate):
+    common = ['--params-file', str(ROOT / 'config' / 'replanner.yaml')]
+    world = subprocess.Popen(
+        [str(BIN / 'world_node'), '--ros-args', *common,
+         '-p', f'world.scenario_file:={root / "scenario.json"}', '-p', f'world.out_dir:={root}',
+         '-p', 'world.exit_on_done:=true', '-p', f'world.rate:={rate}',
+         '-p', 'world.lost_after:=1.0'],
+        env=ros_env(), stdout=open(root / 'world.log', 'w'), stderr=subprocess.STDOUT)
+    uavs = [subprocess.Popen(
+        [str(BIN / 'uav_node'), '--ros-args', '-r', f'__node:=uav_{u}', *common,
+         '-p', f'uav_id:={u}', '-p', f'table:={root / "tables" / f"uav_{u}.npz"}',
+         '-p', f'scenario_file:={root / "scenario.json"}', '-p', 'exit_on_done:=true'],
+        env=ros_env(), stdout=open(root / f'uav_{u}.log', 'w'), stderr=subprocess.STDOUT)
+        for u in range(n_uavs)]
+    return world, uavs
+
+
+def stop(processes):
+    for p in processes:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in processes:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+class StepWatcher:
+    """Follows world/state from this process, on the same private domain."""
+
+    def __init__(self):
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN)
+        self.node = rclpy.create_node('watcher', context=self.context)
+        self.step = -1
+        self.node.create_subscription(String, 'world/state', self._state, qos.STATE)
+
+    def _state(self, msg):
+        self.step = json.loads(msg.data)['step']
+
+    def wait_for_step(self, step, timeout):
+        from rclpy.executors import SingleThreadedExecutor
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self.node)
+        deadline = time.monotonic() + timeout
+        while self.step < step and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        executor.remove_node(self.node)
+        executor.shutdown()
+        return self.step >= step
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def wait_exit(process, timeout):
+    try:
+        return process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None
+
+
+def test_a_uav_killed_mid_mission_leaves_gc_at_100(mission_files, small_scenario):
+    root = mission_files
+    # Undisturbed, which UAV works longest, and what is still ahead of it at step 2?
+    from replanner_uav.mission import fly
+    from replanner_uav.store import load_tables
+    tables = [t.values for t in load_tables(root / 'tables', small_scenario)]
+    undisturbed = fly(small_scenario, tables, 'economic', small_settings(1500))
+    victim = undisturbed['visits'][-1]['uav']
+    ahead = {v['poi'] for v in undisturbed['visits'] if v['uav'] == victim and v['step'] > 6}
+    assert ahead, 'the victim must still have work when it dies'
+    watcher = StepWatcher()
+    world, uavs = start(root, small_scenario.n_uavs, rate=2.0)
+    try:
+        assert watcher.wait_for_step(2, timeout=60.0), (root / 'world.log').read_text()
+        uavs[victim].kill()                                 # SIGKILL: no goodbye
+        assert wait_exit(world, timeout=90.0) == 0, (root / 'world.log').read_text()
+    finally:
+        watcher.close()
+        stop([world, *uavs])
+    result = json.loads((root / 'result.json').read_text())
+    assert result['gc'] == 100.0
+    died = len(result['paths'][victim]) - 1
+    assert died < result['steps'] and died <= 6
+    # What the victim would still have flown was re-auctioned and flown by the others.
+    by = {v['poi']: v['uav'] for v in result['visits']}
+    assert all(by[poi] != victim for poi in ahead)
+    assert result['market_breaches'] == []
+    assert f'UAV {victim} is silent: lost' in (root / 'world.log').read_text()
+    logs = ''.join((root / f'uav_{u}.log').read_text() for u in range(small_scenario.n_uavs))
+    assert 'auctioning contracts' in logs
