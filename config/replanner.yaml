@@ -27,5 +27,5 @@
       min_gain: 0.5
       period: 20
       max_turns: 2000
-      offer_timeout: 0.5
-      turn_timeout: 2.0
+      offer_timeout: 5.0
+      turn_timeout: 10.0

@@ -106,9 +106,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    'paths of a replanner.result/1 JSON; exit 1 on mismatch.')
     p.add_argument('result', metavar='RESULT', help='result JSON')
 
-    p = sub.add_parser('bench', help='print training throughput',
-                       description='Train fresh tables for a while and print agent-steps/s, '
-                                   'episodes/s and the time of one paper iteration.')
+    p = sub.add_parser('bench', help='print training throughput, or mission speed over ROS',
+                       description='train (default): train fresh tables for a while and print '
+                                   'agent-steps/s, episodes/s and the time of one paper '
+                                   'iteration. mission: fly missions with 3, 9 and 20 UAV '
+                                   'processes (scripts/mission.sh) and print wall time, '
+                                   'ticks/s and the latency of an auction round.')
+    p.add_argument('target', nargs='?', choices=('train', 'mission'), default='train')
     _common(p, scenario_required=False)
     p.add_argument('--planner', choices=PLANNERS + ('both',), default='both')
     return parser
@@ -197,7 +201,40 @@ def cmd_check(args) -> int:
     return 1 if bad else 0
 
 
+MISSION_BENCH = ('config/case_study.yaml', 'config/evaluation/uav9_poi20.yaml',
+                 'config/bench/uav20_poi20.yaml')
+
+
 def cmd_bench(args) -> int:
+    return bench_mission(args) if args.target == 'mission' else bench_train(args)
+
+
+def bench_mission(args) -> int:
+    import subprocess
+    import tempfile
+
+    root = Path(__file__).resolve().parents[3]
+    planner = 'economic' if args.planner == 'both' else args.planner
+    print(f'{"UAV processes":>13} {"wall s":>7} {"ticks/s":>8} {"steps":>5} {"GC %":>5} '
+          f'{"auction rounds":>14} {"round ms (median / p95)":>24}')
+    for config in MISSION_BENCH:
+        with tempfile.TemporaryDirectory() as out:
+            done = subprocess.run(['bash', str(root / 'scripts' / 'mission.sh'), '--scenario',
+                                   str(root / config), '--planner', planner, '--out', out],
+                                  capture_output=True, text=True)
+            if done.returncode != 0:
+                print(done.stderr, file=sys.stderr)
+                return 1
+            timing = read_json(Path(out) / 'timing.json')
+            result = read_json(Path(out) / 'result.json')
+        print(f"{timing['uavs']:>13} {timing['wall_seconds']:>7.2f} "
+              f"{timing['ticks_per_second']:>8.1f} {timing['steps']:>5} {result['gc']:>5.0f} "
+              f"{timing['auction_rounds']:>14} "
+              f"{timing['auction_round_ms_median']!s:>11} / {timing['auction_round_ms_p95']!s:<10}")
+    return 0
+
+
+def bench_train(args) -> int:
     scenario = load_scenario(args.scenario)
     settings = _settings(args)
     episodes = args.episodes if args.episodes is not None else 4 * settings.learning.parallel_episodes

@@ -66,9 +66,9 @@ class MarketConfig:
     """A market session runs at step 0 and then every ``period`` steps (0: only at step 0)."""
     max_turns: int = 2000
     """Safety cap on the turns of one session."""
-    offer_timeout: float = 0.5
+    offer_timeout: float = 5.0
     """Seconds a seller waits for offers before it decides with those it has."""
-    turn_timeout: float = 2.0
+    turn_timeout: float = 10.0
     """Seconds after which a silent turn counts as passed (a peer may be gone)."""
 
     def __post_init__(self):

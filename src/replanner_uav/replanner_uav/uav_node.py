@@ -76,7 +76,7 @@ class UavNode(Node):
         self.peer_holdings: dict[int, tuple[int, ...]] = {}
         self.answered = -1
         self.finished = False
-        self.create_timer(0.005, self._poll)
+        self.create_timer(0.05, self._poll)   # deadlines; messages drive the rest
         self.create_timer(p.heartbeat_period, self._heartbeat)
 
     def _on_message(self, message) -> None:

@@ -23,7 +23,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from replanner_msgs_py import qos
-from replanner_msgs_py.messages import ActionReport, Announce, Heartbeat
+from replanner_msgs_py.messages import Ack, ActionReport, Announce, Award, Heartbeat
 from replanner_msgs_py.ros import MessageLink, declare_dataclass
 from replanner_msgs_py.schema import InputError, require
 
@@ -49,12 +49,14 @@ class WorldParams:
     """Where result.json and result.png go at the end (empty: nowhere)."""
     rate: float = 0.0
     """Ticks per second at most; 0 runs lock-step as fast as the UAVs answer."""
-    lost_after: float = 2.0
-    """Seconds without a heartbeat after which a UAV is lost."""
+    lost_after: float = 5.0
+    """Seconds without a heartbeat after which a UAV is lost (generous: 20 UAV processes on
+    two cores can be slow to answer, and a lost UAV never comes back)."""
     autostart: bool = True
     """Start once every UAV has sent a heartbeat (else wait for the start service)."""
-    start_timeout: float = 30.0
-    """With autostart, start anyway after this many seconds with the UAVs present."""
+    start_timeout: float = 300.0
+    """With autostart, start anyway after this many seconds; UAVs not heard by then are
+    lost from step 0."""
     exit_on_done: bool = False
     """Shut the node down when the mission is over (scripts use this)."""
 
@@ -84,7 +86,7 @@ class WorldNode(Node):
         self.create_service(Trigger, 'world/reset', self._reset_service)
         self._reset()
         self.map_pub.publish(self._occupancy())
-        self.create_timer(0.005, self._loop)
+        self.create_timer(0.02, self._loop)   # reports also drive the loop directly
 
     # -- mission control ---------------------------------------------------------------------
 
@@ -96,6 +98,9 @@ class WorldNode(Node):
         self.finished = False
         self.created = time.monotonic()
         self.next_tick_at = 0.0
+        self.started_at = 0.0
+        self.auction_opened: dict[str, float] = {}
+        self.auction_latency: list[float] = []
 
     def _start_service(self, request, response):
         response.success = not self.running and not self.finished
@@ -111,6 +116,11 @@ class WorldNode(Node):
 
     def _begin(self) -> None:
         self.running = True
+        self.started_at = time.monotonic()
+        for uav in range(self.scenario.n_uavs):
+            if uav not in self.last_heard:
+                self.get_logger().warning(f'UAV {uav} never appeared: lost from the start')
+                self.referee.lose(uav)
         self._publish_tick()
 
     def _loop(self) -> None:
@@ -139,8 +149,7 @@ class WorldNode(Node):
         self._publish_tick()
 
     def _lose_silent(self, now: float) -> None:
-        for uav in range(self.scenario.n_uavs):
-            heard = self.last_heard.get(uav, self.created)
+        for uav, heard in self.last_heard.items():
             if self.referee.world.alive[uav] and now - heard > self.params.lost_after:
                 self.get_logger().warning(f'UAV {uav} is silent: lost at step '
                                           f'{self.referee.step}')
@@ -165,6 +174,18 @@ class WorldNode(Node):
             self.referee.hear(message)
         if isinstance(message, Announce):
             self._check_uav(message.seller)
+            if message.contract is not None:
+                self.auction_opened[message.auction] = time.monotonic()
+        self._time_auction(message)
+
+    def _time_auction(self, message) -> None:
+        """An auction round lasts from its announcement to the award without a sale, or to
+        the winner's acknowledgement."""
+        closes = (isinstance(message, Award) and message.winner is None) or \
+            isinstance(message, Ack)
+        opened = self.auction_opened.pop(message.auction, None) if closes else None
+        if opened is not None:
+            self.auction_latency.append(time.monotonic() - opened)
 
     def _check_uav(self, uav: int) -> None:
         if not 0 <= uav < self.scenario.n_uavs:
@@ -179,6 +200,7 @@ class WorldNode(Node):
         self.last_heard[report.uav] = time.monotonic()
         if self.running and report.step == self.referee.step:
             self.reports[report.uav] = report
+            self._loop()
 
     # -- the end ------------------------------------------------------------------------------
 
@@ -186,15 +208,28 @@ class WorldNode(Node):
         self.running = False
         self.finished = True
         result = self.result = self.referee.result()
+        self.timing = self._timing()
         if self.params.out_dir:
             from .plot import plot_result
             out = Path(self.params.out_dir)
             write_json(out / 'result.json', result)
+            write_json(out / 'timing.json', self.timing)
             plot_result(result, out / 'result.png')
         self.result_pub.publish(String(data=json.dumps(result)))
         self.get_logger().info(f"mission over at step {result['steps']}: GC {result['gc']}% "
                                f"TTR {result['ttr']} DT {result['dt']}")
         self.link.publish(self.referee.tick())   # done=True: the UAVs may stop
+
+    def _timing(self) -> dict:
+        """Wall-clock figures of the mission, kept out of the (reproducible) result."""
+        seconds = time.monotonic() - self.started_at
+        latency = sorted(self.auction_latency)
+        return {'uavs': self.scenario.n_uavs, 'steps': self.referee.step,
+                'wall_seconds': round(seconds, 3),
+                'ticks_per_second': round(self.referee.step / seconds, 2) if seconds else None,
+                'auction_rounds': len(latency),
+                'auction_round_ms_median': _quantile_ms(latency, 0.5),
+                'auction_round_ms_p95': _quantile_ms(latency, 0.95)}
 
     # -- views ---------------------------------------------------------------------------------
 
@@ -241,6 +276,12 @@ class WorldNode(Node):
             pose.pose.position.x, pose.pose.position.y = map(float, grid.cell(cell))
             path.poses.append(pose)
         return path
+
+
+def _quantile_ms(ordered: list[float], q: float) -> float | None:
+    if not ordered:
+        return None
+    return round(ordered[min(int(q * len(ordered)), len(ordered) - 1)] * 1e3, 3)
 
 
 def _marker(ns: str, ident: int, kind: int, x: int, y: int, rgb) -> Marker:
