@@ -144,8 +144,24 @@ def test_malformed_messages_are_counted_and_dropped(context, files, small_scenar
     assert world.result['gc'] == 100.0
 
 
-def test_every_publisher_matches_its_subscribers_qos():
-    from replanner_msgs_py.ros import QOS_OF_TOPIC
-    for topic, profile in QOS_OF_TOPIC.items():
-        assert profile.reliability == qos.MARKET.reliability, topic
-        assert profile.durability == qos.MARKET.durability, topic
+def test_publishers_and_subscribers_on_every_topic_are_qos_compatible(context, files,
+                                                                       small_scenario):
+    from rclpy.qos import QoSCompatibility, qos_check_compatible
+    root, _ = files
+    world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
+                                        small_settings(1500))
+    try:
+        topics = ['/world/tick', '/world/action', '/market/auction', '/market/offer',
+                  '/market/award', '/market/ack', '/market/heartbeat']
+
+        def discovered():
+            return all(world.get_publishers_info_by_topic(t)
+                       and world.get_subscriptions_info_by_topic(t) for t in topics)
+        assert spin_until(executor, discovered, timeout=10.0)
+        for topic in topics:
+            for pub in world.get_publishers_info_by_topic(topic):
+                for sub in world.get_subscriptions_info_by_topic(topic):
+                    verdict, why = qos_check_compatible(pub.qos_profile, sub.qos_profile)
+                    assert verdict == QoSCompatibility.OK, (topic, why)
+    finally:
+        stop_swarm(executor, [world, *uavs])

@@ -37,6 +37,10 @@ class MessageLink:
     def publish(self, message: Message) -> None:
         self._publishers[TOPICS[type(message)]].publish(to_string(message))
 
+    def matched(self, topic: str) -> int:
+        """Subscriptions (in any process) that the publisher on ``topic`` has discovered."""
+        return self._publishers[topic].get_subscription_count()
+
     def _callback(self, topic: str):
         def receive(msg: String) -> None:
             try:

@@ -110,6 +110,8 @@ class MarketAgent:
         self.sent: Counter = Counter()
         self.trades = 0
         self.auctions = 0
+        self.timeouts = 0
+        """Deadlines that expired: offers missing, or a silent turn (a peer may be gone)."""
         self.session: _Session | None = None
         self.pending: list[Message] = []
         self.orphans: dict[int, int] = {}
@@ -133,8 +135,10 @@ class MarketAgent:
         if not self.active:
             return
         if s.phase == 'selling' and now >= s.offer_deadline:
+            self.timeouts += 1
             self._decide(now)
         elif now >= s.turn_deadline:
+            self.timeouts += 1
             if s.phase == 'awarded' and s.seller == self.uav:
                 self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
             self._end_turn('pass', now)

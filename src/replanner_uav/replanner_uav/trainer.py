@@ -1,9 +1,8 @@
 """The fast trainer: every UAV's table learns from batches of parallel episodes in numpy.
 
 Each step of a batch moves every UAV of every episode (:class:`BatchWorld`), and every
-transition updates the UAV's table for *all* goals at once: the move is the same whichever
-POI the UAV is heading for, only the reward differs (it arrives or not), so one transition
-teaches the table about every goal. The behaviour is each planner's own: ``qlearning`` heads
+transition updates the UAV's table for *all* goals at once
+(:class:`replanner_uav.learning.GoalUpdate`). The behaviour is each planner's own: ``qlearning`` heads
 for the open POI its table values most, ``economic`` follows its tour over the contracts the
 market gave it at the start of the batch. Exploration is epsilon-greedy, epsilon decayed
 per episode.
@@ -16,14 +15,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from replanner_world.reward import euclidean_to, step_reward
+from replanner_world.reward import step_reward
 from replanner_world.rules import HOVER, N_ACTIONS, shortest_steps
 from replanner_world.scenario import Scenario
 from replanner_world.world import BatchWorld
 
 from .config import Settings
 from .mission import allocate
-from .kernels import best_goals, greedy_actions, q_update, tour_targets
+from .kernels import best_goals, greedy_actions, tour_targets
+from .learning import GoalUpdate
 from .qtable import QTable, action_max
 from .uav import PLANNERS
 
@@ -59,12 +59,11 @@ class Trainer:
         for u, table in enumerate(tables):
             table.values = self.q[u]                    # the tables view the trainer's array
         self.episodes_done = int(tables[0].meta.get('episodes', 0))
-        self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
+        self.update = GoalUpdate(scenario, settings)
+        self.dist = self.update.dist
         region = shortest_steps(scenario.grid, int(scenario.start_cells[0])) >= 0
         region[scenario.poi_cells] = False
         self.start_region = np.flatnonzero(region)
-        self.poi_of_cell = np.full(scenario.grid.n_cells, -1, dtype=np.int64)
-        self.poi_of_cell[scenario.poi_cells] = np.arange(scenario.n_pois)
 
     def train(self, episodes: int, progress=None) -> TrainStats:
         stats = TrainStats()
@@ -146,19 +145,11 @@ class Trainer:
     def _update(self, old, actions, out, moving) -> np.ndarray:
         """One Q-learning update per transition, for every goal; returns V at the new cells
         (the next step's behaviour reads it)."""
-        s, cfg, reward = self.scenario, self.settings.learning, self.settings.reward
         n, uavs = old.shape
-        # The table has no clock: the POI reward's fall with time is learned as its
-        # equivalent, a constant cost per step until arrival (see replanner_world.reward).
-        shared = (reward.base(out.travel, out.violations, out.collisions)
-                  - reward.time_cost(s.max_steps)).astype(np.float32)
-        v_next = np.empty((n * uavs, s.n_pois), dtype=np.float32)
-        q_update(self.q, np.tile(np.arange(uavs), n), old.ravel(), actions.ravel(),
-                 out.cells.ravel(), moving.ravel(), shared.ravel(), self.dist,
-                 self.poi_of_cell[out.cells].ravel(), np.float32(reward.poi_reward),
-                 np.float32(cfg.gamma), np.float32(reward.alpha), np.float32(cfg.learning_rate),
-                 v_next)
-        return v_next.reshape(n, uavs, s.n_pois)
+        v_next = self.update(self.q, np.tile(np.arange(uavs), n), old.ravel(), actions.ravel(),
+                             out.cells.ravel(), moving.ravel(), out.travel.ravel(),
+                             out.violations.ravel(), out.collisions.ravel())
+        return v_next.reshape(n, uavs, self.scenario.n_pois)
 
     def _behaviour(self, n: int):
         if self.planner == 'qlearning':

@@ -76,6 +76,7 @@ class UavNode(Node):
         self.peer_holdings: dict[int, tuple[int, ...]] = {}
         self.answered = -1
         self.finished = False
+        self._ready = False
         self.create_timer(0.05, self._poll)   # deadlines; messages drive the rest
         self.create_timer(p.heartbeat_period, self._heartbeat)
 
@@ -137,7 +138,11 @@ class UavNode(Node):
         """Answer the pending tick once no market session holds the UAV back."""
         market = self.brain.market
         if market is not None:
+            before = market.timeouts
             market.tick(time.monotonic())
+            if market.timeouts > before:
+                self.get_logger().warning(f'market deadline passed in {market.session.auction}'
+                                          ' (a peer is slow or gone)')
         tick = self.tick
         if tick is None or tick.step <= self.answered or not tick.alive[self.brain.uav]:
             return
@@ -147,7 +152,21 @@ class UavNode(Node):
         self.link.publish(self.brain.report(tick))
         self.answered = tick.step
 
+    def _discovered(self) -> bool:
+        """Every UAV and the world hear this UAV's market topics (DDS discovery takes a
+        moment; a message published before it completes would reach only some peers)."""
+        if self._ready:
+            return True
+        everyone = self.scenario.n_uavs + 1
+        topics = MARKET_TOPICS | {'market/heartbeat'}
+        self._ready = all(self.link.matched(t) >= everyone for t in topics) \
+            and all(self.count_publishers(t) >= self.scenario.n_uavs for t in topics) \
+            and self.link.matched('world/action') >= 1
+        return self._ready
+
     def _heartbeat(self, settled: bool = False) -> None:
+        if not self._discovered():
+            return   # the world starts the mission once it has heard every UAV
         market = self.brain.market
         trading = not settled and market is not None and market.active
         step = self.tick.step if self.tick is not None else -1

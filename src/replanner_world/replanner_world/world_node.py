@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path as PathMsg
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -126,7 +126,8 @@ class WorldNode(Node):
     def _loop(self) -> None:
         now = time.monotonic()
         if not self.running:
-            present = len(self.last_heard) == self.scenario.n_uavs
+            present = len(self.last_heard) == self.scenario.n_uavs \
+                and self.link.matched('world/tick') >= self.scenario.n_uavs
             waited = now - self.created > self.params.start_timeout and self.last_heard
             if self.params.autostart and not self.finished and (present or waited):
                 self._begin()
@@ -257,6 +258,9 @@ class WorldNode(Node):
 
     def _markers(self, tick) -> MarkerArray:
         markers = MarkerArray()
+        nfz = _marker('nfz', 0, Marker.CUBE_LIST, 0, 0, (0.5, 0.5, 0.5))
+        nfz.points = [Point(x=float(x), y=float(y)) for x, y in self.scenario.no_fly_zones]
+        markers.markers.append(nfz)
         for j, (x, y) in enumerate(self.scenario.pois):
             done = tick.remaining[j] == 0
             markers.markers.append(_marker('pois', j, Marker.SPHERE, x, y,
