@@ -3,6 +3,7 @@ import json
 import os
 import time
 
+import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
@@ -68,16 +69,21 @@ def spin_until(executor, condition, timeout: float) -> bool:
     return condition()
 
 
-def start_swarm(context, root, planner, n_uavs, settings, out_dir=''):
+def make_uav(context, root, planner, u, settings, tables=None, **extra):
+    tables = tables or root / planner
+    return UavNode(f'uav_{u}', context=context, parameter_overrides=overrides({
+        'uav_id': u, 'planner': planner, 'table': str(tables / f'uav_{u}.npz'),
+        'scenario_file': str(root / 'scenario.json'), **settings_overrides(settings), **extra}))
+
+
+def start_swarm(context, root, planner, n_uavs, settings, out_dir='', world_extra=None,
+                **uav_extra):
     world = WorldNode(context=context, parameter_overrides=overrides({
         'world.scenario_file': str(root / 'scenario.json'), 'world.planner': planner,
-        'world.out_dir': str(out_dir), 'reward.alpha': settings.reward.alpha,
-        'learning.gamma': settings.learning.gamma,
-        **{f'reward.{k}': v for k, v in settings.to_json()['reward'].items()}}))
-    uavs = [UavNode(f'uav_{u}', context=context, parameter_overrides=overrides({
-        'uav_id': u, 'planner': planner, 'table': str(root / planner / f'uav_{u}.npz'),
-        'scenario_file': str(root / 'scenario.json'), **settings_overrides(settings)}))
-        for u in range(n_uavs)]
+        'world.out_dir': str(out_dir), 'learning.gamma': settings.learning.gamma,
+        **{f'reward.{k}': v for k, v in settings.to_json()['reward'].items()},
+        **(world_extra or {})}))
+    uavs = [make_uav(context, root, planner, u, settings, **uav_extra) for u in range(n_uavs)]
     executor = SingleThreadedExecutor(context=context)
     for node in [world, *uavs]:
         executor.add_node(node)
@@ -165,3 +171,71 @@ def test_publishers_and_subscribers_on_every_topic_are_qos_compatible(context, f
                     assert verdict == QoSCompatibility.OK, (topic, why)
     finally:
         stop_swarm(executor, [world, *uavs])
+
+
+def test_uavs_keep_learning_online_from_mission_to_mission(context, files, tmp_path,
+                                                          small_scenario):
+    import shutil
+    from std_srvs.srv import Trigger
+    from replanner_uav.qtable import QTable
+    root, _ = files
+    tables = tmp_path / 'tables'
+    shutil.copytree(root / 'economic', tables)
+    before = [QTable.load(tables / f'uav_{u}.npz', small_scenario, u).values.copy()
+              for u in range(small_scenario.n_uavs)]
+    settings = small_settings(1500)
+    world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
+                                        settings, tables=tables, learning=True)
+    client_node = rclpy.create_node('resetter', context=context)
+    executor.add_node(client_node)
+    try:
+        assert spin_until(executor, lambda: world.finished, timeout=60.0)
+        assert spin_until(executor, lambda: all(u.finished for u in uavs), timeout=10.0)
+        first = world.result
+        client = client_node.create_client(Trigger, 'world/reset')
+        assert spin_until(executor, client.service_is_ready, timeout=10.0)
+        future = client.call_async(Trigger.Request())
+        assert spin_until(executor, future.done, timeout=10.0) and future.result().success
+        assert spin_until(executor, lambda: world.finished, timeout=60.0)
+        assert spin_until(executor, lambda: all(u.finished for u in uavs), timeout=10.0)
+    finally:
+        stop_swarm(executor, [world, *uavs, client_node])
+    assert first['gc'] == 100.0 and world.result['gc'] == 100.0
+    for u in range(small_scenario.n_uavs):
+        table = QTable.load(tables / f'uav_{u}.npz', small_scenario, u)
+        assert table.meta['online_episodes'] == 2
+        assert not np.array_equal(table.values, before[u])
+
+
+def test_a_uav_that_starts_late_joins_the_market(context, files, small_scenario):
+    root, _ = files
+    settings = small_settings(1500)
+    late = small_scenario.n_uavs - 1
+    world, uavs, executor = start_swarm(context, root, 'economic', late, settings,
+                                        world_extra={'world.start_timeout': 2.0,
+                                                     'world.rate': 4.0},
+                                        discovery_timeout=1.0)
+    try:
+        assert spin_until(executor, lambda: world.referee.step >= 2, timeout=30.0)
+        assert not world.referee.world.alive[late]
+        joiner = make_uav(context, root, 'economic', late, settings, discovery_timeout=1.0)
+        executor.add_node(joiner)
+        uavs.append(joiner)
+        assert spin_until(executor, lambda: world.referee.world.alive[late], timeout=20.0)
+        joined = world.referee.step
+        finished = spin_until(executor, lambda: world.finished, timeout=60.0)
+        w = world.referee.world
+        assert finished, (world.referee.step, w.alive, w.remaining, world.reports.keys(),
+                          [(u.brain.uav, u.brain.wallet.contracts, u.answered,
+                            u.tick and u.tick.step, u.tick and u.tick.alive,
+                            u.brain.market.session and (u.brain.market.session.auction,
+                                                        u.brain.market.session.phase))
+                           for u in uavs])
+    finally:
+        stop_swarm(executor, [world, *uavs])
+    result = world.result
+    assert result['gc'] == 100.0
+    assert result['market_breaches'] == []
+    assert len(result['paths'][late]) == result['steps'] + 1     # flying again after joining
+    assert result['messages']['sessions'] >= 2                   # the join opened a session
+    assert joined < result['steps']

@@ -92,7 +92,9 @@ class Ack:
 
 @dataclass(frozen=True)
 class Heartbeat:
-    """A UAV is alive; it carries its holdings so that anyone can audit the market."""
+    """A UAV is alive; it carries its holdings so that anyone can audit the market. ``step``
+    is the step it last flew, -1 while it is not flying (before its first tick, or after the
+    world counted it lost)."""
 
     uav: int
     step: int

@@ -60,6 +60,9 @@ class Referee:
     def lose(self, uav: int) -> None:
         self.world.lose(uav)
 
+    def revive(self, uav: int) -> None:
+        self.world.revive(uav)
+
     def apply(self, reports: dict[int, ActionReport]) -> None:
         """Step the world with the reports of this step; a live UAV without one hovers."""
         s, w = self.scenario, self.world

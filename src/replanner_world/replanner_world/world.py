@@ -149,6 +149,13 @@ class World:
         """A UAV is gone: it stops, its path ends, it no longer collides."""
         self._batch.alive[0, uav] = False
 
+    def revive(self, uav: int) -> None:
+        """A lost UAV is back where it stopped; its path holds that cell for the steps it
+        missed, so that path index and step still agree."""
+        self._batch.alive[0, uav] = True
+        path = self.paths[uav]
+        path.extend([path[-1]] * (self.step_count + 1 - len(path)))
+
     def step(self, actions) -> BatchStep:
         alive = self.alive.copy()
         out = self._batch.step(np.asarray(actions, dtype=np.int64)[None, :])

@@ -33,6 +33,9 @@ from .reward import RewardConfig
 from .rules import N_ACTIONS
 from .scenario import ScenarioConfig, generate, load_scenario
 
+TICK_RESEND = 1.0
+"""Seconds after which the world publishes the current tick again to UAVs yet to answer."""
+
 MARKET_TOPICS = {'market/auction', 'market/offer', 'market/award', 'market/ack',
                  'market/heartbeat'}
 
@@ -99,6 +102,8 @@ class WorldNode(Node):
         self.created = time.monotonic()
         self.next_tick_at = 0.0
         self.started_at = 0.0
+        self.tick_sent_at = 0.0
+        self.joining: set[int] = set()
         self.auction_opened: dict[str, float] = {}
         self.auction_latency: list[float] = []
 
@@ -134,7 +139,11 @@ class WorldNode(Node):
             return
         self._lose_silent(now)
         live = {u for u in range(self.scenario.n_uavs) if self.referee.world.alive[u]}
-        if live - set(self.reports) or now < self.next_tick_at:
+        if live - set(self.reports):
+            if now - self.tick_sent_at > TICK_RESEND:   # a UAV may have missed it
+                self._publish_tick()
+            return
+        if now < self.next_tick_at:
             return
         breaches = len(self.referee.breaches)
         self.referee.apply({u: r for u, r in self.reports.items() if u in live})
@@ -145,6 +154,10 @@ class WorldNode(Node):
         if self.referee.done:
             self._finish()
             return
+        for uav in sorted(self.joining):
+            self.get_logger().info(f'UAV {uav} joins at step {self.referee.step}')
+            self.referee.revive(uav)
+        self.joining.clear()
         if self.params.rate > 0:
             self.next_tick_at = now + 1.0 / self.params.rate
         self._publish_tick()
@@ -159,6 +172,7 @@ class WorldNode(Node):
                 self.link.publish(self.referee.tick())  # the others learn it at once
 
     def _publish_tick(self) -> None:
+        self.tick_sent_at = time.monotonic()
         tick = self.referee.tick()
         self.referee.audit.session_peers(tick.step, sum(tick.alive))
         self.link.publish(tick)
@@ -169,6 +183,8 @@ class WorldNode(Node):
         if isinstance(message, Heartbeat):
             self._check_uav(message.uav)
             self.last_heard[message.uav] = time.monotonic()
+            if self.running and message.step < 0 and not self.referee.world.alive[message.uav]:
+                self.joining.add(message.uav)   # it joins with the next tick
         elif isinstance(message, ActionReport):
             self._on_report(message)
         if not isinstance(message, ActionReport):
