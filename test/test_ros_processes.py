@@ -139,3 +139,24 @@ def test_a_uav_killed_mid_mission_leaves_gc_at_100(mission_files, small_scenario
     assert f'UAV {victim} is silent: lost' in (root / 'world.log').read_text()
     logs = ''.join((root / f'uav_{u}.log').read_text() for u in range(small_scenario.n_uavs))
     assert 'auctioning contracts' in logs
+
+
+def test_mission_script_gives_the_same_result_as_the_engine(tmp_path):
+    """scripts/mission.sh (separate processes) against `replanner fly` (in-process)."""
+    scenario = ROOT / 'config' / 'evaluation' / 'uav3_poi15.yaml'
+    cache = tmp_path / 'cache'
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    done = subprocess.run(['bash', str(ROOT / 'scripts' / 'mission.sh'), '--scenario',
+                           str(scenario), '--out', str(tmp_path / 'm'), '--timeout', '120',
+                           '--', '--episodes', '3000', '--cache', str(cache)],
+                          capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    fly = subprocess.run([str(BIN / 'replanner'), 'fly', '--scenario', str(scenario),
+                          '--planner', 'economic', '--episodes', '3000', '--cache', str(cache),
+                          '--out', str(tmp_path / 'fly.json')], capture_output=True, text=True)
+    assert fly.returncode == 0, fly.stderr
+    flown = json.loads((tmp_path / 'm' / 'result.json').read_text())
+    assert flown == json.loads((tmp_path / 'fly.json').read_text())
+    assert (tmp_path / 'm' / 'result.png').exists()
+    timing = json.loads((tmp_path / 'm' / 'timing.json').read_text())
+    assert timing['steps'] == flown['steps'] and timing['wall_seconds'] > 0

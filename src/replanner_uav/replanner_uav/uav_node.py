@@ -105,7 +105,8 @@ class UavNode(Node):
         # Until their heartbeats say otherwise, the others hold their deal; a UAV absent at
         # step 0 is lost from the start, and its share is auctioned like any lost UAV's.
         for uav, held in deal.items():
-            self.peer_holdings.setdefault(uav, tuple(sorted(held)))
+            if uav != p.uav_id:
+                self.peer_holdings.setdefault(uav, tuple(sorted(held)))
         self.alive_seen = tuple([True] * self.scenario.n_uavs)
 
     def _left_out(self) -> None:
@@ -174,7 +175,7 @@ class UavNode(Node):
         for contract in beat.contracts:
             if not 0 <= contract < len(self.scenario.contract_pois):
                 raise InputError('heartbeat.contracts', f'no contract {contract}')
-        if not beat.trading and beat.uav != self.brain.uav:
+        if not beat.trading and beat.step >= 0 and beat.uav != self.brain.uav:
             self.peer_holdings[beat.uav] = beat.contracts
 
     def _learn(self, tick: Tick) -> None:
@@ -195,7 +196,9 @@ class UavNode(Node):
         changed = seen != tick.alive
         if not lost or self.brain.market is None or live[0] != self.brain.uav:
             return changed
-        held = {c for u in live for c in self.peer_holdings.get(u, ())}
+        me = self.brain.uav
+        held = set(self.brain.wallet.contracts) | {
+            c for u in live if u != me for c in self.peer_holdings.get(u, ())}
         pois = self.scenario.contract_pois
         orphans = {c: pois[c] for u in lost for c in self.peer_holdings.get(u, ())
                    if c not in held}
