@@ -2,7 +2,7 @@
 
 On each ``world/tick`` the UAV observes the world; when a market session is due it trades
 with the live UAVs over ``market/*`` until the session ends; then it reports its move on
-``world/action``. It sends a heartbeat with its holdings five times a second, and always
+``world/action``. It sends a heartbeat with its holdings once a second, and always
 right before it reports (then marked settled, for the world's audit).
 """
 from __future__ import annotations
@@ -45,7 +45,8 @@ class UavParams:
     learning: bool = False
     """Keep learning online from the UAV's own moves; the table file is updated after each
     mission (episode), so the next one starts from what this one taught."""
-    heartbeat_period: float = 0.2
+    heartbeat_period: float = 1.0
+    """Seconds between liveness heartbeats (every UAV hears every other: keep it slow)."""
     discovery_timeout: float = 10.0
     """Seconds to wait for every UAV of the scenario to be discovered before announcing
     this one anyway (the others may start later and join)."""
