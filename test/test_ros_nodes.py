@@ -13,7 +13,6 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from replanner_msgs_py import qos  # noqa: E402
 from replanner_uav.mission import fly  # noqa: E402
 from replanner_uav.store import save_tables  # noqa: E402
 from replanner_uav.trainer import Trainer  # noqa: E402

@@ -84,3 +84,26 @@ def declare_dataclass(node, prefix: str, cls):
         if isinstance(values[f.name], (list, tuple)) or hasattr(values[f.name], 'tolist'):
             values[f.name] = list(values[f.name])
     return from_mapping(cls, values, prefix or 'parameter')
+
+
+def run_node(make_node, program: str, args=None) -> None:
+    """``main()`` of a replanner node: spin until shutdown, or until the node is
+    ``finished`` when its ``params.exit_on_done`` says so; bad parameters exit with 2."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node()
+        while rclpy.ok() and not (node.finished and node.params.exit_on_done):
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except InputError as error:
+        print(f'{program}: error: {error}')
+        raise SystemExit(2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -163,8 +163,7 @@ def cmd_fly(args) -> int:
     from .mission import fly
     from .store import load_tables
 
-    scenario = load_scenario(args.scenario)
-    settings = _settings(args)
+    scenario, settings = load_scenario(args.scenario), _settings(args)
     tables = load_tables(args.tables, scenario) if args.tables else \
         cached_tables(scenario, settings, args.planner, args.cache)
     result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed)
@@ -178,8 +177,7 @@ def cmd_fly(args) -> int:
 
 
 def cmd_tables(args) -> int:
-    scenario = load_scenario(args.scenario)
-    settings = _settings(args)
+    scenario, settings = load_scenario(args.scenario), _settings(args)
     cached_tables(scenario, settings, args.planner, args.cache)
     print(table_dir(args.cache, scenario, settings, args.planner))
     return 0
@@ -229,15 +227,16 @@ def bench_mission(args) -> int:
             result = read_json(Path(out) / 'result.json')
         print(f"{timing['uavs']:>13} {timing['wall_seconds']:>7.2f} "
               f"{timing['ticks_per_second']:>8.1f} {timing['steps']:>5} {result['gc']:>5.0f} "
-              f"{timing['auction_rounds']:>14} "
-              f"{timing['auction_round_ms_median']!s:>11} / {timing['auction_round_ms_p95']!s:<10}")
+              f"{timing['auction_rounds']:>14} {timing['auction_round_ms_median']!s:>11} / "
+              f"{timing['auction_round_ms_p95']!s:<10}")
     return 0
 
 
 def bench_train(args) -> int:
     scenario = load_scenario(args.scenario)
     settings = _settings(args)
-    episodes = args.episodes if args.episodes is not None else 4 * settings.learning.parallel_episodes
+    episodes = args.episodes if args.episodes is not None \
+        else 4 * settings.learning.parallel_episodes
     planners = PLANNERS if args.planner == 'both' else (args.planner,)
     print(f'scenario {scenario.name}: {scenario.width}x{scenario.length}, '
           f'{scenario.n_uavs} UAVs, {scenario.n_pois} POIs, {len(scenario.no_fly_zones)} NFZ '

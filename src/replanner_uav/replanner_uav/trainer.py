@@ -2,10 +2,10 @@
 
 Each step of a batch moves every UAV of every episode (:class:`BatchWorld`), and every
 transition updates the UAV's table for *all* goals at once
-(:class:`replanner_uav.learning.GoalUpdate`). The behaviour is each planner's own: ``qlearning`` heads
-for the open POI its table values most, ``economic`` follows its tour over the contracts the
-market gave it at the start of the batch. Exploration is epsilon-greedy, epsilon decayed
-per episode.
+(:class:`replanner_uav.learning.GoalUpdate`). The behaviour is each planner's own:
+``qlearning`` heads for the open POI its table values most, ``economic`` follows its tour
+over the contracts the market gave it at the start of the batch. Exploration is
+epsilon-greedy, epsilon decayed per episode.
 """
 from __future__ import annotations
 

@@ -10,12 +10,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from replanner_msgs_py.messages import Heartbeat, Tick
-from replanner_msgs_py.ros import MessageLink, declare_dataclass
+from replanner_msgs_py.ros import MessageLink, declare_dataclass, run_node
 from replanner_msgs_py.schema import InputError, require
 from replanner_world.scenario import ScenarioConfig, generate, load_scenario
 
@@ -253,18 +251,4 @@ class UavNode(Node):
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = UavNode()
-        while rclpy.ok() and not (node.finished and node.params.exit_on_done):
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except InputError as error:
-        print(f'uav_node: error: {error}')
-        raise SystemExit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(UavNode, 'uav_node', args)

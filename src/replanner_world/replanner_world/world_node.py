@@ -13,10 +13,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import rclpy
 from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path as PathMsg
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -24,7 +22,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from replanner_msgs_py import qos
 from replanner_msgs_py.messages import Ack, ActionReport, Announce, Award, Heartbeat
-from replanner_msgs_py.ros import MessageLink, declare_dataclass
+from replanner_msgs_py.ros import MessageLink, declare_dataclass, run_node
 from replanner_msgs_py.schema import InputError, require
 
 from .fields import write_json
@@ -317,18 +315,4 @@ def _marker(ns: str, ident: int, kind: int, x: int, y: int, rgb) -> Marker:
 
 
 def main(args=None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = WorldNode()
-        while rclpy.ok() and not (node.finished and node.params.exit_on_done):
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except InputError as error:
-        print(f'world_node: error: {error}')
-        raise SystemExit(2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(WorldNode, 'world_node', args)
