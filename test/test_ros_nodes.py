@@ -238,3 +238,32 @@ def test_a_uav_that_starts_late_joins_the_market(context, files, small_scenario)
     assert len(result['paths'][late]) == result['steps'] + 1     # flying again after joining
     assert result['messages']['sessions'] >= 2                   # the join opened a session
     assert joined < result['steps']
+
+
+def test_world_node_generates_its_scenario_from_parameters(context):
+    from replanner_world.scenario import ScenarioConfig, generate
+    config = ScenarioConfig(name='param-made', width=12, length=10, uav_count=2, poi_count=4,
+                            nfz_fraction=0.05, nfz_block_min=1, nfz_block_max=2, seed=5)
+    world = WorldNode(context=context, parameter_overrides=overrides({
+        'scenario.name': config.name, 'scenario.width': config.width,
+        'scenario.length': config.length, 'scenario.uav_count': config.uav_count,
+        'scenario.poi_count': config.poi_count, 'scenario.nfz_fraction': config.nfz_fraction,
+        'scenario.nfz_block_min': config.nfz_block_min,
+        'scenario.nfz_block_max': config.nfz_block_max, 'scenario.seed': config.seed}))
+    try:
+        assert world.scenario == generate(config)
+    finally:
+        world.destroy_node()
+
+
+def test_bad_node_parameters_name_the_field(context, files):
+    from replanner_msgs_py.schema import InputError
+    root, _ = files
+    with pytest.raises(InputError, match='world.rate'):
+        WorldNode(context=context, parameter_overrides=overrides({
+            'world.scenario_file': str(root / 'scenario.json'), 'world.rate': -1.0}))
+    with pytest.raises(InputError, match='planner'):
+        UavNode('uav_0', context=context, parameter_overrides=overrides({
+            'planner': 'greedy', 'table': 'x.npz', 'scenario_file': str(root / 'scenario.json')}))
+    with pytest.raises(InputError, match='scenario.width'):
+        WorldNode(context=context, parameter_overrides=overrides({'scenario.width': 'wide'}))
