@@ -138,7 +138,7 @@ def test_unreadable_table_exits_2(tmp_path, small_yaml):
 
 
 @pytest.mark.parametrize('flags', [['--episodes', '-3'], ['--episodes', 'many'],
-                                   ['--planner', 'greedy']])
+                                   ['--planner', 'random']])
 def test_bad_flags_exit_2(small_yaml, flags, tmp_path):
     done = run('fly', '--scenario', small_yaml, '--out', tmp_path / 'r.json',
                *(flags if '--planner' in flags else ['--planner', 'economic', *flags]))
@@ -149,3 +149,12 @@ def test_bench_prints_throughput(small_yaml):
     done = run('bench', '--scenario', small_yaml, '--episodes', 64, '--planner', 'qlearning')
     assert done.returncode == 0, done.stderr
     assert 'agent-steps/s' in done.stdout and 'episodes/s' in done.stdout
+
+
+def test_fly_a_baseline_needs_no_tables(tmp_path, small_yaml):
+    out = tmp_path / 'ssi.json'
+    done = run('fly', '--scenario', small_yaml, '--planner', 'ssi-minimax', '--out', out,
+               '--cache', tmp_path / 'cache')
+    assert done.returncode == 0, done.stderr
+    assert json.loads(out.read_text())['planner'] == 'ssi-minimax'
+    assert not (tmp_path / 'cache').exists()

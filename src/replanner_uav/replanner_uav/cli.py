@@ -16,6 +16,7 @@ from replanner_world.fields import read_json, write_json
 from replanner_world.metrics import replay
 from replanner_world.scenario import load_scenario
 
+from .baselines import BASELINES, fly_baseline
 from .config import LearningConfig, Settings, load_settings
 from .store import DEFAULT_CACHE, atomic_text, cached_tables, table_dir, train_tables
 from .uav import PLANNERS
@@ -79,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    'if none are cached) and write a replanner.result/1 JSON '
                                    'and a trajectory PNG.')
     _common(p)
-    p.add_argument('--planner', choices=PLANNERS, required=True)
+    p.add_argument('--planner', choices=PLANNERS + BASELINES, required=True,
+                   help='a learned planner, or a baseline with exact shortest paths (no tables)')
     p.add_argument('--out', required=True, metavar='FILE', help='result JSON to write')
     p.add_argument('--png', metavar='FILE', default=None,
                    help='trajectory figure (default: the --out path with .png)')
@@ -164,9 +166,12 @@ def cmd_fly(args) -> int:
     from .store import load_tables
 
     scenario, settings = load_scenario(args.scenario), _settings(args)
-    tables = load_tables(args.tables, scenario) if args.tables else \
-        cached_tables(scenario, settings, args.planner, args.cache)
-    result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed)
+    if args.planner in BASELINES:
+        result = fly_baseline(scenario, args.planner, settings)
+    else:
+        tables = load_tables(args.tables, scenario) if args.tables else \
+            cached_tables(scenario, settings, args.planner, args.cache)
+        result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed)
     png = args.png or str(Path(args.out).with_suffix('.png'))
     write_json(args.out, result)
     plot_result(result, png)

@@ -1,0 +1,118 @@
+"""Classic planners to measure REPlanner against, all with exact shortest paths (no learning).
+
+- ``greedy``: every UAV heads for the nearest open POI, with no coordination (the oracle
+  version of the ``qlearning`` baseline);
+- ``ssi``: a sequential single-item auction, the classic market baseline: POIs are
+  allocated one at a time, each to the UAV whose tour it lengthens least (MiniSum) or whose
+  finish time it delays least (MiniMax), then every UAV flies its tour.
+
+They fly under the same world rules and the same safety filter as the learned planners,
+and write the same ``replanner.result/1`` documents (with ``planner`` set to their name).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from replanner_msgs_py.messages import ActionReport
+from replanner_world.referee import Referee
+from replanner_world.rules import HOVER, shortest_steps
+from replanner_world.scenario import Scenario
+
+from .config import Settings
+from .uav import safe_action
+
+BASELINES = ('greedy', 'ssi-minisum', 'ssi-minimax')
+
+
+class ExactPaths:
+    """Fewest steps between every cell and every POI, under the move rules."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        to_poi = np.array([shortest_steps(scenario.grid, int(c)) for c in scenario.poi_cells])
+        self.to_poi = np.where(to_poi < 0, np.iinfo(np.int64).max // 4, to_poi)  # (pois, cells)
+
+    def legs(self, sources: np.ndarray) -> np.ndarray:
+        """Steps from each source cell to each POI: (sources, pois)."""
+        return self.to_poi[:, sources].T
+
+    def ranked_actions(self, cell: int, poi: int) -> np.ndarray:
+        """Actions best first towards ``poi``: fewest steps left, then shortest move."""
+        grid = self.scenario.grid
+        nxt = grid.next_cell[cell]
+        left = self.to_poi[poi, nxt] + np.where(grid.refused[cell], 10**6, 0)
+        return np.lexsort((grid.travel[cell], left))
+
+
+def ssi_tours(paths: ExactPaths, scenario: Scenario, minimax: bool) -> list[list[int]]:
+    """Allocate every POI visit by sequential single-item auction over exact tour costs."""
+    starts = scenario.start_cells
+    lead = paths.legs(starts)                              # (uavs, pois)
+    leg = paths.legs(scenario.poi_cells)                   # (pois, pois)
+    tours: list[list[int]] = [[] for _ in starts]
+
+    def cost(u, order):
+        steps, prev = 0, None
+        for poi in order:
+            steps += lead[u, poi] if prev is None else leg[prev, poi]
+            prev = poi
+        return steps
+
+    def best_insert(u, poi):
+        order = tours[u]
+        options = [(cost(u, order[:at] + [poi] + order[at:]), at) for at in range(len(order) + 1)]
+        return min(options)
+
+    open_visits = [poi for poi, k in enumerate(scenario.redundancy) for _ in range(k)]
+    while open_visits:
+        bids = []
+        for i, poi in enumerate(open_visits):
+            for u in range(len(starts)):
+                if poi in tours[u]:
+                    continue
+                new_cost, at = best_insert(u, poi)
+                bid = new_cost if minimax else new_cost - cost(u, tours[u])
+                bids.append((bid, u, i, at))
+        bid, u, i, at = min(bids)
+        tours[u].insert(at, open_visits.pop(i))
+    return tours
+
+
+def fly_baseline(scenario: Scenario, planner: str, settings: Settings) -> dict:
+    """Fly one mission with a baseline planner; returns its ``replanner.result/1``."""
+    if planner not in BASELINES:
+        raise ValueError(f'planner must be one of {BASELINES}')
+    paths = ExactPaths(scenario)
+    tours = ssi_tours(paths, scenario, planner == 'ssi-minimax') if planner != 'greedy' \
+        else None
+    referee = Referee(scenario, settings.reward, settings.learning.gamma, planner)
+    while not referee.done:
+        tick = referee.tick()
+        cells = np.array([scenario.grid.index(c) for c in tick.cells])
+        remaining = np.array(tick.remaining)
+        targets = []
+        for u in range(scenario.n_uavs):
+            visited = set(tick.visited[u])
+            open_goals = [p for p in range(scenario.n_pois)
+                          if remaining[p] > 0 and p not in visited]
+            if tours is not None:
+                tours[u] = [p for p in tours[u] if p in open_goals]
+                goals = tours[u]
+                target = goals[0] if goals else None
+            else:
+                goals = open_goals
+                target = min(goals, key=lambda p: (paths.to_poi[p, cells[u]], p)) \
+                    if goals else None
+            targets.append((target, goals))
+        priorities = [(int(t is None), u) for u, (t, _) in enumerate(targets)]
+        reports = {}
+        for u, (target, goals) in enumerate(targets):
+            others = [(int(cells[v]), priorities[v]) for v in range(scenario.n_uavs) if v != u]
+            action = HOVER if target is None else safe_action(
+                scenario, int(cells[u]), paths.ranked_actions(int(cells[u]), target),
+                priorities[u], others)
+            reports[u] = ActionReport(u, tick.step, int(action),
+                                      -1 if target is None else target, tuple(goals),
+                                      target is None)
+        referee.apply(reports)
+    return referee.result()

@@ -1,0 +1,45 @@
+"""The classic baselines: exact shortest paths, the same rules, replayable results."""
+import numpy as np
+import pytest
+
+from replanner_uav.baselines import BASELINES, ExactPaths, fly_baseline, ssi_tours
+from replanner_uav.config import Settings
+from replanner_world.metrics import replay
+from replanner_world.rules import shortest_steps
+from replanner_world.scenario import Scenario, ScenarioConfig, generate
+
+
+@pytest.mark.parametrize('planner', BASELINES)
+def test_baselines_complete_and_replay(small_scenario, planner):
+    result = fly_baseline(small_scenario, planner, Settings())
+    assert result['planner'] == planner and result['gc'] == 100.0
+    assert result['collisions'] == 0 and result['nfz_violations'] == 0
+    again = replay(result)
+    for key in ('dt', 'gc', 'ttr', 'collisions', 'visits'):
+        assert again[key] == result[key], key
+
+
+def test_exact_paths_agree_with_breadth_first_search(small_scenario):
+    paths = ExactPaths(small_scenario)
+    for j, poi in enumerate(small_scenario.poi_cells):
+        bfs = shortest_steps(small_scenario.grid, int(poi))
+        reachable = bfs >= 0
+        np.testing.assert_array_equal(paths.to_poi[j][reachable], bfs[reachable])
+
+
+@pytest.mark.parametrize('minimax', [False, True])
+def test_ssi_allocates_every_visit_once_to_distinct_uavs(minimax):
+    s = generate(ScenarioConfig(width=16, length=16, uav_count=4, poi_count=9,
+                                redundancy=(1, 2, 3, 1, 1, 2, 1, 1, 4), seed=4))
+    tours = ssi_tours(ExactPaths(s), s, minimax)
+    for tour in tours:
+        assert len(set(tour)) == len(tour)
+    counts = np.bincount([p for t in tours for p in t], minlength=s.n_pois)
+    assert counts.tolist() == list(s.redundancy)
+
+
+def test_a_lone_greedy_uav_flies_the_nearest_neighbour_tour():
+    s = Scenario('line', 0, 12, 3, 40, ((0, 1),), ((3, 1), (11, 1), (6, 1)), (1, 1, 1), ())
+    result = fly_baseline(s, 'greedy', Settings())
+    assert [v['poi'] for v in result['visits']] == [0, 2, 1]
+    assert result['ttr'] == 11 and result['dt'] == 11.0
