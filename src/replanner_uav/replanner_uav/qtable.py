@@ -70,10 +70,6 @@ class QTable:
             raise InputError(f'{name}: values', 'holds non-finite numbers')
         return cls(values, meta)
 
-    def ranked_actions(self, cell: int, goal: int) -> np.ndarray:
-        """Actions best first; ties go to the lower action index (stable sort)."""
-        return np.argsort(-self.values[cell, goal], kind='stable')
-
 
 def action_max(q: np.ndarray) -> np.ndarray:
     """``q.max(axis=-1)`` over the 9 actions, as 8 elementwise maxima.

@@ -9,7 +9,6 @@ epsilon-greedy, epsilon decayed per episode.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -212,8 +211,3 @@ class _Tours:
     def select(self, rows) -> None:
         self.pointer = self.pointer[rows]
         self.practice = self.practice[rows]
-
-
-def ideal_seconds(stats: TrainStats, episodes: int) -> float:
-    """Seconds ``episodes`` would take at the throughput measured in ``stats``."""
-    return math.inf if not stats.episodes else stats.seconds * episodes / stats.episodes
