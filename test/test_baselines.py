@@ -43,3 +43,33 @@ def test_a_lone_greedy_uav_flies_the_nearest_neighbour_tour():
     result = fly_baseline(s, 'greedy', Settings())
     assert [v['poi'] for v in result['visits']] == [0, 2, 1]
     assert result['ttr'] == 11 and result['dt'] == 11.0
+
+
+@pytest.mark.parametrize('makespan', [False, True])
+def test_reference_routes_cover_every_visit_on_distinct_uavs(makespan):
+    from replanner_uav.baselines import reference_tours
+    s = generate(ScenarioConfig(width=16, length=16, uav_count=4, poi_count=9,
+                                redundancy=(1, 2, 3, 1, 1, 2, 1, 1, 4), seed=4))
+    paths = ExactPaths(s)
+    tours = reference_tours(paths, s, makespan, solutions=100)
+    for tour in tours:
+        assert len(set(tour)) == len(tour)
+    counts = np.bincount([p for t in tours for p in t], minlength=s.n_pois)
+    assert counts.tolist() == list(s.redundancy)
+    assert tours == reference_tours(paths, s, makespan, solutions=100)   # reproducible
+
+
+def test_reference_beats_the_auction_at_its_own_objective(small_scenario):
+    from replanner_uav.baselines import reference_tours
+    paths = ExactPaths(small_scenario)
+
+    def finish(tours):
+        ends = []
+        for u, tour in enumerate(tours):
+            cells = [small_scenario.start_cells[u]] + [small_scenario.poi_cells[p] for p in tour]
+            ends.append(sum(paths.to_poi[p, c] for p, c in zip(tour, cells)))
+        return max(ends), sum(ends)
+    makespan = finish(reference_tours(paths, small_scenario, True, solutions=200))[0]
+    total = finish(reference_tours(paths, small_scenario, False, solutions=200))[1]
+    assert makespan <= finish(ssi_tours(paths, small_scenario, True))[0]
+    assert total <= finish(ssi_tours(paths, small_scenario, False))[1]

@@ -4,7 +4,10 @@
   version of the ``qlearning`` baseline);
 - ``ssi``: a sequential single-item auction, the classic market baseline: POIs are
   allocated one at a time, each to the UAV whose tour it lengthens least (MiniSum) or whose
-  finish time it delays least (MiniMax), then every UAV flies its tour.
+  finish time it delays least (MiniMax), then every UAV flies its tour;
+- ``ortools``: the centralized near-optimal reference, OR-Tools vehicle routing over the
+  exact step counts (open routes from each UAV's start, the visits of one POI on distinct
+  UAVs), once minimizing the makespan and once the total steps flown.
 
 They fly under the same world rules and the same safety filter as the learned planners,
 and write the same ``replanner.result/1`` documents (with ``planner`` set to their name).
@@ -21,7 +24,11 @@ from replanner_world.scenario import Scenario
 from .config import Settings
 from .uav import safe_action
 
-BASELINES = ('greedy', 'ssi-minisum', 'ssi-minimax')
+BASELINES = ('greedy', 'ssi-minisum', 'ssi-minimax', 'ortools-makespan', 'ortools-distance')
+REFERENCE_SOLUTIONS = 300
+"""Improving solutions OR-Tools' guided local search may go through for one scenario."""
+REFERENCE_SECONDS = 60.0
+"""A safety cap on that search (it ends on the solution count well before)."""
 
 
 class ExactPaths:
@@ -78,13 +85,65 @@ def ssi_tours(paths: ExactPaths, scenario: Scenario, minimax: bool) -> list[list
     return tours
 
 
+def reference_tours(paths: ExactPaths, scenario: Scenario, makespan: bool,
+                    solutions: int = REFERENCE_SOLUTIONS) -> list[list[int]]:
+    """Near-optimal tours by OR-Tools routing: one vehicle per UAV, one node per POI visit."""
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    visits = [poi for poi, k in enumerate(scenario.redundancy) for _ in range(k)]
+    n_uavs = scenario.n_uavs
+    # Nodes: the UAV starts, then the visits, then one shared free end (open routes).
+    cells = list(scenario.start_cells) + [scenario.poi_cells[p] for p in visits]
+    end = len(cells)
+    steps = np.zeros((end + 1, end + 1), dtype=np.int64)
+    for j, poi in enumerate(visits):
+        steps[:end, n_uavs + j] = paths.to_poi[poi, cells]
+    manager = pywrapcp.RoutingIndexManager(end + 1, n_uavs, list(range(n_uavs)),
+                                           [end] * n_uavs)
+    routing = pywrapcp.RoutingModel(manager)
+    arc = routing.RegisterTransitCallback(
+        lambda a, b: int(steps[manager.IndexToNode(a), manager.IndexToNode(b)]))
+    routing.SetArcCostEvaluatorOfAllVehicles(arc)
+    routing.AddDimension(arc, 0, scenario.max_steps * 10, True, 'time')
+    if makespan:
+        routing.GetDimensionOrDie('time').SetGlobalSpanCostCoefficient(1000)
+    solver = routing.solver()
+    for a in range(len(visits)):
+        for b in range(a + 1, len(visits)):
+            if visits[a] == visits[b]:   # k visits of one POI need k distinct UAVs
+                solver.Add(routing.VehicleVar(manager.NodeToIndex(n_uavs + a))
+                           != routing.VehicleVar(manager.NodeToIndex(n_uavs + b)))
+    search = pywrapcp.DefaultRoutingSearchParameters()
+    search.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    search.local_search_metaheuristic = \
+        routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    # A solution count, not a clock, ends the search, so the same scenario always gets the
+    # same routes; the time limit only guards against a pathological case.
+    search.solution_limit = solutions
+    search.time_limit.FromMilliseconds(int(REFERENCE_SECONDS * 1000))
+    solution = routing.SolveWithParameters(search)
+    if solution is None:
+        raise RuntimeError(f'OR-Tools found no routes for {scenario.name}')
+    tours = []
+    for u in range(n_uavs):
+        tour, index = [], solution.Value(routing.NextVar(routing.Start(u)))
+        while not routing.IsEnd(index):
+            tour.append(visits[manager.IndexToNode(index) - n_uavs])
+            index = solution.Value(routing.NextVar(index))
+        tours.append(tour)
+    return tours
+
+
 def fly_baseline(scenario: Scenario, planner: str, settings: Settings) -> dict:
     """Fly one mission with a baseline planner; returns its ``replanner.result/1``."""
     if planner not in BASELINES:
         raise ValueError(f'planner must be one of {BASELINES}')
     paths = ExactPaths(scenario)
-    tours = ssi_tours(paths, scenario, planner == 'ssi-minimax') if planner != 'greedy' \
-        else None
+    tours = None
+    if planner.startswith('ssi'):
+        tours = ssi_tours(paths, scenario, planner == 'ssi-minimax')
+    elif planner.startswith('ortools'):
+        tours = reference_tours(paths, scenario, planner == 'ortools-makespan')
     referee = Referee(scenario, settings.reward, settings.learning.gamma, planner)
     while not referee.done:
         tick = referee.tick()
