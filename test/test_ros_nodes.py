@@ -130,7 +130,9 @@ def test_malformed_messages_are_counted_and_dropped(context, files, small_scenar
                '{"schema": 1, "type": "heartbeat", "uav": 99, "step": 0, "contracts": [],'
                ' "capital": 1.0, "trading": false}',
                '{"schema": 1, "type": "action", "uav": 0, "step": 0, "action": 42,'
-               ' "target": -1, "goals": [], "idle": true}']
+               ' "target": -1, "goals": [], "idle": true}',
+               '{"schema": 1, "type": "tick", "step": 0, "cells": [[0, 0]], "alive": [true],'
+               ' "remaining": [1], "visited": [[]], "idle": [false], "done": false}']
     try:
         assert spin_until(executor, lambda: all(
             p.get_subscription_count() > 0 for p in pubs.values()), timeout=10.0)
@@ -141,7 +143,7 @@ def test_malformed_messages_are_counted_and_dropped(context, files, small_scenar
         def counted():
             bad_world = sum(world.link.bad.values())
             bad_uavs = [sum(u.link.bad.values()) for u in uavs]
-            return bad_world >= 5 * 6 and all(b >= 5 * 5 for b in bad_uavs)
+            return bad_world >= 6 * 6 and all(b >= 6 * 5 for b in bad_uavs)
         assert spin_until(executor, counted, timeout=20.0)
         assert spin_until(executor, lambda: world.finished, timeout=60.0)
     finally:

@@ -137,9 +137,19 @@ class UavNode(Node):
             self.brain.market.on_message(message, time.monotonic())
         self._poll()
 
+    def _check_tick(self, tick: Tick) -> None:
+        s = self.scenario
+        for name in ('cells', 'alive', 'visited', 'idle'):
+            require(len(getattr(tick, name)) == s.n_uavs, f'tick.{name}', 'not one per UAV')
+        require(len(tick.remaining) == s.n_pois, 'tick.remaining', 'not one per POI')
+        require(tick.step >= 0, 'tick.step', 'negative')
+        for x, y in tick.cells:
+            require(0 <= x < s.width and 0 <= y < s.length, 'tick.cells', 'off the grid')
+        for pois in tick.visited:
+            require(all(0 <= p < s.n_pois for p in pois), 'tick.visited', 'no such POI')
+
     def _on_tick(self, tick: Tick) -> None:
-        if len(tick.cells) != self.scenario.n_uavs:
-            raise InputError('tick.cells', 'not one cell per UAV')
+        self._check_tick(tick)
         if tick.done:
             if not self.finished:
                 self._learn(tick)
