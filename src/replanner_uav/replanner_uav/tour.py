@@ -44,6 +44,8 @@ class CostModel:
 def utility(model: CostModel, order) -> float:
     """Reward the tour would earn minus the cost of flying it, as far as the limit allows."""
     reward = model.reward
+    # RewardConfig.poi_value(t) written out (t never passes the horizon here): this loop
+    # runs for every insertion the market tries, and numpy scalars would slow it tenfold.
     full, decay = reward.poi_reward, reward.poi_reward * reward.time_decay / model.horizon
     value = 0.0
     t = float(model.now)

@@ -172,7 +172,7 @@ class UavNode(Node):
         if joining:
             self._join(tick)
         self.brain.observe_tick(tick)
-        changed = self._adopt_from_lost(tick) or joining
+        changed = self._track_peers(tick) or joining
         if self.brain.market_due(tick.step) or (changed and self.brain.market is not None):
             self.brain.prepare_market()
             peers = [u for u, alive in enumerate(tick.alive) if alive]
@@ -195,7 +195,7 @@ class UavNode(Node):
         self.learner.learn(before, self.last_action, tick)
         self.brain.forget_legs()
 
-    def _adopt_from_lost(self, tick: Tick) -> bool:
+    def _track_peers(self, tick: Tick) -> bool:
         """Did the set of live UAVs change since the last tick (a session is then due)?
         UAVs lost meanwhile: the lowest-id live UAV auctions their contracts (as their last
         settled heartbeats list them) in that session."""

@@ -11,7 +11,7 @@ from collections import Counter, defaultdict
 
 from replanner_msgs_py.messages import Ack, Announce, Award, Heartbeat, Offer, Pass
 
-COUNTED = {Announce: None, Offer: 'offers', Pass: 'passes', Award: 'awards', Ack: 'acks'}
+COUNTED = {Offer: 'offers', Pass: 'passes', Award: 'awards'}
 
 
 class MarketAudit:
