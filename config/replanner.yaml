@@ -29,3 +29,4 @@
       max_turns: 2000
       offer_timeout: 5.0
       turn_timeout: 10.0
+      latency_price: 1.0

@@ -12,7 +12,7 @@ from replanner_uav.cli import main
 from replanner_uav.config import SECTIONS
 
 ROOT = Path(__file__).resolve().parents[1]
-SUBCOMMANDS = ['scenario', 'train', 'fly', 'tables', 'check', 'bench']
+SUBCOMMANDS = ['scenario', 'train', 'fly', 'tables', 'check', 'evaluate', 'bench']
 
 SMALL_YAML = {'world': {'ros__parameters': {'scenario': {
     'name': 'cli-small', 'width': 12, 'length': 12, 'uav_count': 3, 'poi_count': 5,

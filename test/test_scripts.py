@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPTS = ['setup', 'fly', 'test', 'mission', 'world', 'uav']
+SCRIPTS = ['setup', 'fly', 'test', 'mission', 'world', 'uav', 'evaluate']
 
 
 @pytest.mark.parametrize('name', SCRIPTS)

@@ -134,8 +134,10 @@ def reference_tours(paths: ExactPaths, scenario: Scenario, makespan: bool,
     return tours
 
 
-def fly_baseline(scenario: Scenario, planner: str, settings: Settings) -> dict:
-    """Fly one mission with a baseline planner; returns its ``replanner.result/1``."""
+def fly_baseline(scenario: Scenario, planner: str, settings: Settings,
+                 solutions: int = REFERENCE_SOLUTIONS) -> dict:
+    """Fly one mission with a baseline planner; returns its ``replanner.result/1``
+    (``solutions``: how far the OR-Tools search may go)."""
     if planner not in BASELINES:
         raise ValueError(f'planner must be one of {BASELINES}')
     paths = ExactPaths(scenario)
@@ -143,7 +145,7 @@ def fly_baseline(scenario: Scenario, planner: str, settings: Settings) -> dict:
     if planner.startswith('ssi'):
         tours = ssi_tours(paths, scenario, planner == 'ssi-minimax')
     elif planner.startswith('ortools'):
-        tours = reference_tours(paths, scenario, planner == 'ortools-makespan')
+        tours = reference_tours(paths, scenario, planner == 'ortools-makespan', solutions)
     referee = Referee(scenario, settings.reward, settings.learning.gamma, planner)
     while not referee.done:
         tick = referee.tick()

@@ -18,6 +18,7 @@ from replanner_world.scenario import load_scenario
 
 from .baselines import BASELINES, fly_baseline
 from .config import LearningConfig, Settings, load_settings
+from .evaluate import DEFAULT_CACHE as EVALUATION_CACHE
 from .store import DEFAULT_CACHE, atomic_text, cached_tables, table_dir, train_tables
 from .uav import PLANNERS
 
@@ -45,6 +46,13 @@ def _non_negative(text: str) -> int:
         raise argparse.ArgumentTypeError(f'expected an integer, got {text!r}') from None
     if value < 0:
         raise argparse.ArgumentTypeError(f'must be non-negative, got {value}')
+    return value
+
+
+def _positive(text: str) -> int:
+    value = _non_negative(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError('must be at least 1')
     return value
 
 
@@ -107,6 +115,25 @@ def build_parser() -> argparse.ArgumentParser:
                        description='Recompute dt, gc, ttr, visits and collisions from the '
                                    'paths of a replanner.result/1 JSON; exit 1 on mismatch.')
     p.add_argument('result', metavar='RESULT', help='result JSON')
+
+    p = sub.add_parser('evaluate', help="rerun the paper's evaluation over many seeds, with "
+                                        'baselines, and write the report',
+                       description="The paper's five experiments (time against swarm size, "
+                                   'completion against steps, distance against POIs, reward '
+                                   'over iterations, the case study) over 10 seeds each, with '
+                                   'greedy, SSI and OR-Tools baselines on the same maps; '
+                                   'figures, CSVs and report.md in --out. Finished cells are '
+                                   'cached, so a rerun resumes.')
+    p.add_argument('--quick', action='store_true',
+                   help='2 seeds, small maps and short training: a smoke run (about a minute)')
+    p.add_argument('--out', metavar='DIR', default='out/evaluation',
+                   help='where the report goes (default: out/evaluation)')
+    p.add_argument('--cache', metavar='DIR', default=str(EVALUATION_CACHE),
+                   help=f'finished cells (default: {EVALUATION_CACHE})')
+    p.add_argument('--jobs', type=_positive, default=None,
+                   help='worker processes (default: one per core)')
+    p.add_argument('--config', metavar='FILE', default=None,
+                   help='learning/reward/market parameters (default: built-in)')
 
     p = sub.add_parser('bench', help='print training throughput, or mission speed over ROS',
                        description='train (default): train fresh tables for a while and print '
@@ -204,6 +231,22 @@ def cmd_check(args) -> int:
     return 1 if bad else 0
 
 
+def cmd_evaluate(args) -> int:
+    from .evaluate import QUICK, Plan, run_plan
+    from .report import write_report
+
+    settings = load_settings(args.config)
+    plan = QUICK if args.quick else Plan()
+    records, done = run_plan(plan, settings, args.cache, args.jobs)
+    command = 'replanner evaluate' + (' --quick' if args.quick else '') + f' --out {args.out}'
+    rows = write_report(plan, records, args.out, command, done.seconds)
+    print(f'{len(records)} cells ({done.run} run, {done.cached} from the cache '
+          f'{args.cache}); report {Path(args.out) / "report.md"}')
+    for claim, measured, verdict in rows:
+        print(f'- {claim}: {verdict}. {measured}')
+    return 0
+
+
 MISSION_BENCH = ('config/case_study.yaml', 'config/evaluation/uav9_poi20.yaml',
                  'config/bench/uav20_poi20.yaml')
 
@@ -263,8 +306,7 @@ def bench_train(args) -> int:
 
 
 COMMANDS = {'scenario': cmd_scenario, 'train': cmd_train, 'fly': cmd_fly, 'tables': cmd_tables,
-            'check': cmd_check,
-            'bench': cmd_bench}
+            'check': cmd_check, 'evaluate': cmd_evaluate, 'bench': cmd_bench}
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -70,6 +70,11 @@ class MarketConfig:
     """Seconds a seller waits for offers before it decides with those it has."""
     turn_timeout: float = 10.0
     """Seconds after which a silent turn counts as passed (a peer may be gone)."""
+    latency_price: float = 1.0
+    """What one step of a POI's wait costs in a UAV's valuations, if more than the reward's
+    own time decay (0.25 by default). At 1.0 a step a POI waits weighs as much as a step
+    flown, so a UAV with a long tour values more POIs less than an idle UAV does and trades
+    spread the work; 0 gives the paper's valuation, the reward alone."""
 
     def __post_init__(self):
         require(self.capital >= 0, 'market.capital', 'must be non-negative')
@@ -77,6 +82,7 @@ class MarketConfig:
         require(self.period >= 0, 'market.period', 'must be non-negative')
         require(self.max_turns >= 1, 'market.max_turns', 'must be at least 1')
         require(self.offer_timeout > 0, 'market.offer_timeout', 'must be positive')
+        require(self.latency_price >= 0, 'market.latency_price', 'must be non-negative')
         require(self.turn_timeout > self.offer_timeout, 'market.turn_timeout',
                 'must exceed market.offer_timeout')
 

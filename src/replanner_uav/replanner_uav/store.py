@@ -17,9 +17,9 @@ DEFAULT_CACHE = Path('.cache') / 'tables'
 
 
 def table_dir(root, scenario: Scenario, settings: Settings, planner: str) -> Path:
-    """A directory per scenario map, training settings and planner."""
-    body = json.dumps({'learning': settings.to_json()['learning'],
-                       'reward': settings.to_json()['reward']}, sort_keys=True)
+    """A directory per scenario map, training settings and planner (economic training runs
+    the market, so its settings count too)."""
+    body = json.dumps(settings.to_json(), sort_keys=True)
     key = hashlib.sha256(body.encode()).hexdigest()[:12]
     return Path(root) / f'{scenario.name}-{scenario.digest}' / f'{planner}-{key}'
 

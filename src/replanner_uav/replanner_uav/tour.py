@@ -2,7 +2,8 @@
 
 Costs come from the UAV's own table (:func:`replanner_uav.qtable.greedy_legs`). The utility
 of a tour is what the reward function would pay for flying it: each visit's time-falling
-POI reward minus the cost of the steps and distance flown to make it. Visits the tour
+POI reward minus the cost of the steps and distance flown to make it, with the market's
+own price of a POI's wait if that is higher than the reward's time decay. Visits the tour
 cannot make within the step limit earn nothing; legs the table cannot fly are skipped.
 """
 from __future__ import annotations
@@ -26,6 +27,8 @@ class CostModel:
     now: int
     horizon: int
     reward: RewardConfig
+    latency_price: float = 0.0
+    """See :attr:`replanner_uav.config.MarketConfig.latency_price`."""
 
     def __post_init__(self):
         # Plain lists: the utility loop below runs thousands of times per market session.
@@ -46,7 +49,8 @@ def utility(model: CostModel, order) -> float:
     reward = model.reward
     # RewardConfig.poi_value(t) written out (t never passes the horizon here): this loop
     # runs for every insertion the market tries, and numpy scalars would slow it tenfold.
-    full, decay = reward.poi_reward, reward.poi_reward * reward.time_decay / model.horizon
+    full = reward.poi_reward
+    decay = max(reward.poi_reward * reward.time_decay / model.horizon, model.latency_price)
     value = 0.0
     t = float(model.now)
     prev = None

@@ -62,7 +62,8 @@ class UavBrain:
         lead = greedy_legs(self.values, self.scenario, np.array([self.cell]),
                            max(self.scenario.max_steps - self.step, 0))
         return CostModel(Legs(lead.steps[0], lead.distance[0]), self.legs, self.step,
-                         self.scenario.max_steps, self.settings.reward)
+                         self.scenario.max_steps, self.settings.reward,
+                         self.settings.market.latency_price)
 
     def deal(self, contracts: dict[int, int]) -> None:
         """Receive the initial contracts and plan a tour over them."""

@@ -11,11 +11,32 @@ import numpy as np  # noqa: E402
 from .fields import atomic_write  # noqa: E402
 
 
+def figure(rows: int, cols: int, panel: tuple[float, float]):
+    """A figure of ``rows`` x ``cols`` panels of size ``panel`` (inches); axes as a 2-D list."""
+    fig, axes = plt.subplots(rows, cols, figsize=(panel[0] * cols, panel[1] * rows), dpi=110,
+                             squeeze=False)
+    return fig, [list(row) for row in axes]
+
+
+def save_figure(fig, path) -> None:
+    """Write ``fig`` as a PNG at ``path``, atomically, and free it."""
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format='png'))
+    plt.close(fig)
+
+
 def plot_result(result: dict, path) -> None:
     """Draw ``result`` (``replanner.result/1``) to a PNG at ``path``, atomically."""
     s = result['scenario']
+    fig, axes = figure(1, 1, (7, 7 * s['length'] / s['width']))
+    draw_result(axes[0][0], result, f"{s['name']} | {result['planner']}")
+    save_figure(fig, path)
+
+
+def draw_result(ax, result: dict, title: str) -> None:
+    """Grid, NFZ, POIs (gold once visited) and every UAV's path, on ``ax``."""
+    s = result['scenario']
     width, length = s['width'], s['length']
-    fig, ax = plt.subplots(figsize=(7, 7 * length / width), dpi=110)
     nfz = np.zeros((length, width))
     for x, y in s['no_fly_zones']:
         nfz[y, x] = 1
@@ -34,10 +55,6 @@ def plot_result(result: dict, path) -> None:
     ax.set_ylim(-0.5, length - 0.5)
     ax.set_aspect('equal')
     ttr = result['ttr'] if result['ttr'] is not None else '-'
-    ax.set_title(f"{s['name']} | {result['planner']} | GC {result['gc']:.0f}% "
-                 f"TTR {ttr} DT {result['dt']:.1f} | collisions {result['collisions']} "
-                 f"NFZ {result['nfz_violations']}", fontsize=9)
+    ax.set_title(f"{title}\nGC {result['gc']:.0f}% TTR {ttr} DT {result['dt']:.1f} | "
+                 f"collisions {result['collisions']} NFZ {result['nfz_violations']}", fontsize=9)
     ax.legend(loc='upper right', fontsize=7, framealpha=0.8)
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format='png'))
-    plt.close(fig)
