@@ -30,3 +30,4 @@
       offer_timeout: 5.0
       turn_timeout: 10.0
       latency_price: 1.0
+      makespan_price: 5.0

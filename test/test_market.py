@@ -238,3 +238,66 @@ def test_orphans_of_a_lost_uav_find_exactly_one_new_holder(case, victim_pick):
         assert live[0].wallet.holds_poi(orphans[c])
     assert sum(a.wallet.capital for a in live) == pytest.approx(capital)
     assert all(len(set(a.wallet.contracts.values())) == len(a.wallet.contracts) for a in live)
+
+
+def chain_market(makespan_price, buyer_xy=(25, 12)):
+    """UAV 0 at the origin holds a chain of five POIs eastwards; UAV 1, idle, is off its end."""
+    poi_xy = np.array([[5, 0], [10, 0], [15, 0], [20, 0], [25, 0]])
+    bus = LocalBus()
+    agents = []
+    for u, (xy, pois) in enumerate([((0, 0), {c: c for c in range(5)}), (buyer_xy, {})]):
+        valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, 100)),
+                            makespan_price=makespan_price)
+        wallet = Wallet(dict(pois), 1000.0)
+        for poi in pois.values():
+            valuer.gain(poi)
+        agents.append(MarketAgent(u, wallet, valuer, MarketConfig(), bus))
+        bus.attach(agents[-1])
+    return agents
+
+
+def test_pricing_the_mission_time_breaks_up_a_chain_the_tour_alone_keeps():
+    # Valued by the tour alone, handing the far end of the chain to UAV 1 costs the pair
+    # more steps than it saves: no trade, and UAV 0 finishes at step 25.
+    alone = chain_market(0.0)
+    assert run_session(alone, 0)
+    assert sum(a.trades for a in alone) == 0
+    assert max(a.valuer.tour.finish() for a in alone) == 25
+    # With the mission's time priced, the seller's announced finish steps let UAV 1 see
+    # that taking the end of the chain brings the pair's finish forward.
+    timed = chain_market(5.0)
+    assert run_session(timed, 0)
+    assert 4 in timed[1].wallet.contracts.values()
+    assert max(a.valuer.tour.finish() for a in timed) < 25
+    assert sum(a.wallet.capital for a in timed) == pytest.approx(2000.0)
+
+
+def test_no_bid_on_what_the_bidder_cannot_reach_however_much_time_it_would_save():
+    agents = chain_market(50.0)   # a bonus far above what the seller loses by selling
+    agents[1].valuer.tour.model.lead.steps[:] = np.inf   # UAV 1's table reaches no POI
+    agents[1].valuer.tour.model.__post_init__()
+    assert run_session(agents, 0)
+    assert agents[1].wallet.contracts == {}
+
+
+@settings(max_examples=40, deadline=None)
+@given(market_cases)
+def test_market_invariants_with_the_mission_time_priced(case):
+    n_uavs, n_pois, horizon, seed, k = case
+    redundancy = [min(k, n_uavs)] * n_pois
+    runs = []
+    for _ in range(2):
+        agents = make_market(n_uavs, n_pois, redundancy, horizon, seed)
+        for a in agents:
+            a.valuer.makespan_price = 5.0
+        assert run_session(agents, 0)
+        owners = holders(agents)
+        assert sorted(owners) == list(range(sum(redundancy)))
+        assert all(len(h) == 1 for h in owners.values())
+        for a in agents:
+            assert len(set(a.wallet.contracts.values())) == len(a.wallet.contracts)
+            assert sorted(a.valuer.tour.order) == sorted(a.wallet.contracts.values())
+            assert a.wallet.capital >= 0
+        assert sum(a.wallet.capital for a in agents) == pytest.approx(n_uavs * 1000.0)
+        runs.append([(dict(a.wallet.contracts), a.valuer.tour.order) for a in agents])
+    assert runs[0] == runs[1]

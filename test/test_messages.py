@@ -9,7 +9,7 @@ from replanner_msgs_py.messages import (SCHEMA_VERSION, TOPICS, TYPES, Ack, Anno
 from replanner_msgs_py.schema import InputError
 
 EXAMPLES = [
-    Announce('3:7', 3, 7, 2, 11, 4, 12.5),
+    Announce('3:7', 3, 7, 2, 11, 4, 12.5, 40.0, 33.0),
     Announce('3:8', 3, 8, 0, None, None, 13.0),
     Offer('3:7', 1, 42.25),
     Pass('3:7', 0),
@@ -36,15 +36,15 @@ def test_every_type_has_a_topic():
 @pytest.mark.parametrize('text, field', [
     ('nonsense', 'message'),
     ('[1, 2]', 'message'),
-    ('{"schema": 2, "type": "pass", "auction": "a", "bidder": 1}', 'message.schema'),
-    ('{"schema": 1, "type": "bid", "auction": "a"}', 'message.type'),
-    ('{"schema": 1, "type": "pass", "auction": "a"}', 'message(pass).bidder'),
-    ('{"schema": 1, "type": "pass", "auction": "a", "bidder": true}', 'message(pass).bidder'),
-    ('{"schema": 1, "type": "offer", "auction": "a", "bidder": 1, "price": "9"}',
+    ('{"schema": 1, "type": "pass", "auction": "a", "bidder": 1}', 'message.schema'),
+    ('{"schema": 2, "type": "bid", "auction": "a"}', 'message.type'),
+    ('{"schema": 2, "type": "pass", "auction": "a"}', 'message(pass).bidder'),
+    ('{"schema": 2, "type": "pass", "auction": "a", "bidder": true}', 'message(pass).bidder'),
+    ('{"schema": 2, "type": "offer", "auction": "a", "bidder": 1, "price": "9"}',
      'message(offer).price'),
-    ('{"schema": 1, "type": "offer", "auction": "a", "bidder": 1, "price": 1, "x": 0}',
+    ('{"schema": 2, "type": "offer", "auction": "a", "bidder": 1, "price": 1, "x": 0}',
      'message(offer).x'),
-    ('{"schema": 1, "type": "heartbeat", "uav": 1, "step": 2, "contracts": [1, "a"], '
+    ('{"schema": 2, "type": "heartbeat", "uav": 1, "step": 2, "contracts": [1, "a"], '
      '"capital": 3, "trading": false}', 'message(heartbeat).contracts[1]'),
 ])
 def test_malformed_messages_name_the_field(text, field):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,10 @@ class Announce:
     poi: int | None
     deadline: float
     """Offers later than this (seller's clock, seconds) are not considered."""
+    finish: float | None = None
+    """The step at which the seller's tour would end with the contract (None for orphans)."""
+    finish_without: float | None = None
+    """... and without it: bidders price what the pair's later finish gains by the move."""
 
     @property
     def sender(self) -> int:

@@ -75,6 +75,11 @@ class MarketConfig:
     own time decay (0.25 by default). At 1.0 a step a POI waits weighs as much as a step
     flown, so a UAV with a long tour values more POIs less than an idle UAV does and trades
     spread the work; 0 gives the paper's valuation, the reward alone."""
+    makespan_price: float = 5.0
+    """What one step of the mission's time is worth to a bidder: a bid adds this much for
+    every step by which the move brings the pair's later finish (seller's or bidder's,
+    from the seller's announced finish steps) forward, and subtracts it for every step the
+    move delays it. 0: bids value the tour alone."""
 
     def __post_init__(self):
         require(self.capital >= 0, 'market.capital', 'must be non-negative')
@@ -83,6 +88,7 @@ class MarketConfig:
         require(self.max_turns >= 1, 'market.max_turns', 'must be at least 1')
         require(self.offer_timeout > 0, 'market.offer_timeout', 'must be positive')
         require(self.latency_price >= 0, 'market.latency_price', 'must be non-negative')
+        require(self.makespan_price >= 0, 'market.makespan_price', 'must be non-negative')
         require(self.turn_timeout > self.offer_timeout, 'market.turn_timeout',
                 'must exceed market.offer_timeout')
 

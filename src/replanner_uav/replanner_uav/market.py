@@ -2,11 +2,14 @@
 
 A market *session* is a sequence of *turns*. The UAVs of the session take turns in id order;
 on its turn a UAV either auctions one contract it has not yet offered since the last trade
-(announce), or passes the turn. Every other UAV answers with an offer (its own marginal
-value of the contract, capped by its capital) or a pass. The seller awards the best offer
+(announce), or passes the turn. The announcement carries the steps at which the seller's
+tour would end with and without the contract. Every other UAV answers with an offer (its
+own marginal value of the contract, capped by its capital; with ``market.makespan_price``
+this includes what the move brings the pair's later finish forward) or a pass. The seller awards the best offer
 (ties to the lower id) if it beats what the contract is worth to the seller by more than
 ``min_gain``; the winner pays on the award and acknowledges, and the seller is paid on the
-ack. Every trade raises the pair's estimated utility by more than ``min_gain``, and each
+ack. Every trade raises the pair's estimated utility (their tours' values, plus the priced
+change of the pair's later finish) by more than ``min_gain``, and each
 UAV offers each contract at most once between trades, so a session ends: when every UAV in
 a row has passed its turn.
 
@@ -34,7 +37,8 @@ class Valuer(Protocol):
     """What a UAV's contracts are worth to it; see :class:`replanner_uav.tour.TourValuer`."""
 
     def reservation(self, poi: int) -> float: ...
-    def marginal(self, poi: int) -> float: ...
+    def marginal(self, poi: int, quote: tuple[float, float] | None = None) -> float: ...
+    def quote(self, poi: int) -> tuple[float, float]: ...
     def can_serve(self, poi: int) -> bool: ...
     def gain(self, poi: int) -> None: ...
     def give(self, poi: int) -> None: ...
@@ -189,7 +193,9 @@ class MarketAgent:
             self._end_turn('pass', now)
             return 'done'
         s.contract, s.poi, s.phase = m.contract, m.poi, 'bidding'
-        price = self._bid(m.poi)
+        quote = None if m.finish is None or m.finish_without is None \
+            else (m.finish, m.finish_without)
+        price = self._bid(m.poi, quote)
         if price is None:
             self._publish(Pass(m.auction, self.uav))
         else:
@@ -202,10 +208,10 @@ class MarketAgent:
         known = self.contract_pois
         return known is None or (0 <= m.contract < len(known) and known[m.contract] == m.poi)
 
-    def _bid(self, poi: int) -> float | None:
+    def _bid(self, poi: int, quote) -> float | None:
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi):
             return None
-        price = min(self.valuer.marginal(poi), self.wallet.capital)
+        price = min(self.valuer.marginal(poi, quote), self.wallet.capital)
         return round(float(price), 6) if price > 0 else None
 
     def _on_answer(self, m: Offer | Pass, now: float) -> str:
@@ -284,12 +290,15 @@ class MarketAgent:
         s.contract = contract
         s.poi = self.orphans[contract] if s.orphan else self.wallet.contracts[contract]
         s.reserve = 0.0 if s.orphan else self.valuer.reservation(s.poi)
+        # Orphans are sold for nothing, with no finish steps: the bidders bid their own gain.
+        finish, without = (None, None) if s.orphan else \
+            (round(f, 6) for f in self.valuer.quote(s.poi))
         s.tested.add(contract)
         self.auctions += 1
         s.phase, s.offers = 'selling', {}
         s.offer_deadline = now + self.config.offer_timeout
         self._publish(Announce(s.auction, s.id, s.turn, self.uav, contract, s.poi,
-                               s.offer_deadline))
+                               s.offer_deadline, finish, without))
         if len(s.order) == 1:
             self._decide(now)
 

@@ -46,6 +46,12 @@ class CostModel:
 
 def utility(model: CostModel, order) -> float:
     """Reward the tour would earn minus the cost of flying it, as far as the limit allows."""
+    return evaluate(model, order)[0]
+
+
+def evaluate(model: CostModel, order) -> tuple[float, float, int]:
+    """The tour's utility, the step of its last visit (``now`` for an empty tour) and how
+    many of its visits it makes (legs the table cannot fly, and the step limit, drop some)."""
     reward = model.reward
     # RewardConfig.poi_value(t) written out (t never passes the horizon here): this loop
     # runs for every insertion the market tries, and numpy scalars would slow it tenfold.
@@ -54,6 +60,7 @@ def utility(model: CostModel, order) -> float:
     value = 0.0
     t = float(model.now)
     prev = None
+    made = 0
     for poi in order:
         steps, distance = model.leg(prev, poi)
         if steps == math.inf:
@@ -63,7 +70,8 @@ def utility(model: CostModel, order) -> float:
         t += steps
         value += full - decay * t - reward.step_cost * steps - reward.move_cost * distance
         prev = poi
-    return value
+        made += 1
+    return value, t, made
 
 
 class Tour:
@@ -76,13 +84,24 @@ class Tour:
     def value(self) -> float:
         return utility(self.model, self.order)
 
-    def insertion(self, poi: int) -> tuple[float, int]:
+    def finish(self) -> float:
+        return evaluate(self.model, self.order)[1]
+
+    def finish_without(self, poi: int) -> float:
+        return evaluate(self.model, [p for p in self.order if p != poi])[1]
+
+    def insertion(self, poi: int, bonus=None) -> tuple[float, int]:
         """Best gain of inserting ``poi`` and where (the latest position on ties, so that a
-        POI the table cannot reach goes to the end instead of blocking the tour)."""
+        POI the table cannot reach goes to the end instead of blocking the tour);
+        ``bonus(finish)`` adds to the gain what the new finish step is worth, if the tour
+        still makes every visit (a bonus must not pay for a POI the UAV would never reach)."""
         base = self.value()
         best_gain, best_at = -math.inf, len(self.order)
         for at in range(len(self.order), -1, -1):
-            gain = utility(self.model, self.order[:at] + [poi] + self.order[at:]) - base
+            value, finish, made = evaluate(self.model,
+                                           self.order[:at] + [poi] + self.order[at:])
+            complete = made == len(self.order) + 1
+            gain = value - base + (bonus(finish) if bonus and complete else 0.0)
             if gain > best_gain + 1e-9:
                 best_gain, best_at = gain, at
         return best_gain, best_at
@@ -118,23 +137,52 @@ class Tour:
 
 class TourValuer:
     """The market's view of a UAV (see :class:`replanner_uav.market.Valuer`): what a contract's
-    POI is worth to its tour, and the tour kept in step with what the wallet holds."""
+    POI is worth to its tour, and the tour kept in step with what the wallet holds.
 
-    def __init__(self, tour: Tour, can_serve=None):
+    With a ``makespan_price`` a bid also prices the mission's time: the seller announces
+    when it would finish with and without the contract, and the bidder adds what the pair's
+    later finish step gains by the move, ``makespan_price`` per step (see
+    :attr:`replanner_uav.config.MarketConfig.makespan_price`).
+    """
+
+    def __init__(self, tour: Tour, can_serve=None, makespan_price: float = 0.0):
         self.tour = tour
         self._can_serve = can_serve
+        self.makespan_price = makespan_price
+        self._bid_at: tuple[int, int] | None = None
 
     def reservation(self, poi: int) -> float:
         return self.tour.removal_loss(poi)
 
-    def marginal(self, poi: int) -> float:
-        return self.tour.insertion(poi)[0]
+    def quote(self, poi: int) -> tuple[float, float]:
+        """The seller's finish step with and without ``poi``, announced with its auction."""
+        return self.tour.finish(), self.tour.finish_without(poi)
+
+    def marginal(self, poi: int, quote: tuple[float, float] | None = None) -> float:
+        bonus = None
+        if quote is not None and self.makespan_price > 0:
+            seller_with, seller_without = quote
+            mine = self.tour.finish()
+            before = max(seller_with, mine)
+            price = self.makespan_price
+
+            def bonus(finish):
+                return price * (before - max(seller_without, finish))
+        gain, at = self.tour.insertion(poi, bonus)
+        self._bid_at = (poi, at)
+        return gain
 
     def can_serve(self, poi: int) -> bool:
         return self._can_serve is None or self._can_serve(poi)
 
     def gain(self, poi: int) -> None:
-        self.tour.insert(poi)
+        """Insert ``poi`` where this UAV last bid for it, or at its best place."""
+        if self._bid_at is not None and self._bid_at[0] == poi \
+                and self._bid_at[1] <= len(self.tour.order):
+            self.tour.order.insert(self._bid_at[1], poi)
+        else:
+            self.tour.insert(poi)
+        self._bid_at = None
 
     def give(self, poi: int) -> None:
         self.tour.remove(poi)

@@ -39,7 +39,8 @@ class UavBrain:
         self.visited = np.zeros(scenario.n_pois, dtype=bool)
         self._legs: Legs | None = None
         self.wallet = Wallet(capital=settings.market.capital)
-        self.valuer = TourValuer(Tour(self._model()), self.can_serve)
+        self.valuer = TourValuer(Tour(self._model()), self.can_serve,
+                                 settings.market.makespan_price)
         self.market = MarketAgent(uav, self.wallet, self.valuer, settings.market, bus,
                                   scenario.contract_pois) \
             if planner == 'economic' else None
