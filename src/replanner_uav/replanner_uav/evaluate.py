@@ -17,7 +17,7 @@ import hashlib
 import json
 import os
 import sys
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +34,8 @@ CASE_STUDY = ScenarioConfig(name='paper-40x40-3uav-20poi')
 """The paper's case study map (the same as config/case_study.yaml)."""
 LEARNED = ('qlearning', 'economic')
 PAPER_VALUATION = 'paper-valuation'
-"""Variant of a cell: the economic planner valuing contracts by the reward alone."""
+"""Variant of a cell: the economic planner valuing contracts by the reward alone (no
+market prices of time)."""
 DEFAULT_CACHE = Path('.cache') / 'evaluation'
 
 
@@ -138,8 +139,8 @@ def cells(plan: Plan) -> list[Cell]:
 
 def cell_settings(cell: Cell, settings: Settings) -> Settings:
     learning = replace(settings.learning, seed=cell.seed, episodes=cell.episodes)
-    market = replace(settings.market, latency_price=0.0) if cell.variant == PAPER_VALUATION \
-        else settings.market
+    market = replace(settings.market, latency_price=0.0, makespan_price=0.0) \
+        if cell.variant == PAPER_VALUATION else settings.market
     return Settings(learning, settings.reward, market)
 
 
@@ -230,7 +231,6 @@ class Progress:
     run: int = 0
     cached: int = 0
     seconds: float = 0.0
-    failed: list = field(default_factory=list)
 
 
 def _work(job):

@@ -470,6 +470,22 @@ def _markdown(plan, command, seconds, rows, times, finals, distances, reward, ca
                [[c['planner'], c['episodes'], c['gc'], c['ttr'], c['dt'], c['ear']]
                 for c in case]),
         '',
+        '## How these were made',
+        '',
+        '- Maps: 40x40, 10% NFZ in blocks, the given UAVs and POIs, 200 steps; seed s makes '
+        'the map, seeds the training and deals the contracts. The case study is the '
+        'preset `config/case_study.yaml` (seed 7).',
+        '- Learned planners train fresh tables for the stated episodes (batches of parallel '
+        'episodes, exploring starts in half of them) and fly one mission with them; the '
+        'reward curve continues the same tables over the iterations. Baselines fly '
+        'the same maps with exact shortest paths and no learning; OR-Tools stops after '
+        f'{plan.reference_solutions} improving solutions, so it is reproducible.',
+        '- All planners fly under the same rules and safety filter: the collision column '
+        'counts what the world measured.',
+        '- `economic` values contracts with the market prices of `config/replanner.yaml` '
+        '(`market.latency_price`, `market.makespan_price`, chosen on the seed-7 presets, '
+        'not on these seeds); `economic (paper-valuation)` sets both to 0.',
+        '',
     ]
     return '\n'.join(parts)
 
