@@ -18,8 +18,10 @@ DEFAULT_CACHE = Path('.cache') / 'tables'
 
 def table_dir(root, scenario: Scenario, settings: Settings, planner: str) -> Path:
     """A directory per scenario map, training settings and planner (economic training runs
-    the market, so its settings count too)."""
-    body = json.dumps(settings.to_json(), sort_keys=True)
+    the market, so for it the market settings count too)."""
+    sections = ('learning', 'reward', 'market') if planner == 'economic' else \
+        ('learning', 'reward')
+    body = json.dumps({k: settings.to_json()[k] for k in sections}, sort_keys=True)
     key = hashlib.sha256(body.encode()).hexdigest()[:12]
     return Path(root) / f'{scenario.name}-{scenario.digest}' / f'{planner}-{key}'
 
