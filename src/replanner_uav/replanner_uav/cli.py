@@ -239,7 +239,8 @@ def cmd_evaluate(args) -> int:
     plan = QUICK if args.quick else Plan()
     records, done = run_plan(plan, settings, args.cache, args.jobs)
     command = 'replanner evaluate' + (' --quick' if args.quick else '') + f' --out {args.out}'
-    rows = write_report(plan, records, args.out, command, done.seconds)
+    cpu = sum(record['seconds'] for record in records.values())
+    rows = write_report(plan, records, args.out, command, cpu)
     print(f'{len(records)} cells ({done.run} run, {done.cached} from the cache '
           f'{args.cache}); report {Path(args.out) / "report.md"}')
     for claim, measured, verdict in rows:

@@ -190,12 +190,13 @@ def _binned_ear(stats, bins: int) -> list[float | None]:
 def cell_digest(cell: Cell, settings: Settings, plan: Plan) -> str:
     """What the cell's outcome depends on: the reward always, the learning settings for a
     learned planner, the market's for the economic one, the search length for OR-Tools."""
-    body = {'reward': settings.reward, 'learning': settings.learning}
+    own = cell_settings(cell, settings)
+    body = {'reward': own.reward, 'learning': settings.learning}
     if cell.planner in BASELINES:
         body = {'reward': settings.reward, 'gamma': settings.learning.gamma,
                 'solutions': plan.reference_solutions}
     elif cell.planner == 'economic':
-        body['market'] = settings.market
+        body['market'] = own.market
     if cell.iterations > 1:
         body['bins'] = plan.reward_bins
     text = json.dumps(body, default=asdict, sort_keys=True)
