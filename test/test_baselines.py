@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from replanner_uav.baselines import BASELINES, ExactPaths, fly_baseline, ssi_tours
+from replanner_uav.baselines import BASELINES, ExactPaths, exact_finish, fly_baseline, ssi_tours
 from replanner_uav.config import Settings
 from replanner_world.metrics import replay
 from replanner_world.rules import shortest_steps
@@ -73,3 +73,16 @@ def test_reference_beats_the_auction_at_its_own_objective(small_scenario):
     total = finish(reference_tours(paths, small_scenario, False, solutions=200))[1]
     assert makespan <= finish(ssi_tours(paths, small_scenario, True))[0]
     assert total <= finish(ssi_tours(paths, small_scenario, False))[1]
+
+
+def test_exact_finish_of_tours_on_an_open_map():
+    # No NFZ: the fewest king moves between two cells is their Chebyshev distance.
+    scenario = generate(ScenarioConfig(width=12, length=12, uav_count=2, poi_count=4,
+                                       nfz_fraction=0.0, seed=3))
+    def cheb(a, b):
+        return max(abs(a[0] - b[0]), abs(a[1] - b[1]))
+    tours = [[2, 0, 3], []]
+    start = scenario.uav_starts[0]
+    pois = scenario.pois
+    expected = cheb(start, pois[2]) + cheb(pois[2], pois[0]) + cheb(pois[0], pois[3])
+    assert exact_finish(ExactPaths(scenario), scenario, tours) == [expected, 0]

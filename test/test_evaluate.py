@@ -89,6 +89,12 @@ def test_baselines_and_ratios_agree_with_the_other_tables(quick):
     got = np.array([ttr(f) for f in flights(records, 'economic', 3, 20, QUICK.trained_episodes)])
     ref = np.array([ttr(f) for f in flights(records, REFERENCE_TTR, 3, 20)])
     assert float(economic['ttr_ratio_median']) == pytest.approx(np.median(got / ref), abs=1e-3)
+    allocation = np.array([f['allocation_makespan'] for f in
+                           flights(records, 'economic', 3, 20, QUICK.trained_episodes)])
+    assert float(economic['allocation_ratio_median']) == \
+        pytest.approx(np.median(allocation / ref), abs=1e-3)
+    assert all(r['allocation_ratio_median'] == '' for r in rows(out / 'baselines.csv')
+               if not r['planner'].startswith('economic'))
     assert f"median ratio {float(economic['ttr_ratio_median']):.2f}" in \
         (out / 'report.md').read_text()
 

@@ -51,6 +51,16 @@ class ExactPaths:
         return np.lexsort((grid.travel[cell], left))
 
 
+def exact_finish(paths: ExactPaths, scenario: Scenario, tours) -> list[int]:
+    """Steps each UAV needs to fly its tour (in order, from its start) by shortest paths."""
+    lead, leg = paths.legs(scenario.start_cells), paths.legs(scenario.poi_cells)
+    out = []
+    for u, tour in enumerate(tours):
+        steps = [lead[u, tour[0]]] + [leg[a, b] for a, b in zip(tour, tour[1:])] if tour else []
+        out.append(int(sum(steps)))
+    return out
+
+
 def ssi_tours(paths: ExactPaths, scenario: Scenario, minimax: bool) -> list[list[int]]:
     """Allocate every POI visit by sequential single-item auction over exact tour costs."""
     starts = scenario.start_cells

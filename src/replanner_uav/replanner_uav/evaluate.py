@@ -25,9 +25,9 @@ import numpy as np
 from replanner_world.fields import read_json, write_json
 from replanner_world.scenario import Scenario, ScenarioConfig, generate
 
-from .baselines import BASELINES, REFERENCE_SOLUTIONS, fly_baseline
+from .baselines import BASELINES, REFERENCE_SOLUTIONS, ExactPaths, exact_finish, fly_baseline
 from .config import Settings
-from .mission import fly
+from .mission import allocate, fly
 from .trainer import Trainer
 
 CASE_STUDY = ScenarioConfig(name='paper-40x40-3uav-20poi')
@@ -171,9 +171,18 @@ def run_cell(cell: Cell, settings: Settings, plan: Plan) -> dict:
         stats = trainer.train(cell.episodes)
         curve += _binned_ear(stats, plan.reward_bins if cell.iterations > 1 else 1)
         tables = [t.values for t in trainer.tables]
-        flights.append(summarize(fly(scenario, tables, cell.planner, own, cell.seed),
-                                 cell.keep_paths))
+        flight = summarize(fly(scenario, tables, cell.planner, own, cell.seed), cell.keep_paths)
+        if cell.planner == 'economic':
+            flight['allocation_makespan'] = allocation_makespan(scenario, tables, own, cell.seed)
+        flights.append(flight)
     return {'cell': asdict(cell), 'flights': flights, 'curve': curve}
+
+
+def allocation_makespan(scenario: Scenario, tables, settings: Settings, seed: int) -> int:
+    """The makespan of the tours the market settles on at step 0, flown by shortest paths:
+    what the allocation alone would cost, without the tables' routes or later trades."""
+    tours = allocate(scenario, tables, settings, seed)
+    return max(exact_finish(ExactPaths(scenario), scenario, tours))
 
 
 def _binned_ear(stats, bins: int) -> list[float | None]:
@@ -197,6 +206,7 @@ def cell_digest(cell: Cell, settings: Settings, plan: Plan) -> str:
                 'solutions': plan.reference_solutions}
     elif cell.planner == 'economic':
         body['market'] = own.market
+        body['records'] = ['allocation_makespan']
     if cell.iterations > 1:
         body['bins'] = plan.reward_bins
     text = json.dumps(body, default=asdict, sort_keys=True)

@@ -239,7 +239,7 @@ def case_study_figure(recs: Records, out: Path) -> list[dict]:
     case = (CASE_STUDY.uav_count, CASE_STUDY.poi_count, CASE_STUDY.seed)
     results = [(planner, episodes, recs.record(planner, *case, episodes, keep_paths=True)
                 ['flights'][0]['result']) for planner, episodes in plan.case_episodes]
-    fig, axes = figure(1, len(results), (5.0, 5.0))
+    fig, axes = figure(1, len(results), (5.0, 5.6))
     for ax, (planner, episodes, result) in zip(axes[0], results):
         draw_result(ax, result, f'{planner}, {episodes:,} episodes')
     save_figure(fig, out / 'case_study.png')
@@ -272,6 +272,8 @@ def ratio_rows(recs: Records) -> list[dict]:
             flights = recs.flights(planner, uavs, plan.time_pois, episodes, variant)
             t = np.array([ttr(f) for f in flights], dtype=float)
             d = np.array([f['dt'] for f in flights])
+            allocation = [f['allocation_makespan'] for f in flights
+                          if 'allocation_makespan' in f]
             out.append({'uavs': uavs, 'pois': plan.time_pois,
                         'planner': planner + (f' ({variant})' if variant else ''),
                         'episodes': episodes or '', 'seeds': len(flights),
@@ -281,6 +283,9 @@ def ratio_rows(recs: Records) -> list[dict]:
                         'ttr_ratio': Stat.of(t / ref_ttr),
                         'dt_ratio_median': float(np.median(d / ref_dt)),
                         'dt_ratio': Stat.of(d / ref_dt),
+                        'allocation_ratio_median': float(np.median(np.array(allocation)
+                                                                   / ref_ttr))
+                        if len(allocation) == len(flights) else None,
                         'collisions': int(sum(f['collisions'] for f in flights)),
                         'breaches': int(sum(f['breaches'] for f in flights))})
     return out
@@ -291,12 +296,13 @@ def write_ratio_csv(rows: list[dict], out: Path) -> None:
               ['uavs', 'pois', 'planner', 'episodes', 'seeds', 'completed', 'ttr_mean',
                'ttr_ci_low', 'ttr_ci_high', 'dt_mean', 'dt_ci_low', 'dt_ci_high',
                'ttr_ratio_median', 'ttr_ratio_mean', 'dt_ratio_median', 'dt_ratio_mean',
-               'collisions', 'market_breaches'],
+               'allocation_ratio_median', 'collisions', 'market_breaches'],
               [[r['uavs'], r['pois'], r['planner'], r['episodes'], r['seeds'], r['completed'],
                 _r(r['ttr'].mean), _r(r['ttr'].lo), _r(r['ttr'].hi), _r(r['dt'].mean),
                 _r(r['dt'].lo), _r(r['dt'].hi), _r(r['ttr_ratio_median']),
                 _r(r['ttr_ratio'].mean), _r(r['dt_ratio_median']), _r(r['dt_ratio'].mean),
-                r['collisions'], r['breaches']] for r in rows])
+                _r(r['allocation_ratio_median']), r['collisions'], r['breaches']]
+               for r in rows])
 
 
 # -- the claims --------------------------------------------------------------------------
@@ -417,13 +423,19 @@ def _markdown(plan, command, seconds, rows, times, finals, distances, reward, ca
         f'{plan.time_pois} POIs, learned planners after {plan.trained_episodes:,} episodes; '
         'ratios per seed to OR-Tools minimizing the makespan (TTR) and the total distance '
         f'(DT), median and mean [95% CI]. `{PAPER_VALUATION}`: the economic planner valuing '
-        'contracts by the reward alone (market.latency_price 0).',
+        'contracts by the reward alone (no market prices of time). *Allocation*: the '
+        'makespan of the tours the market settles on at step 0 if flown by shortest paths, '
+        'over the reference: how much of the gap is the allocation rather than the routes '
+        'the tables fly or what later trades change.',
         '',
         _table(['UAVs', 'planner', 'done', 'TTR', 'TTR / ref (median)', 'TTR / ref',
-                'DT', 'DT / ref (median)', 'collisions'],
+                'allocation / ref (median)', 'DT', 'DT / ref (median)', 'collisions'],
                [[r['uavs'], r['planner'], f"{r['completed']}/{r['seeds']}", r['ttr'].text(),
-                 f"{r['ttr_ratio_median']:.2f}", r['ttr_ratio'].text(2), r['dt'].text(),
-                 f"{r['dt_ratio_median']:.2f}", r['collisions']] for r in ratios]),
+                 f"{r['ttr_ratio_median']:.2f}", r['ttr_ratio'].text(2),
+                 '' if r['allocation_ratio_median'] is None
+                 else f"{r['allocation_ratio_median']:.2f}",
+                 r['dt'].text(), f"{r['dt_ratio_median']:.2f}", r['collisions']]
+                for r in ratios]),
         '',
         '## 1. Time to completion against swarm size',
         '',
