@@ -103,18 +103,26 @@ def _r(value, digits=3):
 
 # -- 1. time to completion against swarm size --------------------------------------------
 
+def sweep(recs: Records, maps, metric, extra) -> tuple[list, dict]:
+    """For every (episodes, uavs, pois) of ``maps`` and every planner: the statistic of
+    ``metric`` over the seeds, and its CSV row (with ``extra`` of the flights)."""
+    rows, stats = [], {}
+    for episodes, uavs, pois in maps:
+        for planner in LEARNED + BASELINES:
+            flights = recs.flights(planner, uavs, pois, episodes)
+            st = Stat.of([metric(f) for f in flights])
+            stats[episodes, uavs, pois, planner] = st
+            rows.append([episodes if planner in LEARNED else '', uavs, pois, planner, st.n,
+                         extra(flights), _r(st.mean), _r(st.lo), _r(st.hi)])
+    return rows, stats
+
+
 def time_figure(recs: Records, out: Path) -> dict:
     plan = recs.plan
-    rows, stats = [], {}
-    for episodes in plan.time_episodes:
-        for uavs in plan.swarm_sizes:
-            for planner in LEARNED + BASELINES:
-                flights = recs.flights(planner, uavs, plan.time_pois, episodes)
-                st = Stat.of([ttr(f) for f in flights])
-                done = sum(f['ttr'] is not None for f in flights)
-                stats[episodes, uavs, planner] = st
-                rows.append([episodes if planner in LEARNED else '', uavs, plan.time_pois,
-                             planner, st.n, done, _r(st.mean), _r(st.lo), _r(st.hi)])
+    rows, found = sweep(recs, [(e, u, plan.time_pois) for e in plan.time_episodes
+                               for u in plan.swarm_sizes],
+                        ttr, lambda flights: sum(f['ttr'] is not None for f in flights))
+    stats = {(e, u, planner): st for (e, u, _, planner), st in found.items()}
     write_csv(out / 'time.csv', ['episodes', 'uavs', 'pois', 'planner', 'seeds', 'completed',
                                  'ttr_mean', 'ttr_ci_low', 'ttr_ci_high'], rows)
     fig, axes = figure(1, len(plan.time_episodes), (4.2, 3.6))
@@ -173,18 +181,13 @@ def completion_figure(recs: Records, out: Path) -> dict:
 
 def distance_figure(recs: Records, out: Path) -> dict:
     plan = recs.plan
-    rows, stats = [], {}
-    for uavs in plan.swarm_sizes:
-        for pois in plan.poi_counts:
-            for planner in LEARNED + BASELINES:
-                flights = recs.flights(planner, uavs, pois, plan.distance_episodes)
-                st = Stat.of([f['dt'] for f in flights])
-                stats[uavs, pois, planner] = st
-                rows.append([plan.distance_episodes if planner in LEARNED else '', uavs, pois,
-                             planner, st.n, _r(st.mean), _r(st.lo), _r(st.hi),
-                             _r(np.mean([f['gc'] for f in flights]), 2)])
-    write_csv(out / 'distance.csv', ['episodes', 'uavs', 'pois', 'planner', 'seeds',
-                                     'dt_mean', 'dt_ci_low', 'dt_ci_high', 'gc_mean'], rows)
+    rows, found = sweep(recs, [(plan.distance_episodes, u, p) for u in plan.swarm_sizes
+                               for p in plan.poi_counts],
+                        lambda f: f['dt'],
+                        lambda flights: _r(np.mean([f['gc'] for f in flights]), 2))
+    stats = {(u, p, planner): st for (_, u, p, planner), st in found.items()}
+    write_csv(out / 'distance.csv', ['episodes', 'uavs', 'pois', 'planner', 'seeds', 'gc_mean',
+                                     'dt_mean', 'dt_ci_low', 'dt_ci_high'], rows)
     fig, axes = figure(1, len(plan.swarm_sizes), (4.2, 3.6))
     x = np.array(plan.poi_counts)
     for ax, uavs in zip(axes[0], plan.swarm_sizes):
