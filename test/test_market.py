@@ -1,7 +1,7 @@
 """The market's invariants, on tours costed from random geometry (no tables involved)."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from replanner_msgs_py.messages import Announce, Award
 from replanner_uav.config import MarketConfig
@@ -282,6 +282,7 @@ def test_no_bid_on_what_the_bidder_cannot_reach_however_much_time_it_would_save(
 
 @settings(max_examples=40, deadline=None)
 @given(market_cases)
+@example((4, 6, 57, 720, 2))   # cycled forever before sellers stopped buying back
 def test_market_invariants_with_the_mission_time_priced(case):
     n_uavs, n_pois, horizon, seed, k = case
     redundancy = [min(k, n_uavs)] * n_pois

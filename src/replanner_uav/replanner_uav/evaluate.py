@@ -27,6 +27,7 @@ from replanner_world.scenario import Scenario, ScenarioConfig, generate
 
 from .baselines import BASELINES, REFERENCE_SOLUTIONS, ExactPaths, exact_finish, fly_baseline
 from .config import Settings
+from .market import MARKET_RULES
 from .mission import allocate, fly
 from .trainer import Trainer
 
@@ -206,6 +207,7 @@ def cell_digest(cell: Cell, settings: Settings, plan: Plan) -> str:
                 'solutions': plan.reference_solutions}
     elif cell.planner == 'economic':
         body['market'] = own.market
+        body['rules'] = MARKET_RULES
         body['records'] = ['allocation_makespan']
     if cell.iterations > 1:
         body['bins'] = plan.reward_bins

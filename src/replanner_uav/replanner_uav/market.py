@@ -9,9 +9,9 @@ this includes what the move brings the pair's later finish forward) or a pass. T
 (ties to the lower id) if it beats what the contract is worth to the seller by more than
 ``min_gain``; the winner pays on the award and acknowledges, and the seller is paid on the
 ack. Every trade raises the pair's estimated utility (their tours' values, plus the priced
-change of the pair's later finish) by more than ``min_gain``, and each
-UAV offers each contract at most once between trades, so a session ends: when every UAV in
-a row has passed its turn.
+change of the pair's later finish) by more than ``min_gain``; each UAV offers each contract
+at most once between trades and never buys back in a session what it sold in it, so a
+session ends: when every UAV in a row has passed its turn.
 
 The agents only exchange :mod:`replanner_msgs_py.messages` through a :class:`Bus`; given the
 same seed, holdings and live peers, every session plays out identically.
@@ -81,6 +81,9 @@ class _Session:
     turn: int = 0
     quiet: int = 0
     tested: set = field(default_factory=set)
+    sold: set = field(default_factory=set)
+    """Contracts this UAV sold this session: it does not buy them back, so that a session
+    ends even when bids price the pair's finish (no potential bounds those trades)."""
     phase: str = 'wait'
     auction: str = ''
     seller: int = -1
@@ -95,6 +98,8 @@ class _Session:
     converged: bool = False
 
 
+MARKET_RULES = 2
+"""Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
 
@@ -195,7 +200,7 @@ class MarketAgent:
         s.contract, s.poi, s.phase = m.contract, m.poi, 'bidding'
         quote = None if m.finish is None or m.finish_without is None \
             else (m.finish, m.finish_without)
-        price = self._bid(m.poi, quote)
+        price = None if m.contract in s.sold else self._bid(m.poi, quote)
         if price is None:
             self._publish(Pass(m.auction, self.uav))
         else:
@@ -266,6 +271,7 @@ class MarketAgent:
                 del self.wallet.contracts[m.contract]
                 self.wallet.capital += m.price
                 self.valuer.give(s.poi)
+                s.sold.add(m.contract)
         if m.accepted:
             self.trades += self.uav == m.seller
         self._end_turn('trade' if m.accepted else 'no_sale', now)

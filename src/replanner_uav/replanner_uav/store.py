@@ -10,6 +10,7 @@ from replanner_world.fields import atomic_write
 from replanner_world.scenario import Scenario
 
 from .config import Settings
+from .market import MARKET_RULES
 from .qtable import QTable
 from .trainer import Trainer, TrainStats
 
@@ -21,7 +22,10 @@ def table_dir(root, scenario: Scenario, settings: Settings, planner: str) -> Pat
     the market, so for it the market settings count too)."""
     sections = ('learning', 'reward', 'market') if planner == 'economic' else \
         ('learning', 'reward')
-    body = json.dumps({k: settings.to_json()[k] for k in sections}, sort_keys=True)
+    body = {k: settings.to_json()[k] for k in sections}
+    if planner == 'economic':
+        body['rules'] = MARKET_RULES
+    body = json.dumps(body, sort_keys=True)
     key = hashlib.sha256(body.encode()).hexdigest()[:12]
     return Path(root) / f'{scenario.name}-{scenario.digest}' / f'{planner}-{key}'
 
