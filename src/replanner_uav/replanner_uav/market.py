@@ -10,7 +10,8 @@ this includes what the move brings the pair's later finish forward) or a pass. T
 ``min_gain``; the winner pays on the award and acknowledges, and the seller is paid on the
 ack. Every trade raises the pair's estimated utility (their tours' values, plus the priced
 change of the pair's later finish) by more than ``min_gain``; each UAV offers each contract
-at most once between trades and never buys back in a session what it sold in it, so a
+at most once between trades and a contract changes hands at most once per peer in a
+session, so a
 session ends: when every UAV in a row has passed its turn.
 
 The agents only exchange :mod:`replanner_msgs_py.messages` through a :class:`Bus`; given the
@@ -81,9 +82,10 @@ class _Session:
     turn: int = 0
     quiet: int = 0
     tested: set = field(default_factory=set)
-    sold: set = field(default_factory=set)
-    """Contracts this UAV sold this session: it does not buy them back, so that a session
-    ends even when bids price the pair's finish (no potential bounds those trades)."""
+    moves: Counter = field(default_factory=Counter)
+    """Times each contract changed hands this session (every agent hears every ack): one
+    moves at most once per peer, so a session ends even when bids price the pair's finish
+    (no potential bounds those trades)."""
     phase: str = 'wait'
     auction: str = ''
     seller: int = -1
@@ -98,7 +100,7 @@ class _Session:
     converged: bool = False
 
 
-MARKET_RULES = 2
+MARKET_RULES = 3
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
@@ -200,7 +202,7 @@ class MarketAgent:
         s.contract, s.poi, s.phase = m.contract, m.poi, 'bidding'
         quote = None if m.finish is None or m.finish_without is None \
             else (m.finish, m.finish_without)
-        price = None if m.contract in s.sold else self._bid(m.poi, quote)
+        price = None if s.moves[m.contract] >= len(s.order) else self._bid(m.poi, quote)
         if price is None:
             self._publish(Pass(m.auction, self.uav))
         else:
@@ -271,9 +273,9 @@ class MarketAgent:
                 del self.wallet.contracts[m.contract]
                 self.wallet.capital += m.price
                 self.valuer.give(s.poi)
-                s.sold.add(m.contract)
         if m.accepted:
             self.trades += self.uav == m.seller
+            s.moves[m.contract] += 1
         self._end_turn('trade' if m.accepted else 'no_sale', now)
         return 'done'
 
