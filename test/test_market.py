@@ -54,6 +54,19 @@ def holders(agents):
     return owners
 
 
+def assert_holdings_sound(agents, contracts, capital):
+    """Every contract has exactly one holder, nobody holds two contracts of one POI, tours
+    match wallets, and capital only moves (it is conserved)."""
+    owners = holders(agents)
+    assert sorted(owners) == list(range(contracts))
+    assert all(len(h) == 1 for h in owners.values())
+    for a in agents:
+        assert len(set(a.wallet.contracts.values())) == len(a.wallet.contracts)
+        assert sorted(a.valuer.tour.order) == sorted(a.wallet.contracts.values())
+        assert a.wallet.capital >= 0
+    assert sum(a.wallet.capital for a in agents) == pytest.approx(capital)
+
+
 market_cases = st.tuples(st.integers(1, 5), st.integers(1, 12), st.integers(15, 120),
                          st.integers(0, 10_000), st.integers(1, 3))
 
@@ -68,16 +81,7 @@ def test_market_invariants(case):
     capital = sum(a.wallet.capital for a in agents)
     before = total_utility(agents)
     converged = run_session(agents, 0)
-    owners = holders(agents)
-    # Every contract has exactly one holder, and nobody holds two contracts of one POI.
-    assert sorted(owners) == list(range(contracts))
-    assert all(len(h) == 1 for h in owners.values())
-    for a in agents:
-        assert len(set(a.wallet.contracts.values())) == len(a.wallet.contracts)
-        assert sorted(a.valuer.tour.order) == sorted(a.wallet.contracts.values())
-        assert a.wallet.capital >= 0
-    # Capital only moves: it is conserved.
-    assert sum(a.wallet.capital for a in agents) == pytest.approx(capital)
+    assert_holdings_sound(agents, contracts, capital)
     # The session converged, within the bound every trade's gain implies.
     trades = sum(a.trades for a in agents)
     gain = total_utility(agents) - before
@@ -282,7 +286,7 @@ def test_no_bid_on_what_the_bidder_cannot_reach_however_much_time_it_would_save(
 
 @settings(max_examples=40, deadline=None)
 @given(market_cases)
-@example((4, 6, 57, 720, 2))   # cycled forever before sellers stopped buying back
+@example((4, 6, 57, 720, 2))   # cycled to the turn cap before a contract's moves were capped
 def test_market_invariants_with_the_mission_time_priced(case):
     n_uavs, n_pois, horizon, seed, k = case
     redundancy = [min(k, n_uavs)] * n_pois
@@ -292,13 +296,6 @@ def test_market_invariants_with_the_mission_time_priced(case):
         for a in agents:
             a.valuer.makespan_price = 5.0
         assert run_session(agents, 0)
-        owners = holders(agents)
-        assert sorted(owners) == list(range(sum(redundancy)))
-        assert all(len(h) == 1 for h in owners.values())
-        for a in agents:
-            assert len(set(a.wallet.contracts.values())) == len(a.wallet.contracts)
-            assert sorted(a.valuer.tour.order) == sorted(a.wallet.contracts.values())
-            assert a.wallet.capital >= 0
-        assert sum(a.wallet.capital for a in agents) == pytest.approx(n_uavs * 1000.0)
+        assert_holdings_sound(agents, sum(redundancy), n_uavs * MarketConfig().capital)
         runs.append([(dict(a.wallet.contracts), a.valuer.tour.order) for a in agents])
     assert runs[0] == runs[1]
