@@ -32,11 +32,15 @@ def _common(parser: argparse.ArgumentParser, scenario_required: bool = True) -> 
                         default=None if scenario_required else 'config/case_study.yaml',
                         help='config YAML (ROS parameter file with a scenario block) or a '
                              'resolved replanner.scenario/1 JSON')
+    _config(parser)
+    parser.add_argument('--episodes', type=_non_negative, default=None,
+                        help='training episodes (default: learning.episodes, 25000)')
+
+
+def _config(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--config', metavar='FILE', default=None,
                         help='learning/reward/market parameters (default: built-in, the '
                              'same as config/replanner.yaml)')
-    parser.add_argument('--episodes', type=_non_negative, default=None,
-                        help='training episodes (default: learning.episodes, 25000)')
 
 
 def _non_negative(text: str) -> int:
@@ -132,8 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f'finished cells (default: {EVALUATION_CACHE})')
     p.add_argument('--jobs', type=_positive, default=None,
                    help='worker processes (default: one per core)')
-    p.add_argument('--config', metavar='FILE', default=None,
-                   help='learning/reward/market parameters (default: built-in)')
+    _config(p)
 
     p = sub.add_parser('bench', help='print training throughput, or mission speed over ROS',
                        description='train (default): train fresh tables for a while and print '
