@@ -51,14 +51,20 @@ class ExactPaths:
         return np.lexsort((grid.travel[cell], left))
 
 
+def tour_steps(lead: np.ndarray, leg: np.ndarray, uav: int, order) -> int:
+    """Steps UAV ``uav`` flies through ``order`` from its start, given the start-to-POI
+    (``lead``) and POI-to-POI (``leg``) step counts."""
+    steps, prev = 0, None
+    for poi in order:
+        steps += lead[uav, poi] if prev is None else leg[prev, poi]
+        prev = poi
+    return int(steps)
+
+
 def exact_finish(paths: ExactPaths, scenario: Scenario, tours) -> list[int]:
     """Steps each UAV needs to fly its tour (in order, from its start) by shortest paths."""
     lead, leg = paths.legs(scenario.start_cells), paths.legs(scenario.poi_cells)
-    out = []
-    for u, tour in enumerate(tours):
-        steps = [lead[u, tour[0]]] + [leg[a, b] for a, b in zip(tour, tour[1:])] if tour else []
-        out.append(int(sum(steps)))
-    return out
+    return [tour_steps(lead, leg, u, tour) for u, tour in enumerate(tours)]
 
 
 def ssi_tours(paths: ExactPaths, scenario: Scenario, minimax: bool) -> list[list[int]]:
@@ -69,11 +75,7 @@ def ssi_tours(paths: ExactPaths, scenario: Scenario, minimax: bool) -> list[list
     tours: list[list[int]] = [[] for _ in starts]
 
     def cost(u, order):
-        steps, prev = 0, None
-        for poi in order:
-            steps += lead[u, poi] if prev is None else leg[prev, poi]
-            prev = poi
-        return steps
+        return tour_steps(lead, leg, u, order)
 
     def best_insert(u, poi):
         order = tours[u]

@@ -19,6 +19,7 @@ from replanner_world.scenario import load_scenario
 from .baselines import BASELINES, fly_baseline
 from .config import LearningConfig, Settings, load_settings
 from .evaluate import DEFAULT_CACHE as EVALUATION_CACHE
+from .evaluate import QUICK, Plan, run_plan
 from .store import DEFAULT_CACHE, atomic_text, cached_tables, table_dir, train_tables
 from .uav import PLANNERS
 
@@ -235,7 +236,6 @@ def cmd_check(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .evaluate import QUICK, Plan, run_plan
     from .report import write_report
 
     settings = load_settings(args.config)

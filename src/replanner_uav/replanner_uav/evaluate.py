@@ -17,6 +17,7 @@ import hashlib
 import json
 import os
 import sys
+import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -167,6 +168,7 @@ def run_cell(cell: Cell, settings: Settings, plan: Plan) -> dict:
         return {'cell': asdict(cell), 'flights': [summarize(result, cell.keep_paths)]}
     own = cell_settings(cell, settings)
     trainer = Trainer(scenario, own, cell.planner)
+    paths = ExactPaths(scenario) if cell.planner == 'economic' else None
     flights, curve = [], []
     for _ in range(cell.iterations):
         stats = trainer.train(cell.episodes)
@@ -174,16 +176,18 @@ def run_cell(cell: Cell, settings: Settings, plan: Plan) -> dict:
         tables = [t.values for t in trainer.tables]
         flight = summarize(fly(scenario, tables, cell.planner, own, cell.seed), cell.keep_paths)
         if cell.planner == 'economic':
-            flight['allocation_makespan'] = allocation_makespan(scenario, tables, own, cell.seed)
+            flight['allocation_makespan'] = allocation_makespan(scenario, paths, tables, own,
+                                                                cell.seed)
         flights.append(flight)
     return {'cell': asdict(cell), 'flights': flights, 'curve': curve}
 
 
-def allocation_makespan(scenario: Scenario, tables, settings: Settings, seed: int) -> int:
+def allocation_makespan(scenario: Scenario, paths: ExactPaths, tables, settings: Settings,
+                        seed: int) -> int:
     """The makespan of the tours the market settles on at step 0, flown by shortest paths:
     what the allocation alone would cost, without the tables' routes or later trades."""
     tours = allocate(scenario, tables, settings, seed)
-    return max(exact_finish(ExactPaths(scenario), scenario, tours))
+    return max(exact_finish(paths, scenario, tours))
 
 
 def _binned_ear(stats, bins: int) -> list[float | None]:
@@ -200,13 +204,13 @@ def _binned_ear(stats, bins: int) -> list[float | None]:
 def cell_digest(cell: Cell, settings: Settings, plan: Plan) -> str:
     """What the cell's outcome depends on: the reward always, the learning settings for a
     learned planner, the market's for the economic one, the search length for OR-Tools."""
-    own = cell_settings(cell, settings)
-    body = {'reward': own.reward, 'learning': settings.learning}
     if cell.planner in BASELINES:
         body = {'reward': settings.reward, 'gamma': settings.learning.gamma,
                 'solutions': plan.reference_solutions}
-    elif cell.planner == 'economic':
-        body['market'] = own.market
+    else:
+        body = {'reward': settings.reward, 'learning': settings.learning}
+    if cell.planner == 'economic':
+        body['market'] = cell_settings(cell, settings).market
         body['rules'] = MARKET_RULES
         body['records'] = ['allocation_makespan']
     if cell.iterations > 1:
@@ -248,7 +252,6 @@ class Progress:
 
 def _work(job):
     cell, settings, plan = job
-    import time
     started = time.perf_counter()
     record = run_cell(cell, settings, plan)
     record['seconds'] = round(time.perf_counter() - started, 2)

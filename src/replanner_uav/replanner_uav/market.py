@@ -5,14 +5,14 @@ on its turn a UAV either auctions one contract it has not yet offered since the 
 (announce), or passes the turn. The announcement carries the steps at which the seller's
 tour would end with and without the contract. Every other UAV answers with an offer (its
 own marginal value of the contract, capped by its capital; with ``market.makespan_price``
-this includes what the move brings the pair's later finish forward) or a pass. The seller awards the best offer
-(ties to the lower id) if it beats what the contract is worth to the seller by more than
-``min_gain``; the winner pays on the award and acknowledges, and the seller is paid on the
-ack. Every trade raises the pair's estimated utility (their tours' values, plus the priced
-change of the pair's later finish) by more than ``min_gain``; each UAV offers each contract
-at most once between trades and a contract changes hands at most once per peer in a
-session, so a
-session ends: when every UAV in a row has passed its turn.
+this includes what the move brings the pair's later finish forward) or a pass. The seller
+awards the best offer (ties to the lower id) if it beats what the contract is worth to the
+seller by more than ``min_gain``; the winner pays on the award and acknowledges, and the
+seller is paid on the ack. Every trade raises the pair's estimated utility (their tours'
+values, plus the priced change of the pair's later finish) by more than ``min_gain``; each
+UAV offers each contract at most once between trades, and a contract changes hands at most
+once per peer in a session, so a session ends: when every UAV in a row has passed its
+turn.
 
 The agents only exchange :mod:`replanner_msgs_py.messages` through a :class:`Bus`; given the
 same seed, holdings and live peers, every session plays out identically.

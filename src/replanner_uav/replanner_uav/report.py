@@ -8,6 +8,7 @@ seeds together. The TTR of a mission that did not complete counts as the step li
 from __future__ import annotations
 
 import csv
+import os
 import platform
 from dataclasses import dataclass
 from pathlib import Path
@@ -125,17 +126,24 @@ def time_figure(recs: Records, out: Path) -> dict:
     stats = {(e, u, planner): st for (e, u, _, planner), st in found.items()}
     write_csv(out / 'time.csv', ['episodes', 'uavs', 'pois', 'planner', 'seeds', 'completed',
                                  'ttr_mean', 'ttr_ci_low', 'ttr_ci_high'], rows)
-    fig, axes = figure(1, len(plan.time_episodes), (4.2, 3.6))
-    x = np.array(plan.swarm_sizes)
-    for ax, episodes in zip(axes[0], plan.time_episodes):
-        for planner in LEARNED + ('greedy', REFERENCE_TTR):
-            st = [stats[episodes, u, planner] for u in plan.swarm_sizes]
-            _line(ax, x, st, planner, dashed=planner not in LEARNED)
-        ax.set(title=f'after {episodes} episodes', xlabel='UAVs', xticks=x,
-               ylabel='TTR (steps, step limit if incomplete)')
-    axes[0][0].legend(fontsize=7)
-    save_figure(fig, out / 'time.png')
+    line_panels(out / 'time.png', plan.time_episodes, plan.swarm_sizes,
+                LEARNED + ('greedy', REFERENCE_TTR), lambda e, u, planner: stats[e, u, planner],
+                lambda e: f'after {e} episodes', 'UAVs', 'TTR (steps, step limit if incomplete)')
     return stats
+
+
+def line_panels(path, panels, xs, planners, stat, title, xlabel, ylabel) -> None:
+    """One panel per value of ``panels``: a line with CI bars per planner over ``xs``
+    (``stat(panel, x, planner)``); baselines dashed."""
+    fig, axes = figure(1, len(panels), (4.2, 3.6))
+    x = np.array(xs)
+    for ax, panel in zip(axes[0], panels):
+        for planner in planners:
+            _line(ax, x, [stat(panel, v, planner) for v in xs], planner,
+                  dashed=planner not in LEARNED)
+        ax.set(title=title(panel), xlabel=xlabel, xticks=x, ylabel=ylabel)
+    axes[0][0].legend(fontsize=7)
+    save_figure(fig, path)
 
 
 def _line(ax, x, stats, planner, dashed=False):
@@ -188,16 +196,10 @@ def distance_figure(recs: Records, out: Path) -> dict:
     stats = {(u, p, planner): st for (_, u, p, planner), st in found.items()}
     write_csv(out / 'distance.csv', ['episodes', 'uavs', 'pois', 'planner', 'seeds', 'gc_mean',
                                      'dt_mean', 'dt_ci_low', 'dt_ci_high'], rows)
-    fig, axes = figure(1, len(plan.swarm_sizes), (4.2, 3.6))
-    x = np.array(plan.poi_counts)
-    for ax, uavs in zip(axes[0], plan.swarm_sizes):
-        for planner in LEARNED + ('greedy', REFERENCE_DT):
-            _line(ax, x, [stats[uavs, p, planner] for p in plan.poi_counts], planner,
-                  dashed=planner not in LEARNED)
-        ax.set(title=f'{uavs} UAVs, after {plan.distance_episodes} episodes', xlabel='POIs',
-               xticks=x, ylabel='DT (total distance flown)')
-    axes[0][0].legend(fontsize=7)
-    save_figure(fig, out / 'distance.png')
+    line_panels(out / 'distance.png', plan.swarm_sizes, plan.poi_counts,
+                LEARNED + ('greedy', REFERENCE_DT), lambda u, p, planner: stats[u, p, planner],
+                lambda u: f'{u} UAVs, after {plan.distance_episodes} episodes', 'POIs',
+                'DT (total distance flown)')
     return stats
 
 
@@ -507,5 +509,4 @@ def _markdown(plan, command, seconds, rows, times, finals, distances, reward, ca
 
 
 def _cpus() -> int:
-    import os
     return os.cpu_count() or 1
