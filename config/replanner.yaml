@@ -27,7 +27,8 @@
       min_gain: 0.5
       period: 20
       max_turns: 2000
-      offer_timeout: 5.0
-      turn_timeout: 10.0
+      offer_timeout: 30.0
+      turn_timeout: 60.0
+      retry_interval: 0.5
       latency_price: 1.0
       makespan_price: 5.0

@@ -1,10 +1,14 @@
 """The market's invariants, on tours costed from random geometry (no tables involved)."""
+import heapq
+
 import numpy as np
 import pytest
 from hypothesis import example, given, settings, strategies as st
 
-from replanner_msgs_py.messages import Announce, Award
+from replanner_msgs_py.faults import FaultInjector, FaultModel
+from replanner_msgs_py.messages import Ack, Announce, Award, Offer
 from replanner_uav.config import MarketConfig
+from replanner_uav.invariants import double_holdings, money_problems
 from replanner_uav.market import LocalBus, MarketAgent, Wallet, initial_deal, run_session
 from replanner_uav.qtable import Legs
 from replanner_uav.tour import CostModel, Tour, TourValuer, utility
@@ -23,33 +27,41 @@ def geometry_model(uav_xy, poi_xy, horizon):
                      REWARD)
 
 
-def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=MarketConfig()):
+def contract_pois(redundancy):
+    return [poi for poi, r in enumerate(redundancy) for _ in range(r)]
+
+
+def make_agent(u, n_uavs, xy, poi_xy, held, horizon, bus, redundancy, config=MarketConfig(),
+               makespan_price=0.0):
+    valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, horizon)),
+                        makespan_price=makespan_price)
+    wallet = Wallet(dict(held), config.capital)
+    for poi in held.values():
+        valuer.gain(poi)
+    agent = MarketAgent(u, n_uavs, wallet, valuer, config, bus, contract_pois(redundancy),
+                        horizon)
+    bus.attach(agent)
+    return agent
+
+
+def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=MarketConfig(), bus=None):
     rng = np.random.default_rng(seed)
     uav_xy = rng.integers(0, 30, size=(n_uavs, 2))
     poi_xy = rng.integers(0, 30, size=(n_pois, 2))
-    bus = LocalBus()
-    agents = []
+    bus = bus or LocalBus()
     held = initial_deal(redundancy, range(n_uavs), seed)
-    for u in range(n_uavs):
-        valuer = TourValuer(Tour(geometry_model(uav_xy[u], poi_xy, horizon)))
-        wallet = Wallet(capital=config.capital)
-        for contract, poi in held[u].items():
-            wallet.contracts[contract] = poi
-            valuer.gain(poi)
-        agent = MarketAgent(u, wallet, valuer, config, bus)
-        bus.attach(agent)
-        agents.append(agent)
-    return agents
+    return [make_agent(u, n_uavs, uav_xy[u], poi_xy, held[u], horizon, bus, redundancy, config)
+            for u in range(n_uavs)]
 
 
 def total_utility(agents):
     return sum(a.valuer.tour.value() for a in agents)
 
 
-def holders(agents):
+def holders(agents, with_trust=False):
     owners = {}
     for a in agents:
-        for contract in a.wallet.contracts:
+        for contract in {*a.wallet.contracts, *(a.trust if with_trust else ())}:
             owners.setdefault(contract, []).append(a.uav)
     return owners
 
@@ -108,35 +120,28 @@ def test_same_inputs_same_outcome(case):
     assert outcomes[0] == outcomes[1]
 
 
+def two_uavs(holdings, poi_xy, config=MarketConfig()):
+    """UAV 0 at the origin and UAV 1 at the far corner, holding ``holdings``."""
+    bus = LocalBus()
+    redundancy = [1] * len(poi_xy)
+    return [make_agent(u, 2, xy, poi_xy, held, 100, bus, redundancy, config)
+            for u, (xy, held) in enumerate(zip([(0, 0), (29, 29)], holdings))]
+
+
 def test_a_far_contract_goes_to_the_uav_near_it_and_the_seller_is_paid():
     # UAV 0 at the origin holds a POI next to UAV 1, far away; UAV 1 holds nothing.
-    poi_xy = np.array([[28, 28], [1, 1]])
-    bus = LocalBus()
-    agents = []
-    for u, (xy, pois) in enumerate([((0, 0), {0: 0, 1: 1}), ((29, 29), {})]):
-        valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, 100)))
-        wallet = Wallet(dict(pois), 1000.0)
-        for poi in pois.values():
-            valuer.gain(poi)
-        agents.append(MarketAgent(u, wallet, valuer, MarketConfig(), bus))
-        bus.attach(agents[-1])
+    agents = two_uavs([{0: 0, 1: 1}, {}], np.array([[28, 28], [1, 1]]))
     run_session(agents, 0)
     assert agents[0].wallet.contracts == {1: 1}
     assert agents[1].wallet.contracts == {0: 0}
     assert agents[0].wallet.capital > 1000.0 > agents[1].wallet.capital
     assert agents[0].trades == 1
+    assert agents[0].received == agents[1].paid and len(agents[1].paid) == 1
 
 
 def test_no_trade_when_it_would_not_lower_the_pair_cost():
     # Each UAV already holds the POI next to it: every auction ends without a sale.
-    poi_xy = np.array([[1, 1], [28, 28]])
-    bus = LocalBus()
-    agents = []
-    for u, xy in enumerate([(0, 0), (29, 29)]):
-        valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, 100)))
-        agents.append(MarketAgent(u, Wallet({u: u}, 1000.0), valuer, MarketConfig(), bus))
-        valuer.gain(u)
-        bus.attach(agents[-1])
+    agents = two_uavs([{0: 0}, {1: 1}], np.array([[1, 1], [28, 28]]))
     assert run_session(agents, 0)
     assert [a.wallet.contracts for a in agents] == [{0: 0}, {1: 1}]
     assert sum(a.trades for a in agents) == 0
@@ -152,26 +157,100 @@ def test_initial_deal_is_even_and_respects_redundancy():
     assert held == initial_deal([2, 1, 3, 1, 2], range(3), seed=4)
 
 
-def test_a_silent_seller_turn_times_out_and_the_session_goes_on():
+def test_a_silent_live_seller_turn_times_out_and_the_session_goes_on():
     config = MarketConfig()
     agents = make_market(3, 4, [1] * 4, 80, 1, config)
     bus = agents[0].bus
-    for a in agents[1:]:                      # UAV 0 is gone: never starts, never speaks
+    for a in agents[1:]:                      # UAV 0 is alive but never speaks
         a.begin(0, [0, 1, 2], now=0.0)
     bus.queue.clear()
     for a in agents[1:]:
+        a.tick(config.turn_timeout - 0.1)
+    assert all(a.session.turn == 0 for a in agents[1:])
+    for a in agents[1:]:
         a.tick(config.turn_timeout + 0.1)
-    assert all(a.session.turn >= 1 for a in agents[1:])
+    assert all(a.session.turn >= 1 and a.timeouts == 1 for a in agents[1:])
+
+
+def test_a_seller_the_world_reports_lost_leaves_the_session_at_once():
+    agents = make_market(3, 4, [1] * 4, 80, 1)
+    for a in agents[1:]:
+        a.begin(0, [0, 1, 2], now=0.0)
+        a.lose([0], now=0.0)                  # no deadline waited for
+    assert all(a.session.turn >= 1 and a.timeouts == 0 for a in agents[1:])
 
 
 def test_stale_and_foreign_messages_are_ignored():
     agents = make_market(2, 3, [1] * 3, 80, 2)
     agent = agents[1]
     agent.begin(0, [0, 1], now=0.0)
-    turn = agent.session.turn
-    agent.on_message(Announce('9:9', 9, 9, 0, 0, 0, 1.0), 0.0)
+    before = (agent.session.turn, dict(agent.wallet.contracts), agent.wallet.capital)
+    agent.on_message(Announce('9:9', 9, 9, 0, 0, 0, 1.0, 1.0), 0.0)   # a future session
     agent.on_message(Award('0:0', 1, 0, 1, 5.0), 0.0)   # claims to be from the wrong seller
-    assert agent.session.turn == turn and agent.wallet.contracts == agents[1].wallet.contracts
+    agent.on_message(Award('0:0', 0, 0, 1, 5.0), 0.0)   # an award for an offer never made
+    assert (agent.session.turn, agent.wallet.contracts, agent.wallet.capital) == before
+    assert agent.dropped
+
+
+def seller_and_bidder():
+    """UAV 0 offers contract 0 (next to UAV 1); UAV 1 has offered for it."""
+    poi_xy = np.array([[28, 28], [1, 1]])
+    agents = two_uavs([{0: 0, 1: 1}, {}], poi_xy)
+    seller, bidder = agents
+    bus = seller.bus
+    for a in agents:
+        a.begin(0, [0, 1], now=0.0)
+    announce, = [m for m in bus.queue if isinstance(m, Announce)]
+    bus.queue.clear()
+    bidder.on_message(announce, 0.0)
+    offer, = list(bus.queue)
+    bus.queue.clear()
+    return seller, bidder, announce, offer
+
+
+def test_an_award_at_another_price_than_offered_is_refused():
+    seller, bidder, announce, offer = seller_and_bidder()
+    bidder.on_message(Award(announce.auction, 0, announce.contract, 1, offer.price - 50), 0.0)
+    assert bidder.wallet.contracts == {} and bidder.wallet.capital == 1000.0
+    assert bidder.dropped
+
+
+def test_an_ack_that_does_not_match_the_award_mints_nothing():
+    seller, bidder, announce, offer = seller_and_bidder()
+    seller.on_message(offer, 0.0)
+    award, = [m for m in seller.bus.queue if isinstance(m, Award)]
+    assert seller.escrow == {announce.contract: announce.poi}
+    for forged in (Ack(award.auction, 1, 0, award.contract, award.price * 10, True),
+                   Ack(award.auction, 1, 0, 1, award.price, True)):
+        seller.on_message(forged, 0.0)
+    assert seller.wallet.capital == 1000.0 and seller.received == {}
+    seller.on_message(Ack(award.auction, 1, 0, award.contract, award.price, True), 0.0)
+    assert seller.wallet.capital == 1000.0 + award.price and seller.escrow == {}
+    seller.on_message(Ack(award.auction, 1, 0, award.contract, award.price, True), 0.0)
+    assert seller.wallet.capital == 1000.0 + award.price      # a duplicate changes nothing
+
+
+def test_a_contract_awarded_to_a_winner_lost_before_its_ack_goes_back_to_the_seller():
+    seller, bidder, announce, offer = seller_and_bidder()
+    seller.on_message(offer, 0.0)
+    assert announce.contract not in seller.wallet.contracts
+    seller.lose([1], 0.0)
+    assert seller.wallet.contracts[announce.contract] == announce.poi and not seller.escrow
+
+
+def test_an_announcement_with_a_finish_outside_the_mission_gets_no_offer():
+    seller, bidder, announce, offer = seller_and_bidder()
+    bidder.begin(1, [0, 1], now=0.0)
+    forged = Announce('1:0', 1, 0, 0, announce.contract, announce.poi, 1e9, 0.0)
+    bidder.on_message(forged, 0.0)
+    assert not [m for m in bidder.bus.queue if isinstance(m, Offer)]
+    assert 'finish step outside the mission' in bidder.dropped
+
+
+def test_an_offer_above_all_the_money_there_is_is_dropped():
+    seller, bidder, announce, offer = seller_and_bidder()
+    seller.on_message(Offer(announce.auction, 1, 1e12), 0.0)
+    assert not seller.escrow and seller.session.answers == {}
 
 
 def test_tour_utility_prices_time_like_the_reward():
@@ -217,29 +296,29 @@ def test_any_delivery_order_gives_the_same_outcome(case, order_seed):
 
 @settings(max_examples=40, deadline=None)
 @given(market_cases, st.integers(0, 4))
-def test_orphans_of_a_lost_uav_find_exactly_one_new_holder(case, victim_pick):
+def test_a_roll_call_re_places_what_a_lost_uav_held_with_exactly_one_live_holder(case, pick):
     n_uavs, n_pois, horizon, seed, k = case
     if n_uavs < 2:
         return
     redundancy = [min(k, n_uavs - 1)] * n_pois
     agents = make_market(n_uavs, n_pois, redundancy, horizon, seed)
-    victim = agents[victim_pick % n_uavs]
-    orphans = dict(victim.wallet.contracts)
+    victim = agents[pick % n_uavs]
     live = [a for a in agents if a is not victim]
-    live[0].take_orphans(orphans)                      # the lowest live id auctions them
     capital = sum(a.wallet.capital for a in live)
-    for a in live:
-        a.bus.agents = live
-    assert run_session(live, 1)
-    owners = holders(live)
-    for contract in orphans:
-        assert len(owners.get(contract, [])) <= 1
-    placed = [c for c in orphans if c in owners]
-    assert len(placed) + len(live[0].orphans) == len(orphans)
-    # An orphan stays in the auctioneer's trust only if it cannot hold it itself (it holds
-    # the POI) and no other UAV valued it.
-    for c in live[0].orphans:
-        assert live[0].wallet.holds_poi(orphans[c])
+    live[0].bus.agents = live
+    members = [a.uav for a in live]
+    for a in sorted(live, key=lambda a: a.uav):
+        a.begin(1, members, 0.0, redundancy, roll=True)
+    live[0].bus.drain()
+    assert all(not a.active for a in live)
+    owners = holders(live, with_trust=True)
+    assert sorted(owners) == list(range(sum(redundancy)))
+    assert all(len(h) == 1 for h in owners.values())
+    # A contract stays in trust only if its caller cannot hold it (it holds the POI) and no
+    # other UAV valued it.
+    caller = live[0]
+    for c in caller.trust:
+        assert caller.wallet.holds_poi(caller.trust[c])
     assert sum(a.wallet.capital for a in live) == pytest.approx(capital)
     assert all(len(set(a.wallet.contracts.values())) == len(a.wallet.contracts) for a in live)
 
@@ -248,16 +327,10 @@ def chain_market(makespan_price, buyer_xy=(25, 12)):
     """UAV 0 at the origin holds a chain of five POIs eastwards; UAV 1, idle, is off its end."""
     poi_xy = np.array([[5, 0], [10, 0], [15, 0], [20, 0], [25, 0]])
     bus = LocalBus()
-    agents = []
-    for u, (xy, pois) in enumerate([((0, 0), {c: c for c in range(5)}), (buyer_xy, {})]):
-        valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, 100)),
-                            makespan_price=makespan_price)
-        wallet = Wallet(dict(pois), 1000.0)
-        for poi in pois.values():
-            valuer.gain(poi)
-        agents.append(MarketAgent(u, wallet, valuer, MarketConfig(), bus))
-        bus.attach(agents[-1])
-    return agents
+    return [make_agent(u, 2, xy, poi_xy, held, 100, bus, [1] * 5,
+                       makespan_price=makespan_price)
+            for u, (xy, held) in enumerate([((0, 0), {c: c for c in range(5)}),
+                                            (buyer_xy, {})])]
 
 
 def test_pricing_the_mission_time_breaks_up_a_chain_the_tour_alone_keeps():
@@ -299,3 +372,124 @@ def test_market_invariants_with_the_mission_time_priced(case):
         assert_holdings_sound(agents, sum(redundancy), n_uavs * MarketConfig().capital)
         runs.append([(dict(a.wallet.contracts), a.valuer.tour.order) for a in agents])
     assert runs[0] == runs[1]
+
+
+class FaultyBus:
+    """A simulated broadcast with losses, duplicates, held-back copies and a kill: the
+    world's part is played by telling the live agents of the loss ``lost_after`` later."""
+
+    POLL = 0.05
+
+    def __init__(self, faults: FaultModel, seed: int, latency=0.001):
+        self.agents = []
+        self.injector = FaultInjector(faults, seed)
+        self.latency = latency
+        self.queue = []
+        self.order = 0
+        self.now = 0.0
+        self.dead = set()
+        self.deliveries = 0
+
+    def attach(self, agent):
+        self.agents.append(agent)
+
+    def publish(self, message):
+        if message.sender in self.dead:
+            return
+        for agent in self.agents:
+            if agent.uav != message.sender:
+                for delay in self.injector.fate():
+                    self.order += 1
+                    heapq.heappush(self.queue, (self.now + self.latency + delay, self.order,
+                                                agent.uav, message))
+
+    def live(self):
+        return [a for a in self.agents if a.uav not in self.dead]
+
+    def run(self, session, remaining, check, kill=None, roll=False, lost_after=0.3,
+            limit=600.0):
+        """One session; ``kill``: (delivery number, uav). Returns the simulated time."""
+        members = [a.uav for a in self.live()]
+        for agent in self.live():
+            agent.begin(session, members, self.now, remaining, roll)
+        killed_at, told = None, False
+        next_poll = self.now
+        start = self.now
+        while any(a.active for a in self.live()):
+            assert self.now - start < limit, 'the session did not end'
+            if self.queue and self.queue[0][0] <= next_poll:
+                self.now, _, uav, message = heapq.heappop(self.queue)
+                if uav in self.dead:
+                    continue
+                self.agents[uav].on_message(message, self.now)
+                self.deliveries += 1
+                check(self)
+                if kill is not None and killed_at is None and self.deliveries >= kill[0]:
+                    self.dead.add(kill[1])
+                    killed_at = self.now
+                continue
+            self.now = next_poll
+            next_poll += self.POLL
+            if killed_at is not None and not told and self.now - killed_at >= lost_after:
+                told = True
+                for agent in self.live():
+                    agent.lose([kill[1]], self.now)
+            for agent in self.live():
+                agent.tick(self.now)
+            check(self)
+        return self.now - start
+
+
+def sound(bus, capital):
+    problems = double_holdings(bus.live()) + money_problems(bus.agents, capital)
+    assert not problems, problems
+
+
+fault_cases = st.tuples(st.sampled_from([0.0, 0.05, 0.2, 0.4]), st.sampled_from([0.0, 0.1, 0.3]),
+                        st.sampled_from([0.0, 0.2, 0.5]), st.integers(0, 2**31 - 1))
+
+
+@settings(max_examples=80, deadline=None)
+@given(market_cases, fault_cases, st.integers(0, 400), st.integers(0, 4))
+@example((3, 8, 80, 5, 1), (0.2, 0.1, 0.2, 1), 25, 1)
+def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, faults, kill_at,
+                                                                     pick):
+    """Random markets, random losses, duplicates and reorderings, and a UAV killed at a
+    random delivery: after every delivery no contract has two live holders and money is
+    conserved; every session ends; a roll call then leaves every contract with exactly one
+    live holder."""
+    n_uavs, n_pois, horizon, seed, k = case
+    loss, duplicate, reorder, fault_seed = faults
+    redundancy = [min(k, max(n_uavs - 1, 1))] * n_pois
+    bus = FaultyBus(FaultModel(loss, duplicate, reorder), fault_seed)
+    agents = make_market(n_uavs, n_pois, redundancy, horizon, seed, bus=bus)
+    capital = MarketConfig().capital
+
+    def check(b):
+        sound(b, capital)
+    victim = pick % n_uavs if n_uavs > 1 else None
+    bus.run(0, redundancy, check, kill=None if victim is None else (kill_at, victim))
+    survivors = bus.live()
+    bus.run(1, redundancy, check, roll=True)
+    owners = holders(survivors, with_trust=True)
+    assert sorted(owners) == list(range(sum(redundancy)))
+    assert all(len(h) == 1 for h in owners.values())
+    for a in survivors:
+        assert len(set(a.wallet.contracts.values())) == len(a.wallet.contracts)
+        assert sorted(a.valuer.tour.order) == sorted(a.wallet.contracts.values())
+
+
+@settings(max_examples=25, deadline=None)
+@given(market_cases, fault_cases)
+def test_losses_duplicates_and_reordering_do_not_change_the_outcome(case, faults):
+    """Without kills, what a session settles on does not depend on the faults."""
+    n_uavs, n_pois, horizon, seed, k = case
+    redundancy = [min(k, n_uavs)] * n_pois
+    outcomes = []
+    for model in (FaultModel(), FaultModel(*faults[:3])):
+        bus = FaultyBus(model, faults[3])
+        agents = make_market(n_uavs, n_pois, redundancy, horizon, seed, bus=bus)
+        bus.run(0, redundancy, lambda b: None)
+        outcomes.append([(a.wallet.contracts, round(a.wallet.capital, 6)) for a in agents])
+        assert all(a.session.converged for a in agents)
+    assert outcomes[0] == outcomes[1]

@@ -1,31 +1,39 @@
-"""The market messages: exact round trips, strict decoding of anything malformed."""
+"""The swarm's messages: exact round trips, strict and bounded decoding of anything else."""
 import json
 
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from replanner_msgs_py.messages import (SCHEMA_VERSION, TOPICS, TYPES, Ack, Announce, Award,
-                                        Heartbeat, Offer, Pass, decode, encode)
+from replanner_msgs_py.messages import (SCHEMA_VERSION, TOPICS, TYPES, Ack, ActionReport,
+                                        Announce, Award, Claim, Envelope, Heartbeat, Offer,
+                                        Pass, Tick, decode, encode)
 from replanner_msgs_py.schema import InputError
 
 EXAMPLES = [
-    Announce('3:7', 3, 7, 2, 11, 4, 12.5, 40.0, 33.0),
-    Announce('3:8', 3, 8, 0, None, None, 13.0),
+    Announce('3:7', 3, 7, 2, 11, 4, 40.0, 33.0),
+    Announce('3:8', 3, 8, 0, None, None),
+    Announce('3:9', 3, 9, 1, 5, 2, trust=True),
+    Announce('3:0', 3, 0, 0, None, None, roll=True),
     Offer('3:7', 1, 42.25),
     Pass('3:7', 0),
+    Claim('3:0', 2, (1, 4)),
     Award('3:7', 2, 11, 1, 42.25),
     Award('3:7', 2, 11, None, 0.0),
     Ack('3:7', 1, 2, 11, 42.25, True),
     Heartbeat(1, 40, (3, 11), 957.75, False),
+    Tick(4, 3, ((0, 1), (2, 3)), (True, False), (1, 0), ((), (1,)), (False, True), False),
+    ActionReport(1, 4, 3, 2, (5,), (7,), False),
 ]
 
 
 @pytest.mark.parametrize('message', EXAMPLES, ids=lambda m: type(m).__name__)
 def test_round_trip(message):
-    text = encode(message)
-    assert json.loads(text)['schema'] == SCHEMA_VERSION
-    assert decode(text) == message
-    assert message.sender in (0, 1, 2)
+    envelope = Envelope(17, 123456789, message)
+    text = encode(envelope)
+    data = json.loads(text)
+    assert data['schema'] == SCHEMA_VERSION and data['epoch'] == 17
+    assert decode(text) == envelope
+    assert message.sender in (-1, 0, 1, 2)
 
 
 def test_every_type_has_a_topic():
@@ -33,24 +41,50 @@ def test_every_type_has_a_topic():
     assert all(not topic.startswith('/') for topic in TOPICS.values())
 
 
+HEAD = f'"schema": {SCHEMA_VERSION}, "epoch": 1, "seq": 1'
+
+
 @pytest.mark.parametrize('text, field', [
     ('nonsense', 'message'),
     ('[1, 2]', 'message'),
     ('{"schema": 1, "type": "pass", "auction": "a", "bidder": 1}', 'message.schema'),
-    ('{"schema": 2, "type": "bid", "auction": "a"}', 'message.type'),
-    ('{"schema": 2, "type": "pass", "auction": "a"}', 'message(pass).bidder'),
-    ('{"schema": 2, "type": "pass", "auction": "a", "bidder": true}', 'message(pass).bidder'),
-    ('{"schema": 2, "type": "offer", "auction": "a", "bidder": 1, "price": "9"}',
+    ('{' + HEAD + ', "type": "bid", "auction": "a"}', 'message.type'),
+    ('{' + HEAD + ', "type": "pass", "auction": "a"}', 'message(pass).bidder'),
+    ('{' + HEAD + ', "type": "pass", "auction": "a", "bidder": true}', 'message(pass).bidder'),
+    ('{' + HEAD + ', "type": "offer", "auction": "a", "bidder": 1, "price": "9"}',
      'message(offer).price'),
-    ('{"schema": 2, "type": "offer", "auction": "a", "bidder": 1, "price": 1, "x": 0}',
+    ('{' + HEAD + ', "type": "offer", "auction": "a", "bidder": 1, "price": 1, "x": 0}',
      'message(offer).x'),
-    ('{"schema": 2, "type": "heartbeat", "uav": 1, "step": 2, "contracts": [1, "a"], '
+    ('{' + HEAD + ', "type": "heartbeat", "uav": 1, "step": 2, "contracts": [1, "a"], '
      '"capital": 3, "trading": false}', 'message(heartbeat).contracts[1]'),
+    (f'{{"schema": {SCHEMA_VERSION}, "epoch": -1, "seq": 1, "type": "pass", "auction": "a",'
+     ' "bidder": 1}', 'message.epoch'),
+    (f'{{"schema": {SCHEMA_VERSION}, "epoch": 1, "type": "pass", "auction": "a",'
+     ' "bidder": 1}', 'message.seq'),
 ])
 def test_malformed_messages_name_the_field(text, field):
     with pytest.raises(InputError) as caught:
         decode(text)
     assert caught.value.field == field
+
+
+@pytest.mark.parametrize('text', [
+    '[' * 5000 + ']' * 5000,                                      # RecursionError in json
+    '{"a": ' * 3000 + '1' + '}' * 3000,
+    '{' + HEAD + ', "type": "action", "uav": ' + '9' * 5000 + '}',  # int parse limit
+    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "price": NaN}',
+    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "price": Infinity}',
+    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "price": 1e999}',
+    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "price": 1e308, '
+    '"pad": [[[[[[[[[[1]]]]]]]]]]}',
+    '{"x": "' + 'a' * 300_000 + '"}',
+    b'\xff\xfe{',
+    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 12345678901234567890123, '
+    '"price": 1}',
+])
+def test_hostile_payloads_raise_input_error_only(text):
+    with pytest.raises(InputError):
+        decode(text)
 
 
 json_values = st.recursive(
@@ -62,17 +96,18 @@ json_values = st.recursive(
 
 @settings(max_examples=300, deadline=None)
 @given(body=st.dictionaries(st.sampled_from(['schema', 'type', 'auction', 'bidder', 'price',
-                                             'uav', 'contracts', 'seller', 'winner']),
+                                             'uav', 'contracts', 'seller', 'winner', 'epoch',
+                                             'seq', 'cells', 'step', 'sig']),
                             json_values, max_size=8),
        kind=st.sampled_from(sorted(TYPES)))
 def test_random_payloads_decode_or_raise_input_error(body, kind):
-    body = {'schema': SCHEMA_VERSION, 'type': kind, **body}
+    body = {'schema': SCHEMA_VERSION, 'type': kind, 'epoch': 1, 'seq': 1, **body}
     try:
         text = json.dumps(body)
     except ValueError:
         return
     try:
-        message = decode(text)
+        envelope = decode(text)
     except InputError:
         return
-    assert decode(encode(message)) == message
+    assert decode(encode(envelope)) == envelope

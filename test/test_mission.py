@@ -39,11 +39,14 @@ def test_economic_mission_is_complete_safe_and_its_market_consistent(small_scena
     result = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
     assert result['gc'] == 100.0
     assert result['collisions'] == 0 and result['nfz_violations'] == 0
-    assert result['market_breaches'] == []      # audited every step, from the heartbeats
+    assert result['market_breaches'] == []      # audited every step, from the reports
     m = result['messages']
     assert m['sessions'] >= 1 and m['converged_sessions'] == m['sessions']
     assert m['awards'] == m['auctions'] and m['acks'] == m['trades']
-    assert m['offers'] + m['passes'] == m['auctions'] * (small_scenario.n_uavs - 1)
+    # Every member answers every announcement, turn passes included.
+    answered = m['auctions'] + m['turn_passes']
+    assert m['offers'] + m['passes'] == answered * (small_scenario.n_uavs - 1)
+    assert m['roll_calls'] == 0 and m['claims'] == 0   # nobody lost: nothing to re-place
 
 
 def test_trading_flies_less_distance_than_uncoordinated_pursuit(small_scenario,

@@ -115,40 +115,75 @@ def test_world_and_uav_nodes_fly_the_same_mission_as_the_engine(context, files, 
     assert sum(world.link.bad.values()) == 0
 
 
-def test_malformed_messages_are_counted_and_dropped(context, files, small_scenario):
+def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, files,
+                                                                     small_scenario):
+    """Payloads that do not decode die in the link; ones that decode (this mission's
+    epoch, fresh sequence numbers) but make no sense here die in the agents' checks. The
+    mission goes on to complete."""
+    from replanner_msgs_py.messages import SCHEMA_VERSION
+    from replanner_msgs_py.ros import QOS_OF_TOPIC
     root, _ = files
     settings = small_settings(1500)
     world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
-                                        settings)
+                                        settings, world_extra={'world.rate': 10.0})
     spammer = rclpy.create_node('spammer', context=context)
     executor.add_node(spammer)
     topics = ['world/tick', 'world/action', 'market/auction', 'market/offer', 'market/award',
               'market/ack', 'market/heartbeat']
-    from replanner_msgs_py.ros import QOS_OF_TOPIC
     pubs = {t: spammer.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in topics}
-    garbage = ['not json', '{"schema": 1, "type": "tick"}', '[]',
-               '{"schema": 1, "type": "heartbeat", "uav": 99, "step": 0, "contracts": [],'
-               ' "capital": 1.0, "trading": false}',
-               '{"schema": 1, "type": "action", "uav": 0, "step": 0, "action": 42,'
-               ' "target": -1, "goals": [], "idle": true}',
-               '{"schema": 1, "type": "tick", "step": 0, "cells": [[0, 0]], "alive": [true],'
-               ' "remaining": [1], "visited": [[]], "idle": [false], "done": false}']
+    undecodable = ['not json', '[]', '[' * 5000 + ']' * 5000,
+                   '{"schema": 3, "type": "action", "uav": ' + '9' * 5000 + '}',
+                   '{"schema": 3, "type": "offer", "epoch": 1, "seq": 1, "auction": "x", '
+                   '"bidder": 1, "price": 1.0}']
     try:
-        assert spin_until(executor, lambda: all(
-            p.get_subscription_count() > 0 for p in pubs.values()), timeout=10.0)
+        assert spin_until(executor, lambda: world.controller.running and all(
+            p.get_subscription_count() > 0 for p in pubs.values()), timeout=20.0)
+        epoch = world.controller.epoch
+        # Fresh sequence numbers of each sender named, inside its replay window.
+        seqs = {-1: world.link._seq, **{u.agent.uav: u.link._seq for u in uavs}, 77: 0, 99: 0}
+
+        def wire(kind, sender, **body):
+            seqs[sender] += 2000
+            return json.dumps({'schema': SCHEMA_VERSION, 'type': kind, 'epoch': epoch,
+                               'seq': seqs[sender], **body})
+        meaningless = {
+            'world/tick': [wire('tick', -1, step=1, roster=0, cells=[[0, 0]], alive=[True],
+                                remaining=[1], visited=[[]], idle=[False], done=False),
+                           wire('tick', -1, step=1, roster=0, cells=[[99, 99]] * 3,
+                                alive=[True] * 3, remaining=[1] * 6, visited=[[]] * 3,
+                                idle=[False] * 3, done=False)],
+            'world/action': [wire('action', 0, uav=0, step=0, action=42, target=-1,
+                                  contracts=[], trust=[], idle=True),
+                             wire('action', 99, uav=99, step=0, action=0, target=-1,
+                                  contracts=[], trust=[], idle=True),
+                             wire('action', 1, uav=1, step=0, action=0, target=-1,
+                                  contracts=[10**6], trust=[], idle=True)],
+            'market/heartbeat': [wire('heartbeat', 99, uav=99, step=0, contracts=[],
+                                      capital=1.0, trading=False)],
+            'market/offer': [wire('offer', 77, auction='0:0', bidder=77, price=1.0)],
+        }
         for topic, pub in pubs.items():
-            for text in garbage:
+            for text in undecodable:
                 pub.publish(String(data=text))
+        for topic, texts in meaningless.items():
+            for text in texts:
+                pubs[topic].publish(String(data=text))
 
         def counted():
             bad_world = sum(world.link.bad.values())
+            checked_world = sum(n for why, n in world.controller.dropped.items()
+                                if why.startswith('bad '))
             bad_uavs = [sum(u.link.bad.values()) for u in uavs]
-            return bad_world >= 6 * 6 and all(b >= 6 * 5 for b in bad_uavs)
-        assert spin_until(executor, counted, timeout=20.0)
+            checked_uavs = [sum(u.agent.dropped.values()) for u in uavs]
+            return bad_world >= 5 * 6 and checked_world >= 4 \
+                and all(b >= 5 * 5 for b in bad_uavs) and all(c >= 3 for c in checked_uavs)
+        assert spin_until(executor, counted, timeout=20.0), (
+            world.link.bad, world.controller.dropped, [u.agent.dropped for u in uavs])
         assert spin_until(executor, lambda: world.finished, timeout=60.0)
     finally:
         stop_swarm(executor, [world, *uavs, spammer])
     assert world.result['gc'] == 100.0
+    assert world.result['market_breaches'] == []
 
 
 def test_publishers_and_subscribers_on_every_topic_are_qos_compatible(context, files,

@@ -1,9 +1,15 @@
-"""The market's messages: frozen dataclasses carried as JSON (over std_msgs/String in ROS).
+"""The swarm's messages: frozen dataclasses carried as JSON (over std_msgs/String in ROS).
 
-Every message names its ``type`` and the ``schema`` version. An auction is identified by its
-correlation id ``auction`` (``"<session>:<turn>"``); offers, passes, awards and acks carry
-it back. ``decode`` is strict: anything malformed raises one :class:`InputError` naming the
-field, so a node can log it, count it and drop it.
+On the wire every message is one JSON object that names its ``type``, the ``schema``
+version, the mission ``epoch`` it belongs to and the sender's sequence number ``seq`` (one
+per transmission, strictly increasing per sender, so that a replay is recognised), plus a
+``sig`` when the swarm signs its messages (see :mod:`replanner_msgs_py.auth`). An auction
+is identified by its correlation id ``auction`` (``"<session>:<turn>"``); answers, awards
+and acks carry it back.
+
+``decode`` is strict and bounded: anything malformed, oversized, too deep, non-finite or
+out of the integer range raises one :class:`InputError` naming the field, so that a node
+can log it, count it and drop it; no payload can make it raise anything else.
 """
 from __future__ import annotations
 
@@ -13,12 +19,19 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+MAX_BYTES = 256 * 1024
+"""Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
+MAX_DEPTH = 8
+"""Deepest nesting of lists and objects in any message (a tick's cells: 3)."""
+MAX_DIGITS = 18
+"""Longest integer literal decoded; Python would otherwise parse 4,300 digits."""
 
 
 @dataclass(frozen=True)
 class Announce:
-    """A seller's turn: it auctions ``contract`` (or, with ``contract`` None, passes the turn)."""
+    """A seller's turn: it auctions ``contract``; with ``contract`` None it passes the turn,
+    or (``roll``) calls the roll of the session's holdings. Every live member answers."""
 
     auction: str
     session: int
@@ -26,12 +39,14 @@ class Announce:
     seller: int
     contract: int | None
     poi: int | None
-    deadline: float
-    """Offers later than this (seller's clock, seconds) are not considered."""
     finish: float | None = None
-    """The step at which the seller's tour would end with the contract (None for orphans)."""
+    """The step at which the seller's tour would end with the contract (None: in trust)."""
     finish_without: float | None = None
     """... and without it: bidders price what the pair's later finish gains by the move."""
+    trust: bool = False
+    """The contract belongs to a lost UAV: it goes, for nothing, to whoever values it most."""
+    roll: bool = False
+    """A roll call: every member answers with a :class:`Claim` of what it holds."""
 
     @property
     def sender(self) -> int:
@@ -53,7 +68,7 @@ class Offer:
 
 @dataclass(frozen=True)
 class Pass:
-    """A bidder declines an auction (no positive value, already holds the POI, or broke)."""
+    """A member answers an announcement without an offer (or acknowledges a turn pass)."""
 
     auction: str
     bidder: int
@@ -61,6 +76,32 @@ class Pass:
     @property
     def sender(self) -> int:
         return self.bidder
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A member's answer to a roll call: every contract it holds, its own and in trust."""
+
+    auction: str
+    uav: int
+    contracts: tuple[int, ...]
+
+    @property
+    def sender(self) -> int:
+        return self.uav
+
+
+@dataclass(frozen=True)
+class Nudge:
+    """A member still waits for the announcement of ``auction``: its seller sends it again
+    (or, if its session is over, passes that turn)."""
+
+    auction: str
+    uav: int
+
+    @property
+    def sender(self) -> int:
+        return self.uav
 
 
 @dataclass(frozen=True)
@@ -96,9 +137,9 @@ class Ack:
 
 @dataclass(frozen=True)
 class Heartbeat:
-    """A UAV is alive; it carries its holdings so that anyone can audit the market. ``step``
-    is the step it last flew, -1 while it is not flying (before its first tick, or after the
-    world counted it lost)."""
+    """A UAV is alive, with its holdings for anyone watching. ``step`` is the step it last
+    flew, -1 while it is not flying (before its first tick, or after the world counted it
+    lost)."""
 
     uav: int
     step: int
@@ -117,6 +158,9 @@ class Tick:
     """The world's state at the start of ``step``: what every UAV may know of the others."""
 
     step: int
+    roster: int
+    """The step from which the current set of live UAVs holds: a market session, with a
+    roll call of the holdings, runs at that step (a UAV lost during step s: s + 1)."""
     cells: tuple[tuple[int, ...], ...]
     """Each UAV's cell ``[x, y]``."""
     alive: tuple[bool, ...]
@@ -130,20 +174,22 @@ class Tick:
 
     @property
     def sender(self) -> int:
-        return -1
+        return WORLD
 
 
 @dataclass(frozen=True)
 class ActionReport:
-    """A UAV's move for ``step``, with what the world needs to score it."""
+    """A UAV's move for ``step``, with the holdings it settled on (audited and rewarded)."""
 
     uav: int
     step: int
     action: int
     target: int
     """The POI the UAV flies towards, -1 for none."""
-    goals: tuple[int, ...]
-    """The POIs the UAV would be rewarded for (its contracts, or every open POI)."""
+    contracts: tuple[int, ...]
+    """The contracts it holds as its own: the world rewards visits to their POIs."""
+    trust: tuple[int, ...]
+    """Contracts of lost UAVs it holds in trust (audited, never rewarded)."""
     idle: bool
 
     @property
@@ -151,45 +197,120 @@ class ActionReport:
         return self.uav
 
 
-Message = Announce | Offer | Pass | Award | Ack | Heartbeat | Tick | ActionReport
+WORLD = -1
+"""The sender id of the world."""
+
+Message = (Announce | Offer | Pass | Claim | Nudge | Award | Ack | Heartbeat | Tick
+           | ActionReport)
+MARKET_TYPES = (Announce, Offer, Pass, Claim, Nudge, Award, Ack)
 
 TYPES: dict[str, type] = {
-    'announce': Announce, 'offer': Offer, 'pass': Pass, 'award': Award, 'ack': Ack,
-    'heartbeat': Heartbeat, 'tick': Tick, 'action': ActionReport,
+    'announce': Announce, 'offer': Offer, 'pass': Pass, 'claim': Claim, 'nudge': Nudge,
+    'award': Award, 'ack': Ack, 'heartbeat': Heartbeat, 'tick': Tick, 'action': ActionReport,
 }
 TYPE_NAMES = {cls: name for name, cls in TYPES.items()}
 
 # The ROS topic (relative name) each message type travels on.
 TOPICS: dict[type, str] = {
     Announce: 'market/auction', Offer: 'market/offer', Pass: 'market/offer',
-    Award: 'market/award', Ack: 'market/ack', Heartbeat: 'market/heartbeat',
-    Tick: 'world/tick', ActionReport: 'world/action',
+    Claim: 'market/offer', Nudge: 'market/offer', Award: 'market/award', Ack: 'market/ack',
+    Heartbeat: 'market/heartbeat', Tick: 'world/tick', ActionReport: 'world/action',
 }
 
 
-def to_dict(message: Message) -> dict:
+@dataclass(frozen=True)
+class Envelope:
+    """One transmission of a message: the mission it belongs to and the sender's sequence
+    number. ``signed`` tells whether a signature was checked on the way in."""
+
+    epoch: int
+    seq: int
+    message: Message
+    signed: bool = False
+
+
+def to_dict(envelope: Envelope) -> dict:
+    message = envelope.message
     body = {k: _plain(v) for k, v in dataclasses.asdict(message).items()}
-    return {'schema': SCHEMA_VERSION, 'type': TYPE_NAMES[type(message)], **body}
+    return {'schema': SCHEMA_VERSION, 'type': TYPE_NAMES[type(message)],
+            'epoch': envelope.epoch, 'seq': envelope.seq, **body}
 
 
 def _plain(value):
     return [_plain(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
-def encode(message: Message) -> str:
-    return json.dumps(to_dict(message), separators=(',', ':'))
+def canonical(data: dict) -> bytes:
+    """The bytes a signature covers: sorted keys, no spaces, ASCII."""
+    return json.dumps(data, sort_keys=True, separators=(',', ':'),
+                      allow_nan=False).encode()
 
 
-def decode(text: str | bytes) -> Message:
-    """Parse one message; raise :class:`InputError` naming the bad field."""
+def encode(envelope: Envelope, sign=None) -> str:
+    """The wire text; ``sign(bytes) -> str`` adds the sender's signature."""
+    data = to_dict(envelope)
+    if sign is not None:
+        data['sig'] = sign(canonical(data))
+    return canonical(data).decode()
+
+
+def decode(text: str | bytes, verify=None) -> Envelope:
+    """Parse one transmission; raise :class:`InputError` naming the bad field.
+
+    ``verify(sender, signed_bytes, signature)`` checks the signature (it raises
+    InputError); without it a ``sig`` field is ignored and the envelope is unsigned.
+    """
+    data = parse(text)
+    signature = data.pop('sig', None)
+    envelope = from_dict(data)
+    if verify is None:
+        return envelope
+    if not isinstance(signature, str):
+        raise InputError('message.sig', 'unsigned')
+    verify(envelope.message.sender, canonical(data), signature)
+    return dataclasses.replace(envelope, signed=True)
+
+
+def parse(text: str | bytes) -> dict:
+    """JSON with the limits above, as a dict (InputError for anything else)."""
+    if len(text) > MAX_BYTES:
+        raise InputError('message', f'larger than {MAX_BYTES} bytes')
     try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError, TypeError) as error:
+        data = json.loads(text, parse_int=_integer, parse_constant=_no_constant)
+    except InputError:
+        raise
+    except RecursionError:
+        raise InputError('message', 'nested too deep') from None
+    except (ValueError, TypeError, UnicodeDecodeError) as error:
         raise InputError('message', f'not JSON: {error}') from None
-    return from_dict(data)
+    if not isinstance(data, dict):
+        raise InputError('message', 'expected a JSON object')
+    if _depth(data) > MAX_DEPTH:
+        raise InputError('message', f'nested deeper than {MAX_DEPTH}')
+    return data
 
 
-def from_dict(data) -> Message:
+def _integer(text: str) -> int:
+    if len(text.lstrip('-')) > MAX_DIGITS:
+        raise InputError('message', f'integer of more than {MAX_DIGITS} digits')
+    return int(text)
+
+
+def _no_constant(name: str):
+    raise InputError('message', f'{name} is not a number')
+
+
+def _depth(value, level: int = 0) -> int:
+    if level > MAX_DEPTH:
+        return level
+    if isinstance(value, dict):
+        return max((_depth(v, level + 1) for v in value.values()), default=level + 1)
+    if isinstance(value, list):
+        return max((_depth(v, level + 1) for v in value), default=level + 1)
+    return level
+
+
+def from_dict(data) -> Envelope:
     if not isinstance(data, dict):
         raise InputError('message', 'expected a JSON object')
     schema = data.get('schema')
@@ -198,5 +319,28 @@ def from_dict(data) -> Message:
     kind = data.get('type')
     if not isinstance(kind, str) or kind not in TYPES:
         raise InputError('message.type', f'unknown message type {kind!r}')
-    body = {k: v for k, v in data.items() if k not in ('schema', 'type')}
-    return from_mapping(TYPES[kind], body, f'message({kind})', partial=False)
+    epoch, seq = (_counter(data.get(name), f'message.{name}') for name in ('epoch', 'seq'))
+    body = {k: v for k, v in data.items() if k not in ('schema', 'type', 'epoch', 'seq')}
+    message = from_mapping(TYPES[kind], body, f'message({kind})', partial=False)
+    auction = getattr(message, 'auction', None)
+    if auction is not None and parse_auction(auction) is None:
+        raise InputError(f'message({kind}).auction', f'expected "<session>:<turn>", got '
+                                                     f'{auction[:40]!r}')
+    if kind == 'announce' and auction != f'{message.session}:{message.turn}':
+        raise InputError('message(announce).auction', 'does not match session and turn')
+    return Envelope(epoch, seq, message)
+
+
+def parse_auction(auction: str) -> tuple[int, int] | None:
+    """(session, turn) of an auction id, None if it is not one."""
+    session, sep, turn = auction.partition(':')
+    if not sep or len(auction) > 24 or not (session.isdigit() and turn.isdigit()) \
+            or not (session.isascii() and turn.isascii()):
+        return None
+    return int(session), int(turn)
+
+
+def _counter(value, field: str) -> int:
+    if type(value) is not int or value < 0:
+        raise InputError(field, f'expected a non-negative integer, got {value!r}')
+    return value

@@ -1,12 +1,14 @@
 """Carrying the JSON messages over ROS 2 as std_msgs/String, robust to bad input."""
 from __future__ import annotations
 
+import time
 from collections import Counter
 
 from std_msgs.msg import String
 
 from . import qos
-from .messages import TOPICS, Heartbeat, Message, decode, encode
+from .faults import FaultInjector, FaultModel
+from .messages import TOPICS, Envelope, Heartbeat, Message, decode, encode
 from .schema import InputError
 
 QOS_OF_TOPIC = {topic: (qos.HEARTBEAT if cls is Heartbeat else
@@ -14,52 +16,88 @@ QOS_OF_TOPIC = {topic: (qos.HEARTBEAT if cls is Heartbeat else
                 for cls, topic in TOPICS.items()}
 
 
-def to_string(message: Message) -> String:
-    return String(data=encode(message))
-
-
 class MessageLink:
     """Publishers and subscriptions of a node for some message topics.
 
-    A payload that does not decode, or decodes to a type that does not belong on its topic,
-    is logged (throttled), counted in ``bad`` per topic, and dropped.
+    Outgoing messages are stamped with the node's epoch and a sequence number that keeps
+    growing across restarts (it starts from the clock). A payload that does not decode, or
+    decodes to a type that does not belong on its topic, or whose handling raises, is
+    logged (throttled), counted in ``bad`` per topic, and dropped. With a fault model the
+    link loses, duplicates and holds back incoming messages, as the in-process network
+    does (held copies are released by :meth:`release`).
     """
 
-    def __init__(self, node, publish: set[str], subscribe: set[str], on_message):
+    def __init__(self, node, publish: set[str], subscribe: set[str], on_envelope,
+                 faults: FaultModel = FaultModel(), fault_seed: int = 0):
         self.node = node
         self.bad: Counter = Counter()
-        self._on_message = on_message
+        self.epoch = 0
+        self._seq = time.time_ns() // 1000
+        self._on_envelope = on_envelope
+        self.injector = FaultInjector(faults, fault_seed)
+        self._held: list[tuple[float, str, Envelope]] = []
         self._publishers = {t: node.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in publish}
         self._subscriptions = [
             node.create_subscription(String, t, self._callback(t), QOS_OF_TOPIC[t])
             for t in subscribe]
 
     def publish(self, message: Message) -> None:
-        self._publishers[TOPICS[type(message)]].publish(to_string(message))
+        self._seq += 1
+        text = encode(Envelope(self.epoch, self._seq, message))
+        self._publishers[TOPICS[type(message)]].publish(String(data=text))
 
     def matched(self, topic: str) -> int:
         """Subscriptions (in any process) that the publisher on ``topic`` has discovered."""
         return self._publishers[topic].get_subscription_count()
 
+    def release(self, now: float) -> None:
+        """Deliver the held-back copies that are due."""
+        due = [h for h in self._held if h[0] <= now]
+        self._held = [h for h in self._held if h[0] > now]
+        for _, topic, envelope in due:
+            self._handle(topic, envelope)
+
     def _callback(self, topic: str):
         def receive(msg: String) -> None:
             try:
-                message = decode(msg.data)
-                if TOPICS[type(message)] != topic:
-                    raise InputError('message.type', f'{type(message).__name__} on {topic}')
+                envelope = decode(msg.data)
+                if TOPICS[type(envelope.message)] != topic:
+                    raise InputError('message.type',
+                                     f'{type(envelope.message).__name__} on {topic}')
             except InputError as error:
-                self.bad[topic] += 1
-                self.node.get_logger().warning(f'dropped a bad message on {topic}: {error}',
-                                               throttle_duration_sec=5.0)
+                self._drop(topic, error)
                 return
-            try:
-                self._on_message(message)
-            except InputError as error:
-                # Decoded but meaningless here (an unknown UAV, a cell off the map...).
-                self.bad[topic] += 1
-                self.node.get_logger().warning(f'dropped a bad message on {topic}: {error}',
-                                               throttle_duration_sec=5.0)
+            now = time.monotonic()
+            for delay in self.injector.fate():
+                if delay > 0:
+                    self._held.append((now + delay, topic, envelope))
+                else:
+                    self._handle(topic, envelope)
         return receive
+
+    def _handle(self, topic: str, envelope: Envelope) -> None:
+        try:
+            self._on_envelope(envelope)
+        except Exception as error:  # noqa: BLE001 - no input may end the node
+            self._drop(topic, error)
+
+    def _drop(self, topic: str, error: Exception) -> None:
+        self.bad[topic] += 1
+        self.node.get_logger().warning(f'dropped a bad message on {topic}: {error}',
+                                       throttle_duration_sec=5.0)
+
+
+def log_events(logger, events: list[tuple[str, str]]) -> None:
+    """Log the (level, text) events a core object collected, and forget them. (rclpy keys
+    a logger's severity on the calling line, so each level has a line of its own.)"""
+    for level, text in events:
+        if level == 'error':
+            logger.error(text)
+        elif level == 'warning':
+            logger.warning(text)
+        else:
+            logger.info(text)
+    events.clear()
 
 
 def declare_dataclass(node, prefix: str, cls):

@@ -77,9 +77,13 @@ def coerce(value, hint, name: str):
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(name, f'expected a number, got {value!r}')
-        if not math.isfinite(value):
-            raise InputError(name, f'expected a finite number, got {value!r}')
-        return float(value)
+        try:
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number):
+            raise InputError(name, f'expected a finite number, got {value!r:.40}')
+        return number
     if hint is str:
         if not isinstance(value, str):
             raise InputError(name, f'expected a string, got {value!r}')

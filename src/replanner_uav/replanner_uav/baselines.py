@@ -185,7 +185,7 @@ def fly_baseline(scenario: Scenario, planner: str, settings: Settings,
                 scenario, int(cells[u]), paths.ranked_actions(int(cells[u]), target),
                 priorities[u], others)
             reports[u] = ActionReport(u, tick.step, int(action),
-                                      -1 if target is None else target, tuple(goals),
+                                      -1 if target is None else target, (), (),
                                       target is None)
-        referee.apply(reports)
+        referee.apply(reports, {u: goals for u, (_, goals) in enumerate(targets)})
     return referee.result()

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+from replanner_msgs_py.faults import parse_faults, parse_kill
 from replanner_msgs_py.schema import InputError
 from replanner_world.fields import read_json, write_json
 from replanner_world.metrics import replay
@@ -105,6 +106,14 @@ def build_parser() -> argparse.ArgumentParser:
                         f'(default: {DEFAULT_CACHE})')
     p.add_argument('--seed', type=_non_negative, default=None,
                    help="seed of the mission's initial contract deal (default: scenario seed)")
+    p.add_argument('--faults', metavar='SPEC', default='',
+                   help='message faults on every delivery, e.g. loss=0.1,duplicate=0.05,'
+                        'reorder=0.1 (probabilities; default: none)')
+    p.add_argument('--fault-seed', type=_non_negative, default=0,
+                   help='seed of the fault draws (default: 0)')
+    p.add_argument('--kill', metavar='U@S[+M]', action='append', default=[],
+                   help='UAV U dies for good at step S, after M deliveries of that step '
+                        '(repeatable)')
 
     p = sub.add_parser('tables', help='print the directory of the cached tables (training '
                                       'them first if none are cached)',
@@ -197,12 +206,19 @@ def cmd_fly(args) -> int:
     from .store import load_tables
 
     scenario, settings = load_scenario(args.scenario), _settings(args)
+    faults, kills = parse_faults(args.faults), [parse_kill(k) for k in args.kill]
+    for kill in kills:
+        if kill.uav >= scenario.n_uavs:
+            raise InputError('kill', f'no UAV {kill.uav} in the scenario')
     if args.planner in BASELINES:
+        if faults.active or kills:
+            raise InputError('faults', 'baselines fly without messages')
         result = fly_baseline(scenario, args.planner, settings)
     else:
         tables = load_tables(args.tables, scenario) if args.tables else \
             cached_tables(scenario, settings, args.planner, args.cache)
-        result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed)
+        result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed,
+                     faults, args.fault_seed, kills)
     png = args.png or str(Path(args.out).with_suffix('.png'))
     write_json(args.out, result)
     plot_result(result, png)

@@ -66,10 +66,16 @@ class MarketConfig:
     """A market session runs at step 0 and then every ``period`` steps (0: only at step 0)."""
     max_turns: int = 2000
     """Safety cap on the turns of one session."""
-    offer_timeout: float = 5.0
-    """Seconds a seller waits for offers before it decides with those it has."""
-    turn_timeout: float = 10.0
-    """Seconds after which a silent turn counts as passed (a peer may be gone)."""
+    offer_timeout: float = 30.0
+    """Seconds after which a seller decides with the offers at hand: a last resort against
+    a member that is alive but never answers (lost members leave the session at once, and
+    unanswered messages are sent again every ``retry_interval`` or so)."""
+    turn_timeout: float = 60.0
+    """Seconds after which the silent turn of a live UAV counts as passed (a last resort,
+    as above)."""
+    retry_interval: float = 0.5
+    """Seconds after which an unanswered market message is sent again (the interval then
+    doubles, up to 4 times this)."""
     latency_price: float = 1.0
     """What one step of a POI's wait costs in a UAV's valuations, if more than the reward's
     own time decay (0.25 by default). At 1.0 a step a POI waits weighs as much as a step
@@ -91,6 +97,7 @@ class MarketConfig:
         require(self.makespan_price >= 0, 'market.makespan_price', 'must be non-negative')
         require(self.turn_timeout > self.offer_timeout, 'market.turn_timeout',
                 'must exceed market.offer_timeout')
+        require(self.retry_interval > 0, 'market.retry_interval', 'must be positive')
 
 
 @dataclass(frozen=True)

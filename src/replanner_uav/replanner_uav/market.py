@@ -1,31 +1,57 @@
-"""The contract market as message-driven state machines, one per UAV.
+"""The contract market as message-driven state machines, one per UAV, that keep their
+invariants on a bus that loses, duplicates and reorders messages, among UAVs that may die.
 
-A market *session* is a sequence of *turns*. The UAVs of the session take turns in id order;
-on its turn a UAV either auctions one contract it has not yet offered since the last trade
-(announce), or passes the turn. The announcement carries the steps at which the seller's
-tour would end with and without the contract. Every other UAV answers with an offer (its
-own marginal value of the contract, capped by its capital; with ``market.makespan_price``
-this includes what the move brings the pair's later finish forward) or a pass. The seller
-awards the best offer (ties to the lower id) if it beats what the contract is worth to the
-seller by more than ``min_gain``; the winner pays on the award and acknowledges, and the
-seller is paid on the ack. Every trade raises the pair's estimated utility (their tours'
-values, plus the priced change of the pair's later finish) by more than ``min_gain``; each
-UAV offers each contract at most once between trades, and a contract changes hands at most
-once per peer in a session, so a session ends: when every UAV in a row has passed its
-turn.
+A market *session* runs at one step of the mission among its *members* (the live UAVs of
+the tick). It is a sequence of *turns*; turn ``t`` belongs to UAV ``t mod N`` (N UAVs in the
+scenario), and the turn of a UAV that is not a member passes at once. On its turn a UAV
+announces one of:
 
-The agents only exchange :mod:`replanner_msgs_py.messages` through a :class:`Bus`; given the
-same seed, holdings and live peers, every session plays out identically.
+- a *sale* of the contract worth least to it that it has not offered since the last trade,
+  with the steps at which its tour would end with and without it. Every other member
+  answers with an offer (its own marginal value of the contract, capped by its capital;
+  with ``market.makespan_price`` this includes what the move brings the pair's later
+  finish forward) or a pass. The seller awards the best offer (ties to the lower id) if it
+  beats what the contract is worth to the seller by more than ``min_gain``;
+- a *turn pass* (nothing left to offer), which every member acknowledges with a pass;
+- a *roll call*, in the first turn of a session at which the set of live UAVs changed:
+  every member answers with a claim of all it holds, and the caller takes in trust, to
+  auction ahead of its own, the contracts that live UAVs hold fewer of than their POIs
+  still need (those of UAVs lost, and whatever they were buying when they died).
+
+A trade is a handshake with escrow: on the award the seller moves the contract out of its
+wallet; the winner checks the award against its own offer, takes the contract, pays and
+acknowledges; the seller, checking the ack against its own award, is paid. Money is
+conserved (capital plus payments in flight, ``paid`` minus ``received``), a contract
+never has two live holders, and a contract in escrow goes back to the seller only if the
+winner is lost. Every trade raises the pair's estimated utility by more than
+``min_gain``; each UAV offers each contract at most once between trades, and a bidder
+buys a contract at most once per member in a session, so sessions end: when a full
+round of N turns has passed.
+
+Robustness: every message is idempotent. The side that waits re-sends (the seller its
+announcement until every member answered, then its award until the winner acknowledged;
+a bidder its answer until the turn closes), with backoff, and a message about a turn a
+UAV has already closed is answered from its journal with what it sent then (the answer,
+the award or the ack). Messages ahead of a UAV's state wait in a bounded buffer. A
+member the world reports lost leaves the session at once (its turn passes, awards to it
+are taken back). Deadlines are in the caller's clock (seconds, or simulated seconds in
+the in-process network). A member still waiting for an announcement nudges its seller;
+a seller whose session is over (it saw the last passes, the member did not, since a seller
+lost mid-auction leaves its peers with different counts of passes) then passes that turn.
+Only as a last resort against a peer that is alive but never answers does a silent turn
+pass after ``turn_timeout``, or a seller decide with the offers at hand after
+``offer_timeout``.
 """
 from __future__ import annotations
 
-from collections import Counter, deque
+from collections import Counter, defaultdict, deque
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-from replanner_msgs_py.messages import Ack, Announce, Award, Message, Offer, Pass
+from replanner_msgs_py.messages import (Ack, Announce, Award, Claim, Message, Nudge, Offer,
+                                        Pass, parse_auction)
 
 from .config import MarketConfig
 
@@ -75,98 +101,189 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-@dataclass
-class _Session:
-    id: int
-    order: tuple[int, ...]
-    turn: int = 0
-    quiet: int = 0
-    tested: set = field(default_factory=set)
-    moves: Counter = field(default_factory=Counter)
-    """Times each contract changed hands this session (every agent hears every ack): one
-    moves at most once per peer, so a session ends even when bids price the pair's finish
-    (no potential bounds those trades)."""
-    phase: str = 'wait'
-    auction: str = ''
-    seller: int = -1
-    contract: int | None = None
-    poi: int | None = None
-    reserve: float = 0.0
-    orphan: bool = False
-    offers: dict = field(default_factory=dict)
-    offer_deadline: float = 0.0
-    turn_deadline: float = 0.0
-    done: bool = False
-    converged: bool = False
-
-
 MARKET_RULES = 3
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
+RETRY_CAP = 4
+"""The re-send interval doubles up to this many times ``market.retry_interval``."""
+
+SELLER_PHASES = ('collect', 'award')
+"""The seller waits for every member's answer, then (a sale) for the winner's ack."""
+MEMBER_PHASES = ('wait', 'bid', 'awarded')
+"""A member waits for the announcement, then for the award, then for the winner's ack."""
+
+
+@dataclass
+class _Session:
+    id: int
+    members: set
+    remaining: tuple
+    """Visits each POI still needs, from the tick the session started at."""
+    roll: bool = False
+    """A roll call is still due (the set of live UAVs changed)."""
+    turn: int = 0
+    quiet: int = 0
+    tested: set = field(default_factory=set)
+    moves: Counter = field(default_factory=Counter)
+    """Times this UAV saw each contract change hands this session (as seller or third
+    party): nobody bids for one that moved once per member, so a session ends even when
+    bids price the pair's finish (no potential bounds those trades)."""
+    done: bool = False
+    converged: bool = False
+    # The current turn.
+    auction: str = ''
+    seller: int = -1
+    phase: str = 'wait'
+    kind: str = ''
+    """What the seller announced: 'sale', 'pass' or 'roll'."""
+    contract: int | None = None
+    poi: int | None = None
+    trust: bool = False
+    reserve: float = 0.0
+    answers: dict = field(default_factory=dict)
+    winner: int | None = None
+    price: float = 0.0
+    started: float = 0.0
+    retry_at: float = 0.0
+    retry_gap: float = 0.0
 
 
 class MarketAgent:
     """One UAV's side of the market."""
 
-    def __init__(self, uav: int, wallet: Wallet, valuer: Valuer, config: MarketConfig,
-                 bus: Bus, contract_pois=None):
+    def __init__(self, uav: int, n_uavs: int, wallet: Wallet, valuer: Valuer,
+                 config: MarketConfig, bus: Bus, contract_pois, horizon: int):
         self.uav = uav
-        self.contract_pois = contract_pois
-        """Contract id -> POI id, to drop announcements that do not add up (None: trust)."""
+        self.n_uavs = n_uavs
+        self.contract_pois = tuple(contract_pois)
+        self.contracts_of: dict[int, list[int]] = defaultdict(list)
+        for contract, poi in enumerate(self.contract_pois):
+            self.contracts_of[poi].append(contract)
+        self.horizon = horizon
+        self.max_price = n_uavs * config.capital
+        """No UAV can pay more than all the money there is."""
         self.wallet = wallet
         self.valuer = valuer
         self.config = config
         self.bus = bus
+        self.trust: dict[int, int] = {}
+        """Contracts of lost UAVs this UAV holds in trust and auctions (contract -> POI)."""
+        self.escrow: dict[int, int] = {}
+        """Contracts awarded and not yet acknowledged by the winner (contract -> POI)."""
+        self.paid: dict[str, float] = {}
+        """Payments this UAV made as a winner, by auction."""
+        self.received: dict[str, float] = {}
+        """Payments this UAV received as a seller, by auction."""
+        self.journal: dict[str, Message] = {}
+        """The last message this UAV sent about each auction of the latest sessions."""
+        self.unanswered: dict[str, tuple[int, ...]] = {}
+        """What this UAV held when it closed a turn it never answered, by auction."""
+        self.session: _Session | None = None
+        self.pending: deque = deque(maxlen=MAX_PENDING)
         self.sent: Counter = Counter()
+        self.dropped: Counter = Counter()
+        """Messages dropped, by reason."""
+        self.events: list[tuple[str, str]] = []
+        """(level, text) for the node's log."""
         self.trades = 0
         self.auctions = 0
         self.timeouts = 0
-        """Deadlines that expired: offers missing, or a silent turn (a peer may be gone)."""
-        self.session: _Session | None = None
-        self.pending: list[Message] = []
-        self.orphans: dict[int, int] = {}
-        """Contracts of lost UAVs this UAV auctions on their behalf (contract -> POI)."""
+        self.resent = 0
 
     # -- session control -------------------------------------------------------------------
 
-    def begin(self, session: int, peers, now: float) -> None:
-        order = tuple(sorted(set(peers) | {self.uav}))
-        self.session = _Session(session, order)
+    def begin(self, session: int, members, now: float, remaining=(), roll: bool = False) -> None:
+        self.session = _Session(session, set(members) | {self.uav}, tuple(remaining), roll)
+        self.journal = {a: m for a, m in self.journal.items()
+                        if parse_auction(a)[0] >= session - 1}
+        self.unanswered = {a: h for a, h in self.unanswered.items()
+                           if parse_auction(a)[0] >= session - 1}
         self._start_turn(now)
-        self._drain_pending(now)
+        self._drain(now)
 
     @property
     def active(self) -> bool:
         return self.session is not None and not self.session.done
 
+    def holdings(self) -> tuple[int, ...]:
+        """Everything this UAV answers for: its own contracts, in trust and in escrow."""
+        return tuple(sorted({*self.wallet.contracts, *self.trust, *self.escrow}))
+
+    def release(self) -> None:
+        """The world counts this UAV lost: whatever it held is the others' to re-place."""
+        self.wallet.contracts.clear()
+        self.trust.clear()
+        self.escrow.clear()
+        self.session = None
+        self.pending.clear()
+
+    def lose(self, uavs, now: float) -> None:
+        """Members the world reports lost leave the session at once."""
+        s = self.session
+        lost = (set(uavs) & s.members) - {self.uav} if s is not None else set()
+        if not lost:
+            return
+        s.members -= lost
+        if s.done:
+            return
+        if s.phase == 'award' and s.winner in lost:
+            self._take_back()
+            self._end_turn('no_sale', now)
+        elif s.phase == 'awarded' and s.winner in lost:
+            self._end_turn('no_sale', now)
+        elif s.phase in ('wait', 'bid') and s.seller in lost:
+            if s.phase == 'bid':
+                # Whatever award may still be on its way, this UAV refuses it: peers that
+                # saw one go to it learn so when they ask.
+                self.journal[s.auction] = Ack(s.auction, self.uav, s.seller, s.contract, 0.0,
+                                              False)
+            self._end_turn('pass', now)
+        elif s.phase == 'collect':
+            self._maybe_decide(now)
+        self._drain(now)
+
     def tick(self, now: float) -> None:
-        """Act on deadlines: decide with the offers at hand, or give up on a silent turn."""
+        """Re-send what is unanswered; act on the fallback deadlines."""
         s = self.session
         if not self.active:
             return
-        if s.phase == 'selling' and now >= s.offer_deadline:
+        if s.phase == 'collect' and s.kind == 'sale' and now - s.started >= self.config.offer_timeout:
             self.timeouts += 1
             self._decide(now)
-        elif now >= s.turn_deadline:
+        elif s.phase == 'wait' and now - s.started >= self.config.turn_timeout:
             self.timeouts += 1
-            if s.phase == 'awarded' and s.seller == self.uav:
-                self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
+            self.events.append(('warning', f'turn {s.auction} of UAV {s.seller} was silent'))
             self._end_turn('pass', now)
-        self._drain_pending(now)
+        elif now >= s.retry_at:
+            self._resend(now)
+        self._drain(now)
+
+    def _resend(self, now: float) -> None:
+        s = self.session
+        mine = Nudge(s.auction, self.uav) if s.phase == 'wait' else self.journal.get(s.auction)
+        if mine is not None:
+            self.resent += 1
+            self._publish(mine)
+        s.retry_gap = min(2 * s.retry_gap, RETRY_CAP * self.config.retry_interval)
+        s.retry_at = now + s.retry_gap
 
     # -- messages --------------------------------------------------------------------------
 
     def on_message(self, message: Message, now: float) -> None:
         """Handle one market message. Topics need not keep causal order between them, so a
         message that comes early (an ack before its award, the next turn's announcement, the
-        next session) waits in a buffer until the state it needs; stale ones are dropped."""
-        if message.sender == self.uav or not hasattr(message, 'auction'):
+        next session) waits in a buffer until the state it needs; one about a closed turn is
+        answered from the journal if its sender is waiting for this UAV."""
+        if message.sender == self.uav:
+            return
+        if parse_auction(message.auction) is None:
+            self.dropped['malformed auction id'] += 1
             return
         self.pending.append(message)
-        self._drain_pending(now)
+        self._drain(now)
 
-    def _drain_pending(self, now: float) -> None:
+    def _drain(self, now: float) -> None:
         progress = True
         while progress and self.pending:
             progress = False
@@ -175,45 +292,107 @@ class MarketAgent:
                 if verdict != 'wait':
                     self.pending.remove(message)
                     progress = progress or verdict == 'done'
-        del self.pending[:-MAX_PENDING]
 
     def _try(self, message: Message, now: float) -> str:
-        """'done' (applied), 'drop' (stale or irrelevant) or 'wait' (too early)."""
-        try:
-            session, turn = (int(part) for part in message.auction.split(':'))
-        except ValueError:
-            return 'drop'
+        """'done' (applied), 'drop' (stale, answered if need be, or refused) or 'wait'."""
+        session, turn = parse_auction(message.auction)
         s = self.session
-        if s is None or session > s.id or (session == s.id and turn > s.turn):
+        if s is not None and isinstance(message, Nudge):
+            self._on_nudge(message, session, turn)
+            return 'drop'
+        if s is None or session > s.id or (session == s.id and turn > s.turn and not s.done):
             return 'wait'
         if session < s.id or turn < s.turn or s.done:
+            self._answer_late(message)
+            return 'drop'
+        if message.sender not in s.members:
+            self.dropped['not a member of the session'] += 1
             return 'drop'
         handler = {Announce: self._on_announce, Offer: self._on_answer, Pass: self._on_answer,
-                   Award: self._on_award, Ack: self._on_ack}[type(message)]
-        return handler(message, now)
+                   Claim: self._on_answer, Award: self._on_award, Ack: self._on_ack}
+        verdict = handler[type(message)](message, now)
+        if verdict == 'drop':
+            self._answer_late(message)
+        return verdict
+
+    def _on_nudge(self, m: Nudge, session: int, turn: int) -> None:
+        """A member waits for this UAV's announcement: send it again; or, when this UAV's
+        session is over (the member saw the session go on), pass that turn. A nudge for a
+        turn this UAV has not reached yet needs nothing: it will announce there."""
+        s = self.session
+        if turn % self.n_uavs != self.uav:
+            return
+        mine = self.journal.get(m.auction)
+        if mine is not None:
+            self.resent += 1
+            self._publish(mine)
+        elif session == s.id and s.done and turn >= s.turn:
+            self._send_recorded(Announce(m.auction, session, turn, self.uav, None, None))
+
+    def _answer_late(self, message: Message) -> None:
+        """Answer a peer that is still waiting on a turn this UAV has closed: the seller
+        re-sends its close (the award), the winner its ack, a member its answer. A member
+        that closed a turn without answering it (its announcement was lost, the turn timed
+        out) answers now: a pass, or for a roll call what it held when it closed the turn,
+        so that the claims of a roll call all describe the same point of the session."""
+        mine = self.journal.get(message.auction)
+        if mine is None:
+            if isinstance(message, Announce):
+                held = self.unanswered.get(message.auction, self.holdings())
+                self._send_recorded(Claim(message.auction, self.uav, held) if message.roll
+                                    else Pass(message.auction, self.uav))
+            return
+        waiting_for_answer = isinstance(message, Announce) and \
+            isinstance(mine, (Offer, Pass, Claim, Ack))
+        waiting_for_close = isinstance(message, (Offer, Pass, Claim)) and \
+            isinstance(mine, (Award, Ack))
+        waiting_for_ack = isinstance(message, Award) and isinstance(mine, Ack)
+        if waiting_for_answer or waiting_for_close or waiting_for_ack:
+            self.resent += 1
+            self._publish(mine)
+
+    # -- a member's side -------------------------------------------------------------------
 
     def _on_announce(self, m: Announce, now: float) -> str:
         s = self.session
-        if m.seller != s.seller or s.phase != 'wait' or not self._consistent(m):
+        if m.seller != s.seller or s.phase != 'wait':
             return 'drop'
+        problem = self._announce_problem(m)
+        if problem:
+            self.dropped[problem] += 1
+            return 'drop'
+        s.contract, s.poi, s.trust = m.contract, m.poi, m.trust
+        if m.roll:
+            s.roll = False
+            self._send_recorded(Claim(m.auction, self.uav, self.holdings()))
+            self._end_turn('roll', now)
+            return 'done'
         if m.contract is None:
+            self._send_recorded(Pass(m.auction, self.uav))
             self._end_turn('pass', now)
             return 'done'
-        s.contract, s.poi, s.phase = m.contract, m.poi, 'bidding'
         quote = None if m.finish is None or m.finish_without is None \
             else (m.finish, m.finish_without)
-        price = None if s.moves[m.contract] >= len(s.order) else self._bid(m.poi, quote)
-        if price is None:
-            self._publish(Pass(m.auction, self.uav))
-        else:
-            self._publish(Offer(m.auction, self.uav, price))
+        price = None if s.moves[m.contract] >= len(s.members) else self._bid(m.poi, quote)
+        self._set_phase('bid', now)
+        self._send_recorded(Pass(m.auction, self.uav) if price is None
+                            else Offer(m.auction, self.uav, price))
         return 'done'
 
-    def _consistent(self, m: Announce) -> bool:
+    def _announce_problem(self, m: Announce) -> str:
+        """Why an announcement cannot be what it says ('' when it can)."""
+        if m.session != self.session.id or m.auction != f'{m.session}:{m.turn}':
+            return 'announcement that contradicts its auction id'
         if m.contract is None:
-            return m.poi is None
-        known = self.contract_pois
-        return known is None or (0 <= m.contract < len(known) and known[m.contract] == m.poi)
+            return '' if m.poi is None and not m.trust else 'turn pass naming a contract'
+        if m.roll or not 0 <= m.contract < len(self.contract_pois) \
+                or self.contract_pois[m.contract] != m.poi:
+            return 'announced contract does not exist'
+        steps = [f for f in (m.finish, m.finish_without) if f is not None]
+        if m.trust != (not steps) or len(steps) == 1 \
+                or any(not 0 <= f <= self.horizon for f in steps):
+            return 'finish step outside the mission'
+        return ''
 
     def _bid(self, poi: int, quote) -> float | None:
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi):
@@ -221,94 +400,90 @@ class MarketAgent:
         price = min(self.valuer.marginal(poi, quote), self.wallet.capital)
         return round(float(price), 6) if price > 0 else None
 
-    def _on_answer(self, m: Offer | Pass, now: float) -> str:
-        s = self.session
-        if s.phase != 'selling' or m.bidder not in s.order or m.bidder in s.offers \
-                or (isinstance(m, Offer) and m.price < 0):
-            return 'drop'
-        s.offers[m.bidder] = m.price if isinstance(m, Offer) else None
-        if len(s.offers) == len(s.order) - 1:
-            self._decide(now)
-        return 'done'
-
     def _on_award(self, m: Award, now: float) -> str:
         s = self.session
-        if m.seller != s.seller:
+        if m.seller != s.seller or s.phase not in MEMBER_PHASES:
             return 'drop'
-        if s.phase == 'wait':
-            return 'wait'   # the announcement is still on its way
-        if m.contract != s.contract or m.price < 0:
+        if (s.contract is not None and m.contract != s.contract) \
+                or not 0 <= m.price <= self.max_price \
+                or (m.winner is not None and m.winner not in s.members):
+            self.dropped['award that contradicts the auction'] += 1
             return 'drop'
         if m.winner is None:
             self._end_turn('no_sale', now)
+        elif m.winner == m.seller:       # a contract in trust the seller keeps itself
+            s.moves[m.contract] += 1
+            self._end_turn('trade', now)
         elif m.winner == self.uav:
-            self._accept(m, now)
+            return self._accept(m, now)
         else:
-            s.phase = 'awarded'
+            s.winner, s.price, s.contract = m.winner, m.price, m.contract
+            self._set_phase('awarded', now)
         return 'done'
 
-    def _accept(self, m: Award, now: float) -> None:
-        poi = self.session.poi
+    def _accept(self, m: Award, now: float) -> str:
+        s = self.session
+        mine = self.journal.get(m.auction)
+        expected = 0.0 if s.trust else getattr(mine, 'price', None)
+        if s.phase != 'bid' or not isinstance(mine, Offer) or m.price != expected:
+            self.dropped['award not matching this UAV\'s offer'] += 1
+            return 'drop'
+        poi = s.poi
         ok = (not self.wallet.holds_poi(poi) and self.wallet.capital >= m.price
               and self.valuer.can_serve(poi))
         if ok:
             self.wallet.contracts[m.contract] = poi
             self.wallet.capital -= m.price
+            self.paid[m.auction] = m.price
             self.valuer.gain(poi)
-        self._publish(Ack(m.auction, self.uav, m.seller, m.contract, m.price, bool(ok)))
+        self._send_recorded(Ack(m.auction, self.uav, m.seller, m.contract, m.price, ok))
         self._end_turn('trade' if ok else 'no_sale', now)
+        return 'done'
 
     def _on_ack(self, m: Ack, now: float) -> str:
         s = self.session
-        if m.seller != s.seller:
+        if m.seller != s.seller or (s.contract is not None and m.contract != s.contract):
+            self.dropped['ack that contradicts the auction'] += 1
             return 'drop'
-        if s.phase in ('wait', 'bidding'):
-            return 'wait'   # the award is still on its way
-        if s.phase != 'awarded' or m.contract != s.contract:
+        if s.phase == 'award':
+            return self._settle(m, now)
+        if s.phase not in MEMBER_PHASES:
             return 'drop'
-        if m.seller == self.uav and m.accepted:
-            if s.orphan:
-                self.orphans.pop(m.contract)
-            else:
-                del self.wallet.contracts[m.contract]
-                self.wallet.capital += m.price
-                self.valuer.give(s.poi)
+        if s.winner is not None and (m.winner != s.winner
+                                     or (m.accepted and m.price != s.price)):
+            self.dropped['ack that contradicts the award'] += 1
+            return 'drop'
         if m.accepted:
-            self.trades += self.uav == m.seller
             s.moves[m.contract] += 1
         self._end_turn('trade' if m.accepted else 'no_sale', now)
         return 'done'
 
     # -- the seller's side -----------------------------------------------------------------
 
-    def take_orphans(self, contracts: dict[int, int]) -> None:
-        """Auction these contracts of lost UAVs on their behalf, ahead of this UAV's own."""
-        held = set(self.wallet.contracts)
-        self.orphans.update({c: p for c, p in contracts.items() if c not in held})
-
     def _announce(self, now: float) -> None:
         s = self.session
-        orphans = [c for c in sorted(self.orphans) if c not in s.tested]
-        contract = orphans[0] if orphans else self._pick_for_sale()
-        if contract is None:
-            self._publish(Announce(s.auction, s.id, s.turn, self.uav, None, None, now))
-            self._end_turn('pass', now)
-            return
-        s.orphan = bool(orphans)
-        s.contract = contract
-        s.poi = self.orphans[contract] if s.orphan else self.wallet.contracts[contract]
-        s.reserve = 0.0 if s.orphan else self.valuer.reservation(s.poi)
-        # Orphans are sold for nothing, with no finish steps: the bidders bid their own gain.
-        finish, without = (None, None) if s.orphan else \
-            (round(f, 6) for f in self.valuer.quote(s.poi))
-        s.tested.add(contract)
-        self.auctions += 1
-        s.phase, s.offers = 'selling', {}
-        s.offer_deadline = now + self.config.offer_timeout
-        self._publish(Announce(s.auction, s.id, s.turn, self.uav, contract, s.poi,
-                               s.offer_deadline, finish, without))
-        if len(s.order) == 1:
-            self._decide(now)
+        s.kind, s.trust, s.contract, s.poi = 'pass', False, None, None
+        finish = without = None
+        if s.roll:
+            s.roll, s.kind = False, 'roll'
+        else:
+            trusted = [c for c in sorted(self.trust) if c not in s.tested]
+            contract = trusted[0] if trusted else self._pick_for_sale()
+            if contract is not None:
+                s.kind, s.contract, s.trust = 'sale', contract, bool(trusted)
+                s.poi = self.trust[contract] if s.trust else self.wallet.contracts[contract]
+                s.reserve = 0.0 if s.trust else self.valuer.reservation(s.poi)
+                # Contracts in trust go for nothing, with no finish steps: bidders bid their
+                # own gain.
+                if not s.trust:
+                    finish, without = (round(f, 6) for f in self.valuer.quote(s.poi))
+                s.tested.add(contract)
+                self.auctions += 1
+        s.answers = {}
+        self._set_phase('collect', now)
+        self._send_recorded(Announce(s.auction, s.id, s.turn, self.uav, s.contract, s.poi,
+                                     finish, without, s.trust, s.kind == 'roll'))
+        self._maybe_decide(now)
 
     def _pick_for_sale(self) -> int | None:
         """The untested contract that is worth least to this UAV (unreachable ones first)."""
@@ -319,61 +494,162 @@ class MarketAgent:
         return min(candidates,
                    key=lambda c: (self.valuer.reservation(self.wallet.contracts[c]), c))
 
+    def _on_answer(self, m: Offer | Pass | Claim, now: float) -> str:
+        s = self.session
+        if s.phase != 'collect' or s.seller != self.uav or m.sender in s.answers:
+            return 'drop'
+        expected = {'sale': (Offer, Pass), 'pass': (Pass,), 'roll': (Claim,)}[s.kind]
+        if not isinstance(m, expected):
+            self.dropped['answer that does not fit the announcement'] += 1
+            return 'drop'
+        if isinstance(m, Offer) and not 0 <= m.price <= self.max_price:
+            self.dropped['price above all the money there is'] += 1
+            return 'drop'
+        if isinstance(m, Claim) and not all(0 <= c < len(self.contract_pois)
+                                            for c in m.contracts):
+            self.dropped['claim of a contract that does not exist'] += 1
+            return 'drop'
+        s.answers[m.sender] = m
+        self._maybe_decide(now)
+        return 'done'
+
+    def _maybe_decide(self, now: float) -> None:
+        s = self.session
+        if s.phase == 'collect' and s.members - {self.uav} <= set(s.answers):
+            self._decide(now)
+
     def _decide(self, now: float) -> None:
         s = self.session
-        offers = [(price, -bidder) for bidder, price in s.offers.items() if price is not None]
+        if s.kind == 'pass':
+            self._end_turn('pass', now)
+            return
+        if s.kind == 'roll':
+            self._take_orphans()
+            self._end_turn('roll', now)
+            return
+        offers = [(m.price, -bidder) for bidder, m in s.answers.items()
+                  if isinstance(m, Offer) and bidder in s.members]
         best = max(offers, default=None)
-        if s.orphan:
-            self._place_orphan(best, now)
-            return
-        if best is None or best[0] - s.reserve <= self.config.min_gain:
-            self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
-            self._end_turn('no_sale', now)
-            return
-        s.phase = 'awarded'
-        self._publish(Award(s.auction, self.uav, s.contract, -best[1], best[0]))
+        if s.trust:
+            self._place_in_trust(best, now)
+        elif best is None or best[0] - s.reserve <= self.config.min_gain:
+            self._close_without_sale(now)
+        else:
+            self._award(-best[1], best[0], now)
 
-    def _place_orphan(self, best, now: float) -> None:
-        """An orphan goes, for nothing, to whoever values it most, this UAV included; with no
-        offer this UAV keeps it if it can, whatever it is worth (someone must fly there)."""
+    def _award(self, winner: int, price: float, now: float) -> None:
+        s = self.session
+        held = self.trust if s.trust else self.wallet.contracts
+        self.escrow[s.contract] = held.pop(s.contract)
+        s.winner, s.price = winner, price
+        self._set_phase('award', now)
+        self._send_recorded(Award(s.auction, self.uav, s.contract, winner, price))
+
+    def _close_without_sale(self, now: float) -> None:
+        s = self.session
+        self._send_recorded(Award(s.auction, self.uav, s.contract, None, 0.0))
+        self._end_turn('no_sale', now)
+
+    def _place_in_trust(self, best, now: float) -> None:
+        """A contract in trust goes, for nothing, to whoever values it most, this UAV
+        included; with no offer this UAV keeps it if it can, whatever it is worth (someone
+        must fly there), or else keeps it in trust."""
         s = self.session
         able = not self.wallet.holds_poi(s.poi) and self.valuer.can_serve(s.poi)
         own = self.valuer.marginal(s.poi) if able else None
         if able and (best is None or own >= best[0]):
-            self._publish(Award(s.auction, self.uav, s.contract, self.uav, 0.0))
-            self.orphans.pop(s.contract)
-            self.wallet.contracts[s.contract] = s.poi
+            self.wallet.contracts[s.contract] = self.trust.pop(s.contract)
             self.valuer.gain(s.poi)
-            self._publish(Ack(s.auction, self.uav, self.uav, s.contract, 0.0, True))
+            self._send_recorded(Award(s.auction, self.uav, s.contract, self.uav, 0.0))
             self._end_turn('trade', now)
         elif best is not None:
-            s.phase = 'awarded'
-            self._publish(Award(s.auction, self.uav, s.contract, -best[1], 0.0))
+            self._award(-best[1], 0.0, now)
         else:
-            self._publish(Award(s.auction, self.uav, s.contract, None, 0.0))
+            self._close_without_sale(now)
+
+    def _settle(self, m: Ack, now: float) -> str:
+        """The winner's ack, checked against this seller's own award."""
+        s = self.session
+        if (m.auction, m.winner, m.contract, m.price) != (s.auction, s.winner, s.contract,
+                                                          s.price):
+            self.dropped['ack that contradicts the award'] += 1
+            return 'drop'
+        if not m.accepted:
+            self._take_back()
             self._end_turn('no_sale', now)
+            return 'done'
+        self.escrow.pop(s.contract)
+        if not s.trust:
+            self.wallet.capital += m.price
+            self.received[m.auction] = m.price
+            self.valuer.give(s.poi)
+        self.trades += 1
+        s.moves[s.contract] += 1
+        self._end_turn('trade', now)
+        return 'done'
+
+    def _take_back(self) -> None:
+        s = self.session
+        (self.trust if s.trust else self.wallet.contracts)[s.contract] = \
+            self.escrow.pop(s.contract)
+
+    def _take_orphans(self) -> None:
+        """Contracts that the live members hold fewer of than their POIs still need go into
+        this UAV's trust (lowest ids first: which token is re-issued does not matter)."""
+        s = self.session
+        held = set(self.holdings())
+        for claim in s.answers.values():
+            if claim.sender in s.members:
+                held.update(claim.contracts)
+        count = Counter(self.contract_pois[c] for c in held)
+        orphans = {}
+        for poi, need in enumerate(s.remaining):
+            free = [c for c in self.contracts_of[poi] if c not in held]
+            orphans.update({c: poi for c in free[:max(need - count[poi], 0)]})
+        if orphans:
+            self.trust.update(orphans)
+            self.events.append(('info', f'auctioning contracts {sorted(orphans)} that no '
+                                        'live UAV holds'))
 
     # -- turns -----------------------------------------------------------------------------
 
     def _start_turn(self, now: float) -> None:
         s = self.session
-        if s.quiet >= len(s.order) or s.turn >= self.config.max_turns:
-            s.done, s.converged = True, s.quiet >= len(s.order)
-            return
+        while True:
+            if s.quiet >= self.n_uavs or s.turn >= self.config.max_turns:
+                s.done, s.converged = True, s.quiet >= self.n_uavs
+                return
+            s.seller = s.turn % self.n_uavs
+            if s.seller in s.members:
+                break
+            s.quiet += 1     # the turn of a UAV that is not in the session passes at once
+            s.turn += 1
         s.auction = f'{s.id}:{s.turn}'
-        s.seller = s.order[s.turn % len(s.order)]
-        s.phase, s.contract, s.poi = 'wait', None, None
-        s.turn_deadline = now + self.config.turn_timeout
+        s.contract = s.poi = s.winner = None
+        s.trust, s.kind, s.answers = False, '', {}
+        self._set_phase('wait', now)
         if s.seller == self.uav:
             self._announce(now)
 
+    def _set_phase(self, phase: str, now: float) -> None:
+        s = self.session
+        s.phase, s.started = phase, now
+        s.retry_gap = self.config.retry_interval
+        s.retry_at = now + s.retry_gap
+
     def _end_turn(self, outcome: str, now: float) -> None:
         s = self.session
+        if s.auction not in self.journal:
+            self.unanswered[s.auction] = self.holdings()
         s.quiet = s.quiet + 1 if outcome == 'pass' else 0
         if outcome == 'trade':
             s.tested.clear()
         s.turn += 1
         self._start_turn(now)
+
+    def _send_recorded(self, message: Message) -> None:
+        self.journal[message.auction] = message
+        self._publish(message)
 
     def _publish(self, message: Message) -> None:
         self.sent[type(message).__name__.lower()] += 1
@@ -381,12 +657,11 @@ class MarketAgent:
 
 
 class LocalBus:
-    """In-process broadcast: every message reaches every other agent, in publish order."""
+    """In-process broadcast without faults: every message reaches every other agent, in
+    publish order (the trainer's allocations use it; missions use the network)."""
 
     def __init__(self):
         self.agents: list[MarketAgent] = []
-        self.listeners: list = []
-        """Called with every published message (the world's audit listens here)."""
         self.queue: deque = deque()
         self.delivered = 0
 
@@ -395,8 +670,6 @@ class LocalBus:
 
     def publish(self, message: Message) -> None:
         self.queue.append(message)
-        for listener in self.listeners:
-            listener(message)
 
     def drain(self, now: float = 0.0) -> None:
         while self.queue:
@@ -407,7 +680,7 @@ class LocalBus:
                     self.delivered += 1
 
 
-def run_session(agents, session: int, now: float = 0.0) -> bool:
+def run_session(agents, session: int, now: float = 0.0, remaining=()) -> bool:
     """Run one session among in-process agents sharing a :class:`LocalBus`; True if converged.
 
     Starting an agent may already publish (the first seller's announcement), so each is
@@ -417,6 +690,6 @@ def run_session(agents, session: int, now: float = 0.0) -> bool:
     peers = [a.uav for a in agents]
     bus = agents[0].bus
     for agent in agents:
-        agent.begin(session, peers, now)
+        agent.begin(session, peers, now, remaining)
     bus.drain(now)
     return all(a.session.converged for a in agents)

@@ -41,8 +41,9 @@ class UavBrain:
         self.wallet = Wallet(capital=settings.market.capital)
         self.valuer = TourValuer(Tour(self._model()), self.can_serve,
                                  settings.market.makespan_price)
-        self.market = MarketAgent(uav, self.wallet, self.valuer, settings.market, bus,
-                                  scenario.contract_pois) \
+        self.market = MarketAgent(uav, scenario.n_uavs, self.wallet, self.valuer,
+                                  settings.market, bus, scenario.contract_pois,
+                                  scenario.max_steps) \
             if planner == 'economic' else None
 
     # -- what the UAV knows ------------------------------------------------------------------
@@ -82,6 +83,17 @@ class UavBrain:
             if self.visited[poi] or self.remaining[poi] == 0:
                 del self.wallet.contracts[contract]
                 self.tour.remove(poi)
+        trust = self.market.trust if self.market is not None else {}
+        for contract, poi in list(trust.items()):
+            if self.remaining[poi] == 0:
+                del trust[contract]
+
+    def release(self) -> None:
+        """The world counts this UAV lost: it lets everything go (the others re-place it)."""
+        self.wallet.contracts.clear()
+        self.tour.order.clear()
+        if self.market is not None:
+            self.market.release()
 
     def open_goals(self) -> np.ndarray:
         """POIs this UAV may still be rewarded for: its goal set."""
@@ -135,15 +147,15 @@ class UavBrain:
         priorities = [(int(idle), j) for j, idle in enumerate(tick.idle)]
         goal = self.target()
         action = self.act(cells, priorities, np.array(tick.alive))
+        trust = self.market.trust if self.market is not None else ()
         return ActionReport(self.uav, tick.step, action, -1 if goal is None else goal,
-                            tuple(int(j) for j in np.flatnonzero(self.open_goals())),
+                            tuple(sorted(self.wallet.contracts)), tuple(sorted(trust)),
                             goal is None)
 
     def heartbeat(self, step: int, trading: bool) -> Heartbeat:
-        """Holdings for the audit: its contracts, and lost UAVs' ones it auctions in trust."""
-        held = set(self.wallet.contracts) | set(self.market.orphans if self.market else ())
-        return Heartbeat(self.uav, step, tuple(sorted(held)),
-                         round(float(self.wallet.capital), 6), trading)
+        """Liveness, with what it holds (its own contracts, in trust and in escrow)."""
+        held = self.market.holdings() if self.market else tuple(sorted(self.wallet.contracts))
+        return Heartbeat(self.uav, step, held, round(float(self.wallet.capital), 6), trading)
 
     def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray) -> int:
         """The best action of the table for the target that keeps clear of the other UAVs."""

@@ -4,6 +4,8 @@ engine and the world node both run a mission through a :class:`Referee`.
 """
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 
 from replanner_msgs_py.messages import ActionReport, Tick
@@ -31,6 +33,8 @@ class Referee:
         self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
         self.rewards = np.zeros(scenario.n_uavs)
         self._alive_checked = tuple([True] * scenario.n_uavs)
+        self.roster = 0
+        """The step from which the current set of live UAVs holds."""
         self.idle = np.zeros(scenario.n_uavs, dtype=bool)
 
     @property
@@ -49,6 +53,7 @@ class Referee:
         w, grid = self.world, self.scenario.grid
         return Tick(
             step=w.step_count,
+            roster=self.roster,
             cells=tuple(grid.cell(c) for c in w.cells),
             alive=tuple(bool(a) for a in w.alive),
             remaining=tuple(int(r) for r in w.remaining),
@@ -57,23 +62,32 @@ class Referee:
             done=w.done,
         )
 
-    def lose(self, uav: int) -> None:
+    def lose(self, uav: int, ticked: bool = True) -> None:
+        """A UAV is gone; when this step's tick is already out, the set of live UAVs holds
+        from the next step."""
         self.world.lose(uav)
+        self.roster = self.step + ticked
 
     def revive(self, uav: int) -> None:
+        """A UAV is back, from the step about to be ticked."""
         self.world.revive(uav)
+        self.roster = self.step
 
-    def apply(self, reports: dict[int, ActionReport]) -> None:
-        """Step the world with the reports of this step; a live UAV without one hovers."""
+    def apply(self, reports: dict[int, ActionReport], assigned=None) -> None:
+        """Step the world with the reports of this step; a live UAV without one hovers.
+
+        Rewards follow the audited holdings: a UAV is rewarded for a POI only if its report
+        holds a contract of it that no other live UAV's report also holds (economic), or
+        if the POI is open and it has not visited it yet (qlearning). A centralized
+        baseline gives the POIs it ``assigned`` to each UAV instead."""
         s, w = self.scenario, self.world
-        self._check_market()
+        self._check_market(reports)
         actions = np.full(s.n_uavs, HOVER, dtype=np.int64)
         targets = np.full((1, s.n_uavs), -1, dtype=np.int64)
-        goals = np.zeros((1, s.n_uavs, s.n_pois), dtype=bool)
+        goals = self._goals(reports, assigned)
         for uav, report in reports.items():
             actions[uav] = report.action
             targets[0, uav] = report.target
-            goals[0, uav, list(report.goals)] = True
             self.idle[uav] = report.idle
         old, alive = w.cells[None].copy(), w.alive[None].copy()
         out = w.step(actions)
@@ -83,14 +97,33 @@ class Referee:
                                     self.dist, old, out, targets, goals, rewarded[None],
                                     alive)[0]
 
-    def _check_market(self) -> None:
+    def _goals(self, reports: dict[int, ActionReport], assigned) -> np.ndarray:
+        s, w = self.scenario, self.world
+        goals = np.zeros((1, s.n_uavs, s.n_pois), dtype=bool)
+        if assigned is not None:
+            for uav, pois in assigned.items():
+                goals[0, uav, list(pois)] = True
+            return goals
+        if self.planner != 'economic':
+            for uav in reports:
+                goals[0, uav] = (w.remaining > 0) & ~w.visited[uav]
+            return goals
+        claims = Counter(c for r in reports.values() for c in {*r.contracts, *r.trust})
+        for uav, report in reports.items():
+            pois = [s.contract_pois[c] for c in report.contracts
+                    if 0 <= c < len(s.contract_pois) and claims[c] == 1]
+            goals[0, uav, pois] = True
+        return goals
+
+    def _check_market(self, reports: dict[int, ActionReport]) -> None:
         """Audit the holdings the UAVs settled on for this step (economic planner only)."""
         w = self.world
         changed, self._alive_checked = self._alive_checked != tuple(w.alive), tuple(w.alive)
         if self.planner != 'economic' or changed:
-            return   # a UAV was just lost: its contracts are shared out at the next tick
-        found = self.audit.breaches(w.step_count, w.alive, w.remaining,
-                                    self.scenario.contract_pois)
+            return   # a UAV was just lost: its contracts are re-placed at the next step
+        holdings = {u: tuple({*r.contracts, *r.trust}) for u, r in reports.items()
+                    if w.alive[u]}
+        found = self.audit.breaches(holdings, w.remaining, self.scenario.contract_pois)
         self.breaches.extend(f'step {w.step_count}: {b}' for b in found)
 
     def result(self) -> dict:

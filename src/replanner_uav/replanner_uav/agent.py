@@ -1,0 +1,250 @@
+"""One UAV on the wire, with no transport: it takes a message and the time, and returns
+what to send. The ROS node (:mod:`replanner_uav.uav_node`) and the in-process network
+(:mod:`replanner_uav.network`) drive the very same agent.
+
+What it does beyond the brain (:class:`~replanner_uav.uav.UavBrain`): it follows the
+world's ticks (a new mission with a higher epoch, never a lower step; a tick of the same
+step again means a UAV was lost, or that the world lacks this UAV's report, which it then
+sends again), joins the mission (its share of the initial deal at step 0, an empty wallet
+later), leaves it when the world counts it lost, runs a market session when one is due
+(every ``market.period`` steps, and at the step from which the set of live UAVs holds,
+with a roll call), tells the market which members were lost, drops duplicates, and sends a
+heartbeat every ``heartbeat_period``.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+
+from replanner_msgs_py.auth import ReplayGuard
+from replanner_msgs_py.messages import MARKET_TYPES, ActionReport, Envelope, Message, Tick
+from replanner_msgs_py.schema import InputError, require
+from replanner_world.scenario import Scenario
+
+from .config import Settings
+from .market import initial_deal
+from .uav import UavBrain
+
+
+class UavAgent:
+    """One UAV's protocol: ticks, reports, heartbeats and its side of the market."""
+
+    def __init__(self, uav: int, scenario: Scenario, values: np.ndarray, planner: str,
+                 settings: Settings, deal_seed: int, heartbeat_period: float = 1.0,
+                 learner=None):
+        self.uav = uav
+        self.scenario = scenario
+        self.values = values
+        self.planner = planner
+        self.settings = settings
+        self.deal_seed = deal_seed
+        self.heartbeat_period = heartbeat_period
+        self.learner = learner
+        self.epoch = 0
+        """The mission this UAV flies in (0: none yet); set by the world's ticks."""
+        self.guard = ReplayGuard()
+        self.dropped: Counter = Counter()
+        """Messages dropped, by reason (the market's own reasons included)."""
+        self.events: list[tuple[str, str]] = []
+        self.missions_ended = 0
+        self._outbox: list[Message] = []
+        self._last_heartbeat = -math.inf
+        self._new_mission()
+
+    def _new_mission(self) -> None:
+        """A fresh brain on the (possibly further learned) table, before the first tick."""
+        self.brain = UavBrain(self.uav, self.scenario, self.values, self.planner,
+                              self.settings, self)
+        self.tick: Tick | None = None
+        self.flying = False
+        self.answered = -1
+        self.report: ActionReport | None = None
+        self.finished = False
+
+    @property
+    def market(self):
+        return self.brain.market
+
+    def publish(self, message: Message) -> None:
+        """The brain's and the market's bus: everything they send leaves through here."""
+        self._outbox.append(message)
+
+    # -- the transport's entry points --------------------------------------------------------
+
+    def receive(self, envelope: Envelope, now: float) -> list[Message]:
+        """Handle one transmission; bad input is counted by reason and dropped."""
+        message = envelope.message
+        try:
+            if message.sender == self.uav:
+                pass
+            elif not self.guard.fresh(message.sender, envelope.seq):
+                self.dropped['duplicate or replay'] += 1
+            elif isinstance(message, Tick):
+                self._on_tick(message, envelope.epoch, now)
+            elif envelope.epoch != self.epoch:
+                self.dropped['another mission epoch'] += 1
+            elif isinstance(message, MARKET_TYPES) and self.market is not None and self.flying:
+                self._check_member(message.sender)
+                self.market.on_message(message, now)
+            self._try_report(now)
+        except InputError as error:
+            self.dropped[f'bad {error.field}'] += 1
+            self.events.append(('warning', f'dropped a message: {error}'))
+        return self._flush()
+
+    def poll(self, now: float) -> list[Message]:
+        """Deadlines and re-sends of the market, the heartbeat, and a report once due."""
+        if self.market is not None and self.flying:
+            self.market.tick(now)
+        if now - self._last_heartbeat >= self.heartbeat_period:
+            self.heartbeat(now)
+        self._try_report(now)
+        return self._flush()
+
+    def heartbeat(self, now: float) -> None:
+        self._last_heartbeat = now
+        trading = self.market is not None and self.market.active
+        # Step -1: not flying (yet, or again): the world may let this UAV join.
+        step = self.tick.step if self.flying and self.tick is not None else -1
+        self.publish(self.brain.heartbeat(step, trading))
+
+    def _flush(self) -> list[Message]:
+        market = self.market
+        if market is not None:
+            for reason, count in market.dropped.items():
+                self.dropped[reason] += count
+            market.dropped.clear()
+            self.events.extend(market.events)
+            market.events.clear()
+        out, self._outbox = self._outbox, []
+        return out
+
+    # -- ticks -------------------------------------------------------------------------------
+
+    def _on_tick(self, tick: Tick, epoch: int, now: float) -> None:
+        if epoch < self.epoch:
+            self.dropped['tick of an earlier mission'] += 1
+            return
+        self._check_tick(tick)
+        if epoch > self.epoch:
+            self.epoch = epoch
+            self._new_mission()
+        if self.finished:
+            return
+        if self.tick is not None and tick.step < self.tick.step:
+            self.dropped['tick of an earlier step'] += 1
+            return
+        if tick.done:
+            self._learn(tick)
+            self.tick, self.finished = tick, True
+            self.missions_ended += 1
+            return
+        if self.tick is not None and tick.step == self.tick.step:
+            self._same_step(tick, now)
+            return
+        self._learn(tick)
+        self.tick = tick
+        if not tick.alive[self.uav]:
+            self._left_out()
+            return
+        if not self.flying:
+            self._join(tick)
+        self.brain.observe_tick(tick)
+        if self._market_due(tick):
+            self.brain.prepare_market()
+            members = [u for u, alive in enumerate(tick.alive) if alive]
+            self.market.begin(tick.step, members, now, tick.remaining,
+                              roll=self._roll_due(tick))
+
+    def _same_step(self, tick: Tick, now: float) -> None:
+        """The world sent this step's tick again: a UAV was lost meanwhile (the set of
+        live UAVs only shrinks within a step), or it has not heard this UAV's report."""
+        previous = self.tick
+        newer = (tick.roster, -sum(tick.alive)) > (previous.roster, -sum(previous.alive))
+        if not newer:
+            if self.answered == tick.step and self.report is not None:
+                self.publish(self.report)
+            return
+        self.tick = tick
+        if not tick.alive[self.uav]:
+            self._left_out()
+            return
+        lost = [u for u, was in enumerate(previous.alive) if was and not tick.alive[u]]
+        if lost and self.market is not None and self.flying:
+            self.market.lose(lost, now)
+        if self.answered == tick.step and self.report is not None:
+            self.publish(self.report)
+
+    def _market_due(self, tick: Tick) -> bool:
+        period = self.settings.market.period
+        return self.market is not None and (
+            tick.step == 0 or (period > 0 and tick.step % period == 0)
+            or tick.roster == tick.step)
+
+    @staticmethod
+    def _roll_due(tick: Tick) -> bool:
+        """The set of live UAVs changed at this step (at step 0: a UAV never appeared, and
+        its share of the deal is nobody's)."""
+        return tick.roster == tick.step and (tick.step > 0 or not all(tick.alive))
+
+    def _join(self, tick: Tick) -> None:
+        """The first tick this UAV flies in. From step 0 it takes its share of the initial
+        deal (every UAV computes the same); joining later (or after a restart) it starts
+        with an empty wallet, since its share went to the others, and buys in."""
+        self.flying = True
+        if self.market is None or tick.step > 0:
+            return
+        deal = initial_deal(self.scenario.redundancy, range(self.scenario.n_uavs),
+                            self.deal_seed)
+        self.brain.deal(deal[self.uav])
+
+    def _left_out(self) -> None:
+        """The world counts this UAV as lost (it was slow, or restarted): the others are
+        re-placing its contracts, so it lets them go and rejoins empty-handed."""
+        if self.flying:
+            self.events.append(('warning', 'the world counts this UAV as lost; rejoining '
+                                           'with an empty wallet'))
+        self.brain.release()
+        self.flying = False
+
+    def _try_report(self, now: float) -> None:
+        """Report this step's move once no market session holds the UAV back."""
+        tick = self.tick
+        if tick is None or tick.done or not self.flying or tick.step <= self.answered:
+            return
+        if self.market is not None and self.market.active:
+            return
+        self.report = self.brain.report(tick)
+        self.answered = tick.step
+        self.publish(self.report)
+
+    def _learn(self, tick: Tick) -> None:
+        before = self.tick
+        if self.learner is None or before is None or self.report is None \
+                or tick.step != before.step + 1 or not before.alive[self.uav] \
+                or self.answered != before.step:
+            return
+        self.learner.learn(before, self.report.action, tick)
+        self.brain.forget_legs()
+
+    # -- checks ------------------------------------------------------------------------------
+
+    def _check_member(self, uav: int) -> None:
+        require(0 <= uav < self.scenario.n_uavs, 'message.sender', f'no UAV {uav}')
+
+    def _check_tick(self, tick: Tick) -> None:
+        s = self.scenario
+        for name in ('cells', 'alive', 'visited', 'idle'):
+            require(len(getattr(tick, name)) == s.n_uavs, f'tick.{name}', 'not one per UAV')
+        require(len(tick.remaining) == s.n_pois, 'tick.remaining', 'not one per POI')
+        require(0 <= tick.step <= s.max_steps, 'tick.step', 'outside the mission')
+        require(0 <= tick.roster <= tick.step + 1, 'tick.roster', 'not a step of the mission')
+        require(all(0 <= r <= max(s.redundancy) for r in tick.remaining), 'tick.remaining',
+                'more visits than any POI needs')
+        for cell in tick.cells:
+            require(len(cell) == 2 and 0 <= cell[0] < s.width and 0 <= cell[1] < s.length,
+                    'tick.cells', 'off the grid')
+        for pois in tick.visited:
+            require(all(0 <= p < s.n_pois for p in pois), 'tick.visited', 'no such POI')

@@ -1,0 +1,60 @@
+"""The market's invariants, checked on the agents' own state (not on what they report).
+
+- a contract is never held by two live UAVs (in their wallets or in trust; a contract in
+  a seller's escrow is on its way to the winner);
+- money is conserved: the capital of every UAV, dead or alive, plus the payments in flight
+  (paid by a winner, not yet received by its seller) is what the UAVs started with, and
+  no seller ever received more than its winner paid, or twice;
+- (at every step of the world, after the step at which a loss was noticed) every POI that
+  still needs visits has as many live holders of its contracts: the world's audit.
+"""
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+
+class InvariantBroken(AssertionError):
+    pass
+
+
+def live_markets(agents, dead, alive) -> list:
+    return [a.market for a in agents if a.market is not None and a.uav not in dead
+            and alive[a.uav] and a.flying]
+
+
+def double_holdings(markets) -> list[str]:
+    owners = defaultdict(list)
+    for market in markets:
+        for contract in {*market.wallet.contracts, *market.trust}:
+            owners[contract].append(market.uav)
+    return [f'contract {c} held by UAVs {sorted(u)}' for c, u in sorted(owners.items())
+            if len(u) > 1]
+
+
+def money_problems(markets, capital_each: float) -> list[str]:
+    """``markets``: every UAV's market, dead ones included."""
+    paid = {a: p for m in markets for a, p in m.paid.items()}
+    problems = [f'auction {a}: received {r} but the winner paid {paid.get(a)}'
+                for m in markets for a, r in m.received.items() if paid.get(a) != r]
+    in_flight = sum(p for a, p in paid.items()
+                    if not any(a in m.received for m in markets))
+    total = sum(m.wallet.capital for m in markets) + in_flight
+    expected = capital_each * len(markets)
+    if not math.isclose(total, expected, rel_tol=0, abs_tol=1e-6 * max(expected, 1.0)):
+        problems.append(f'capital plus payments in flight is {total}, not {expected}')
+    return problems
+
+
+def check_network(network) -> None:
+    """Raise :class:`InvariantBroken` if the agents of a
+    :class:`~replanner_uav.network.SimNetwork` break an invariant."""
+    agents = list(network.agents.values())
+    markets = [a.market for a in agents if a.market is not None]
+    if not markets:
+        return
+    found = double_holdings(live_markets(agents, network.dead, network.world.alive))
+    found += money_problems(markets, agents[0].settings.market.capital)
+    if found:
+        raise InvariantBroken(f'after delivery {network.deliveries} (step '
+                              f'{network.step}): ' + '; '.join(found))
