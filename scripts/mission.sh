@@ -4,17 +4,20 @@ set -euo pipefail
 usage() {
   cat <<'USAGE'
 Usage: scripts/mission.sh --scenario FILE --out DIR [--planner economic|qlearning]
-                          [--timeout SECONDS] [-- REPLANNER_ARGS...]
+                          [--timeout SECONDS] [--unsigned] [-- REPLANNER_ARGS...]
 
 Makes sure the UAV tables are trained (the same cache as `replanner fly`), starts the world
 node and one process per UAV on a DDS domain of its own (kept on this machine), waits for
 the mission to end, and writes DIR/result.json, DIR/result.png, DIR/scenario.json and the
-nodes' logs under DIR/logs. It stops every process it started, by PID, and exits non-zero
-if the mission did not finish within the timeout (default 300 s).
+nodes' logs under DIR/logs. Every message is signed: the keys of the world, the operator
+and each UAV go to DIR/keys (replanner keys), each node gets its own private key and the
+roster; --unsigned runs without (anyone on the domain could then forge messages). It
+stops every process it started, by PID, and exits non-zero if the mission did not finish
+within the timeout (default 300 s).
 Arguments after -- go to `replanner tables` (e.g. -- --episodes 5000).
 USAGE
 }
-scenario='' out='' planner=economic timeout=300
+scenario='' out='' planner=economic timeout=300 signed=true
 while [ $# -gt 0 ]; do
   case "$1" in
     -h|--help) usage; exit 0 ;;
@@ -22,6 +25,7 @@ while [ $# -gt 0 ]; do
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
     --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
     --timeout) timeout="${2:?--timeout needs seconds}"; shift 2 ;;
+    --unsigned) signed=false; shift ;;
     --) shift; break ;;
     *) echo "mission.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
   esac
@@ -39,6 +43,13 @@ out="$(realpath "$out")"
 tables="$("$venv_bin/replanner" tables --scenario "$out/scenario.json" --planner "$planner" "$@")"
 uavs="$("$venv_bin/python" -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["uav_starts"]))' "$out/scenario.json")"
 rm -f "$out/result.json" "$out/result.png"
+world_keys=()
+uav_keys() { :; }
+if $signed; then
+  "$venv_bin/replanner" keys --scenario "$out/scenario.json" --out "$out/keys" >/dev/null
+  world_keys=(-p "world.key_file:=$out/keys/world.key" -p "world.roster_file:=$out/keys/roster.json")
+  uav_keys() { echo "-p key_file:=$out/keys/uav_$1.key -p roster_file:=$out/keys/roster.json"; }
+fi
 
 pids=()
 cleanup() {
@@ -53,13 +64,15 @@ trap 'exit 130' INT TERM
 
 "$venv_bin/world_node" --ros-args --params-file "$root/config/replanner.yaml" \
   -p "world.scenario_file:=$out/scenario.json" -p "world.planner:=$planner" \
-  -p "world.out_dir:=$out" -p world.exit_on_done:=true >"$out/logs/world.log" 2>&1 &
+  -p "world.out_dir:=$out" -p world.exit_on_done:=true "${world_keys[@]}" \
+  >"$out/logs/world.log" 2>&1 &
 world=$!
 pids+=("$world")
 for ((u = 0; u < uavs; u++)); do
   "$venv_bin/uav_node" --ros-args -r "__node:=uav_$u" --params-file "$root/config/replanner.yaml" \
     -p "uav_id:=$u" -p "planner:=$planner" -p "table:=$tables/uav_$u.npz" \
-    -p "scenario_file:=$out/scenario.json" -p exit_on_done:=true >"$out/logs/uav_$u.log" 2>&1 &
+    -p "scenario_file:=$out/scenario.json" -p exit_on_done:=true $(uav_keys "$u") \
+    >"$out/logs/uav_$u.log" 2>&1 &
   pids+=("$!")
 done
 echo "mission.sh: world pid $world, $uavs UAV processes, ROS_DOMAIN_ID=$ROS_DOMAIN_ID" >&2

@@ -14,5 +14,6 @@ setup(
     zip_safe=True,
     description='REPlanner world: grid rules, scenarios, metrics and the mission plot.',
     license='Apache-2.0',
-    entry_points={'console_scripts': ['world_node = replanner_world.world_node:main']},
+    entry_points={'console_scripts': ['world_node = replanner_world.world_node:main',
+                                      'world_control = replanner_world.operator_node:main']},
 )

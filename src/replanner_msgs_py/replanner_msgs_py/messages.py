@@ -197,16 +197,31 @@ class ActionReport:
         return self.uav
 
 
+@dataclass(frozen=True)
+class Control:
+    """The operator starts the mission of ``epoch``, or resets it to start the next one."""
+
+    command: str
+    """'start' or 'reset'."""
+
+    @property
+    def sender(self) -> int:
+        return OPERATOR
+
+
 WORLD = -1
 """The sender id of the world."""
+OPERATOR = -2
+"""The sender id of the operator."""
 
 Message = (Announce | Offer | Pass | Claim | Nudge | Award | Ack | Heartbeat | Tick
-           | ActionReport)
+           | ActionReport | Control)
 MARKET_TYPES = (Announce, Offer, Pass, Claim, Nudge, Award, Ack)
 
 TYPES: dict[str, type] = {
     'announce': Announce, 'offer': Offer, 'pass': Pass, 'claim': Claim, 'nudge': Nudge,
     'award': Award, 'ack': Ack, 'heartbeat': Heartbeat, 'tick': Tick, 'action': ActionReport,
+    'control': Control,
 }
 TYPE_NAMES = {cls: name for name, cls in TYPES.items()}
 
@@ -215,6 +230,7 @@ TOPICS: dict[type, str] = {
     Announce: 'market/auction', Offer: 'market/offer', Pass: 'market/offer',
     Claim: 'market/offer', Nudge: 'market/offer', Award: 'market/award', Ack: 'market/ack',
     Heartbeat: 'market/heartbeat', Tick: 'world/tick', ActionReport: 'world/action',
+    Control: 'world/control',
 }
 
 
@@ -326,6 +342,8 @@ def from_dict(data) -> Envelope:
     if auction is not None and parse_auction(auction) is None:
         raise InputError(f'message({kind}).auction', f'expected "<session>:<turn>", got '
                                                      f'{auction[:40]!r}')
+    if kind == 'control' and message.command not in ('start', 'reset'):
+        raise InputError('message(control).command', "expected 'start' or 'reset'")
     if kind == 'announce' and auction != f'{message.session}:{message.turn}':
         raise InputError('message(announce).auction', 'does not match session and turn')
     return Envelope(epoch, seq, message)

@@ -28,9 +28,12 @@ class MessageLink:
     """
 
     def __init__(self, node, publish: set[str], subscribe: set[str], on_envelope,
-                 faults: FaultModel = FaultModel(), fault_seed: int = 0):
+                 faults: FaultModel = FaultModel(), fault_seed: int = 0, keys=None):
         self.node = node
         self.bad: Counter = Counter()
+        self.rejected: Counter = Counter()
+        """Messages dropped by the link, by reason."""
+        self.signer, self.roster = keys if keys is not None else (None, None)
         self.epoch = 0
         self._seq = time.time_ns() // 1000
         self._on_envelope = on_envelope
@@ -43,7 +46,8 @@ class MessageLink:
 
     def publish(self, message: Message) -> None:
         self._seq += 1
-        text = encode(Envelope(self.epoch, self._seq, message))
+        text = encode(Envelope(self.epoch, self._seq, message),
+                      self.signer.sign if self.signer is not None else None)
         self._publishers[TOPICS[type(message)]].publish(String(data=text))
 
     def matched(self, topic: str) -> int:
@@ -60,7 +64,7 @@ class MessageLink:
     def _callback(self, topic: str):
         def receive(msg: String) -> None:
             try:
-                envelope = decode(msg.data)
+                envelope = decode(msg.data, self.roster.verify if self.roster else None)
                 if TOPICS[type(envelope.message)] != topic:
                     raise InputError('message.type',
                                      f'{type(envelope.message).__name__} on {topic}')
@@ -83,8 +87,21 @@ class MessageLink:
 
     def _drop(self, topic: str, error: Exception) -> None:
         self.bad[topic] += 1
+        self.rejected[f'{error.field}: {error.problem}' if isinstance(error, InputError)
+                      else type(error).__name__] += 1
         self.node.get_logger().warning(f'dropped a bad message on {topic}: {error}',
                                        throttle_duration_sec=5.0)
+
+
+def load_keys(key_file: str, roster_file: str, field: str):
+    """(signer, roster) for a signed swarm, None for an unsigned one."""
+    from .auth import Roster, Signer
+    from .schema import require
+    require(bool(key_file) == bool(roster_file), field,
+            'give both the key file and the roster, or neither')
+    if not key_file:
+        return None
+    return Signer.load(key_file), Roster.load(roster_file)
 
 
 def log_events(logger, events: list[tuple[str, str]]) -> None:

@@ -7,6 +7,7 @@ way: one :class:`InputError` that names the dotted field.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -25,13 +26,13 @@ def from_mapping(cls, data, prefix: str, partial: bool = True):
     """Build dataclass ``cls`` from ``data``; fields absent keep defaults when ``partial``."""
     if not isinstance(data, dict):
         raise InputError(prefix, f'expected a mapping, got {type(data).__name__}')
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
+    hints, fields = _shape(cls)
+    names = set(hints)
     for key in data:
         if key not in names:
             raise InputError(f'{prefix}.{key}', f'unknown key (known: {", ".join(sorted(names))})')
     values = {}
-    for f in dataclasses.fields(cls):
+    for f in fields:
         name = f'{prefix}.{f.name}'
         if f.name in data:
             values[f.name] = coerce(data[f.name], hints[f.name], name)
@@ -44,6 +45,14 @@ def from_mapping(cls, data, prefix: str, partial: bool = True):
         raise
     except (TypeError, ValueError) as error:
         raise InputError(prefix, str(error)) from None
+
+
+@functools.lru_cache(maxsize=None)
+def _shape(cls):
+    """Type hints and fields of a dataclass (looked up once: every message needs them)."""
+    fields = dataclasses.fields(cls)
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in fields}, fields
 
 
 def coerce(value, hint, name: str):

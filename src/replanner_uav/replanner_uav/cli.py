@@ -125,6 +125,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--cache', metavar='DIR', default=str(DEFAULT_CACHE),
                    help=f'the table cache (default: {DEFAULT_CACHE})')
 
+    p = sub.add_parser('keys', help='make the key pairs of a signed mission',
+                       description='Make an Ed25519 key pair for every UAV of the scenario, '
+                                   'the world and the operator in DIR: <name>.key (private, '
+                                   'readable by its owner only; give each node its own) and '
+                                   'roster.json (every public key, for every node).')
+    p.add_argument('--scenario', required=True, metavar='FILE', help='config YAML or JSON')
+    p.add_argument('--out', required=True, metavar='DIR', help='where the keys go')
+
     p = sub.add_parser('check', help="replay a result's paths under the rules and compare",
                        description='Recompute dt, gc, ttr, visits and collisions from the '
                                    'paths of a replanner.result/1 JSON; exit 1 on mismatch.')
@@ -235,6 +243,14 @@ def cmd_tables(args) -> int:
     return 0
 
 
+def cmd_keys(args) -> int:
+    from replanner_msgs_py.auth import make_keys
+    scenario = load_scenario(args.scenario)
+    roster = make_keys(args.out, scenario.n_uavs, scenario.digest)
+    print(f'{roster}: keys of the world, the operator and {scenario.n_uavs} UAVs')
+    return 0
+
+
 def cmd_check(args) -> int:
     result = read_json(args.result)
     try:
@@ -326,7 +342,7 @@ def bench_train(args) -> int:
 
 
 COMMANDS = {'scenario': cmd_scenario, 'train': cmd_train, 'fly': cmd_fly, 'tables': cmd_tables,
-            'check': cmd_check, 'evaluate': cmd_evaluate, 'bench': cmd_bench}
+            'keys': cmd_keys, 'check': cmd_check, 'evaluate': cmd_evaluate, 'bench': cmd_bench}
 
 if __name__ == '__main__':
     sys.exit(main())

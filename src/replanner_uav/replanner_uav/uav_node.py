@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from rclpy.node import Node
 
 from replanner_msgs_py.faults import parse_faults
-from replanner_msgs_py.ros import MessageLink, declare_dataclass, log_events, run_node
+from replanner_msgs_py.ros import (MessageLink, declare_dataclass, load_keys, log_events,
+                                   run_node)
 from replanner_msgs_py.schema import require
 from replanner_world.reward import RewardConfig
 from replanner_world.scenario import ScenarioConfig, generate, load_scenario
@@ -53,6 +54,11 @@ class UavParams:
     """Faults applied to every message this node receives (``loss=P,duplicate=P,
     reorder=P``), for tests of the protocol over ROS."""
     fault_seed: int = 0
+    key_file: str = ''
+    """This UAV's private key (``replanner keys``); with ``roster_file``, every message is
+    signed and every message received must be signed by its sender."""
+    roster_file: str = ''
+    """The public keys of the world, the operator and every UAV."""
     exit_on_done: bool = False
 
     def __post_init__(self):
@@ -82,7 +88,11 @@ class UavNode(Node):
                               self.settings, seed, p.heartbeat_period, learner)
         self.link = MessageLink(self, MARKET_TOPICS | {'world/action', 'market/heartbeat'},
                                 MARKET_TOPICS | {'world/tick'}, self._on_envelope,
-                                parse_faults(p.faults), p.fault_seed)
+                                parse_faults(p.faults), p.fault_seed,
+                                load_keys(p.key_file, p.roster_file, 'key_file'))
+        if self.link.roster is None:
+            self.get_logger().warning('messages are not signed: anyone on this ROS domain '
+                                      'can forge them (give key_file and roster_file)')
         self._ready = False
         self._created = time.monotonic()
         self._saved = 0

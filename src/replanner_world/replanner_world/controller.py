@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 from replanner_msgs_py.auth import ReplayGuard
 from replanner_msgs_py.faults import parse_faults
-from replanner_msgs_py.messages import (MARKET_TYPES, ActionReport, Ack, Announce, Award,
-                                        Envelope, Heartbeat, Message, Tick)
+from replanner_msgs_py.messages import (MARKET_TYPES, OPERATOR, ActionReport, Ack, Announce,
+                                        Award, Control, Envelope, Heartbeat, Message, Tick)
 from replanner_msgs_py.schema import InputError, require
 
 from .referee import Referee
@@ -54,6 +54,11 @@ class WorldParams:
     """Faults applied to every message the world node receives (``loss=P,duplicate=P,
     reorder=P``), for tests of the protocol over ROS."""
     fault_seed: int = 0
+    key_file: str = ''
+    """The world's private key (``replanner keys``); with ``roster_file`` every message is
+    signed, every message received must be signed by its sender, and only the operator's
+    signed control messages start or reset a mission."""
+    roster_file: str = ''
 
     def __post_init__(self):
         require(self.rate >= 0, 'world.rate', 'must be non-negative')
@@ -117,8 +122,11 @@ class WorldController:
             elif envelope.epoch != self.epoch:
                 self.dropped['another mission epoch'] += 1
             else:
-                self._heard(message.sender, now)
-                if isinstance(message, ActionReport):
+                if message.sender != OPERATOR:
+                    self._heard(message.sender, now)
+                if isinstance(message, Control):
+                    self._on_control(message, now)
+                elif isinstance(message, ActionReport):
                     self._on_report(message, now)
                 elif isinstance(message, MARKET_TYPES):
                     self._on_market(message, now)
@@ -244,6 +252,17 @@ class WorldController:
                                  f'{self.referee.step}, it joins again', now)
         if not self.alive[beat.uav]:
             self.joining.add(beat.uav)   # it joins with the next tick
+
+    def _on_control(self, control: Control, now: float) -> None:
+        """The operator's command for this epoch's mission (a replayed one of an earlier
+        epoch was dropped above)."""
+        if control.command == 'start':
+            started = self.start(now)
+            self.events.append(('info', 'started by the operator' if started else
+                                'start refused: the mission runs or is over'))
+        else:
+            self.reset(now)
+            self.events.append(('info', f'reset by the operator: mission {self.epoch} next'))
 
     def _on_report(self, report: ActionReport, now: float) -> None:
         n_contracts = len(self.scenario.contract_pois)

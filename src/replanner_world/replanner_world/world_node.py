@@ -21,7 +21,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
-from replanner_msgs_py.ros import MessageLink, declare_dataclass, log_events, run_node
+from replanner_msgs_py.ros import (MessageLink, declare_dataclass, load_keys, log_events,
+                                   run_node)
 
 from .controller import WorldController, WorldParams
 from .fields import write_json
@@ -31,6 +32,9 @@ from .scenario import ScenarioConfig, generate, load_scenario
 MARKET_TOPICS = {'market/auction', 'market/offer', 'market/award', 'market/ack',
                  'market/heartbeat'}
 LOOP_PERIOD = 0.02
+STATUS_PERIOD = 1.0
+"""Seconds between two world/state messages while no step is made (the operator reads the
+epoch from them)."""
 
 
 class WorldNode(Node):
@@ -44,9 +48,16 @@ class WorldNode(Node):
         # Epochs from the clock: a restarted world never reuses one.
         self.controller = WorldController(self.scenario, reward, gamma, self.params,
                                           time.monotonic(), epoch=time.time_ns() // 10**9)
-        self.link = MessageLink(self, {'world/tick'}, {'world/action'} | MARKET_TOPICS,
+        self.link = MessageLink(self, {'world/tick'}, {'world/action', 'world/control'}
+                                | MARKET_TOPICS,
                                 self._on_envelope, parse_faults(self.params.faults),
-                                self.params.fault_seed)
+                                self.params.fault_seed,
+                                load_keys(self.params.key_file, self.params.roster_file,
+                                          'world.key_file'))
+        if self.link.roster is None:
+            self.get_logger().warning('messages are not signed: anyone on this ROS domain '
+                                      'can forge them (give world.key_file and '
+                                      'world.roster_file)')
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', qos.STATIC)
         self.result_pub = self.create_publisher(String, 'world/result', qos.STATIC)
         self.state_pub = self.create_publisher(String, 'world/state', qos.STATE)
@@ -56,8 +67,10 @@ class WorldNode(Node):
         self.create_service(Trigger, 'world/start', self._start_service)
         self.create_service(Trigger, 'world/reset', self._reset_service)
         self._shown = 0
+        self._written = 0
         self.map_pub.publish(self._occupancy())
         self.create_timer(LOOP_PERIOD, self._loop)
+        self.create_timer(STATUS_PERIOD, self._publish_status)
 
     @property
     def referee(self):
@@ -91,20 +104,41 @@ class WorldNode(Node):
         for message in messages:
             self.link.publish(message)
         log_events(self.get_logger(), c.events)
-        if c.finished and c.result is not None and not getattr(self, '_written', False):
-            self._written = True
+        if c.finished and c.epoch != self._written:
+            self._written = c.epoch
             self._finish()
 
     def _start_service(self, request, response):
+        if self._refuse_unsigned(response):
+            return response
         response.success = self.controller.start(time.monotonic())
         response.message = 'started' if response.success else 'already running or done'
         return response
 
     def _reset_service(self, request, response):
+        if self._refuse_unsigned(response):
+            return response
         self.controller.reset(time.monotonic())
-        self._written = False
         response.success, response.message = True, 'reset'
         return response
+
+    def _refuse_unsigned(self, response) -> bool:
+        """A service call carries no signature: a signed world takes its commands only from
+        the operator's signed control messages."""
+        if self.link.roster is None:
+            return False
+        response.success = False
+        response.message = ('this mission is signed: start or reset it with a control '
+                            'message signed by the operator (scripts/control.sh)')
+        return True
+
+    def _publish_status(self) -> None:
+        c = self.controller
+        tick = c.referee.tick()
+        self.state_pub.publish(String(data=json.dumps({
+            'epoch': c.epoch, 'running': c.running, 'finished': c.finished,
+            'step': tick.step, 'cells': tick.cells, 'alive': tick.alive,
+            'remaining': tick.remaining, 'rewards': c.referee.rewards.round(3).tolist()})))
 
     def _finish(self) -> None:
         result, timing = self.controller.result, self.controller.timing()
@@ -135,10 +169,8 @@ class WorldNode(Node):
         return grid
 
     def _publish_views(self) -> None:
+        self._publish_status()
         tick = self.referee.tick()
-        self.state_pub.publish(String(data=json.dumps({
-            'step': tick.step, 'cells': tick.cells, 'alive': tick.alive,
-            'remaining': tick.remaining, 'rewards': self.referee.rewards.round(3).tolist()})))
         self.marker_pub.publish(self._markers(tick))
         for uav, pub in enumerate(self.path_pubs):
             pub.publish(self._path(uav))
