@@ -36,7 +36,7 @@ class FaultModel:
 
     @property
     def active(self) -> bool:
-        return any(asdict(self).values())
+        return bool(self.loss or self.duplicate or self.reorder)
 
     def describe(self) -> str:
         return ','.join(f'{k}={v:g}' for k, v in asdict(self).items())

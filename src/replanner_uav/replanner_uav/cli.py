@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -160,11 +161,18 @@ def build_parser() -> argparse.ArgumentParser:
                        description='train (default): train fresh tables for a while and print '
                                    'agent-steps/s, episodes/s and the time of one paper '
                                    'iteration. mission: fly missions with 3, 9 and 20 UAV '
-                                   'processes (scripts/mission.sh) and print wall time, '
-                                   'ticks/s and the latency of an auction round.')
-    p.add_argument('target', nargs='?', choices=('train', 'mission'), default='train')
+                                   'processes (scripts/mission.sh), signed and (3, 9) '
+                                   'unsigned, and print wall time, ticks/s and the latency '
+                                   'of an auction round. faults: fly the evaluation maps '
+                                   'in-process with message loss, duplication, reordering '
+                                   'and kills, checking the market after every delivery.')
+    p.add_argument('target', nargs='?', choices=('train', 'mission', 'faults'), default='train')
     _common(p, scenario_required=False)
     p.add_argument('--planner', choices=PLANNERS + ('both',), default='both')
+    p.add_argument('--seeds', type=_positive, default=2,
+                   help='faults: fault seeds per map and setting (default: 2)')
+    p.add_argument('--jobs', type=_positive, default=None,
+                   help='faults: worker processes (default: one per core)')
     return parser
 
 
@@ -283,36 +291,57 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-MISSION_BENCH = ('config/case_study.yaml', 'config/evaluation/uav9_poi20.yaml',
-                 'config/bench/uav20_poi20.yaml')
+MISSION_BENCH = (('config/case_study.yaml', True), ('config/evaluation/uav9_poi20.yaml', True),
+                 ('config/bench/uav20_poi20.yaml', False))
+"""Maps of the mission benchmark, and whether to fly them unsigned too."""
+ROOT = Path(__file__).resolve().parents[3]
 
 
 def cmd_bench(args) -> int:
-    return bench_mission(args) if args.target == 'mission' else bench_train(args)
+    commands = {'mission': bench_mission, 'faults': bench_faults, 'train': bench_train}
+    return commands[args.target](args)
+
+
+def bench_faults(args) -> int:
+    from .faultbench import bench, evaluation_configs, table
+    settings = load_settings(args.config)
+    configs = evaluation_configs(ROOT)
+    records = bench(configs, settings, args.seeds, args.jobs or os.cpu_count() or 1)
+    print(f'{len(records)} in-process missions on {len(configs)} maps (config/evaluation); '
+          'invariants checked after every delivery; TTR ratio: median / max')
+    for row in table(records):
+        print(row)
+    for record in records:
+        if record['broken'] or record['gc'] != 100.0 or record['breaches']:
+            print(f"FAILED {record['run']}: gc {record['gc']} breaches {record['breaches']} "
+                  f"{record['broken']}")
+    return 0
 
 
 def bench_mission(args) -> int:
     import subprocess
     import tempfile
 
-    root = Path(__file__).resolve().parents[3]
     planner = 'economic' if args.planner == 'both' else args.planner
-    print(f'{"UAV processes":>13} {"wall s":>7} {"ticks/s":>8} {"steps":>5} {"GC %":>5} '
-          f'{"auction rounds":>14} {"round ms (median / p95)":>24}')
-    for config in MISSION_BENCH:
-        with tempfile.TemporaryDirectory() as out:
-            done = subprocess.run(['bash', str(root / 'scripts' / 'mission.sh'), '--scenario',
-                                   str(root / config), '--planner', planner, '--out', out],
-                                  capture_output=True, text=True)
-            if done.returncode != 0:
-                print(done.stderr, file=sys.stderr)
-                return 1
-            timing = read_json(Path(out) / 'timing.json')
-            result = read_json(Path(out) / 'result.json')
-        print(f"{timing['uavs']:>13} {timing['wall_seconds']:>7.2f} "
-              f"{timing['ticks_per_second']:>8.1f} {timing['steps']:>5} {result['gc']:>5.0f} "
-              f"{timing['auction_rounds']:>14} {timing['auction_round_ms_median']!s:>11} / "
-              f"{timing['auction_round_ms_p95']!s:<10}")
+    print(f'{"UAV processes":>13} {"signed":>6} {"wall s":>7} {"ticks/s":>8} {"steps":>5} '
+          f'{"GC %":>5} {"auction rounds":>14} {"round ms (median / p95)":>24}')
+    for config, both in MISSION_BENCH:
+        for signed in (True, False) if both else (True,):
+            with tempfile.TemporaryDirectory() as out:
+                command = ['bash', str(ROOT / 'scripts' / 'mission.sh'), '--scenario',
+                           str(ROOT / config), '--planner', planner, '--out', out]
+                done = subprocess.run(command + ([] if signed else ['--unsigned']),
+                                      capture_output=True, text=True)
+                if done.returncode != 0:
+                    print(done.stderr, file=sys.stderr)
+                    return 1
+                timing = read_json(Path(out) / 'timing.json')
+                result = read_json(Path(out) / 'result.json')
+            print(f"{timing['uavs']:>13} {'yes' if signed else 'no':>6} "
+                  f"{timing['wall_seconds']:>7.2f} {timing['ticks_per_second']:>8.1f} "
+                  f"{timing['steps']:>5} {result['gc']:>5.0f} {timing['auction_rounds']:>14} "
+                  f"{timing['auction_round_ms_median']!s:>11} / "
+                  f"{timing['auction_round_ms_p95']!s:<10}")
     return 0
 
 

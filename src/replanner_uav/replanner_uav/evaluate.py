@@ -273,7 +273,7 @@ def run_plan(plan: Plan, settings: Settings, cache_root=DEFAULT_CACHE, jobs: int
     todo.sort(key=lambda c: -c.cost())
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
     from tqdm import tqdm
-    results = _map(_work, [(c, settings, plan) for c in todo], jobs)
+    results = map_jobs(_work, [(c, settings, plan) for c in todo], jobs)
     bar = tqdm(total=len(todo), desc=f'evaluate {plan.name}', unit='cell', disable=not progress,
                file=sys.stderr, mininterval=1.0)
     with bar:
@@ -287,7 +287,7 @@ def run_plan(plan: Plan, settings: Settings, cache_root=DEFAULT_CACHE, jobs: int
     return records, report
 
 
-def _map(function, items, jobs: int):
+def map_jobs(function, items, jobs: int):
     if jobs == 1 or len(items) <= 1:
         yield from map(function, items)
         return

@@ -4,7 +4,8 @@
   a seller's escrow is on its way to the winner);
 - money is conserved: the capital of every UAV, dead or alive, plus the payments in flight
   (paid by a winner, not yet received by its seller) is what the UAVs started with, and
-  no seller ever received more than its winner paid, or twice;
+  no seller ever received other than what its winner paid (a credit made twice shows in
+  the sum);
 - (at every step of the world, after the step at which a loss was noticed) every POI that
   still needs visits has as many live holders of its contracts: the world's audit.
 """
@@ -35,10 +36,10 @@ def double_holdings(markets) -> list[str]:
 def money_problems(markets, capital_each: float) -> list[str]:
     """``markets``: every UAV's market, dead ones included."""
     paid = {a: p for m in markets for a, p in m.paid.items()}
+    received = {a: r for m in markets for a, r in m.received.items()}
     problems = [f'auction {a}: received {r} but the winner paid {paid.get(a)}'
-                for m in markets for a, r in m.received.items() if paid.get(a) != r]
-    in_flight = sum(p for a, p in paid.items()
-                    if not any(a in m.received for m in markets))
+                for a, r in received.items() if paid.get(a) != r]
+    in_flight = sum(p for a, p in paid.items() if a not in received)
     total = sum(m.wallet.capital for m in markets) + in_flight
     expected = capital_each * len(markets)
     if not math.isclose(total, expected, rel_tol=0, abs_tol=1e-6 * max(expected, 1.0)):

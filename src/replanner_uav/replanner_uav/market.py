@@ -406,11 +406,11 @@ class MarketAgent:
             return 'drop'
         if (s.contract is not None and m.contract != s.contract) \
                 or not 0 <= m.price <= self.max_price \
-                or (m.winner is not None and m.winner not in s.members):
+                or (m.winner is not None and not 0 <= m.winner < self.n_uavs):
             self.dropped['award that contradicts the auction'] += 1
             return 'drop'
-        if m.winner is None:
-            self._end_turn('no_sale', now)
+        if m.winner is None or m.winner not in s.members:
+            self._end_turn('no_sale', now)   # a winner lost: the seller takes it back
         elif m.winner == m.seller:       # a contract in trust the seller keeps itself
             s.moves[m.contract] += 1
             self._end_turn('trade', now)

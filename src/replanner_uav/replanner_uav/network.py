@@ -47,6 +47,8 @@ class SimNetwork:
         self.injector = FaultInjector(faults, fault_seed)
         self.kills: list[Kill] = sorted(kills, key=lambda k: (k.step, k.after, k.uav))
         self.killed: list[Kill] = []
+        self.mid_session: list[bool] = []
+        """For each kill: the victim was in a market session."""
         self.observer = observer
         """Called with the network after every delivery (invariant checks)."""
         self.now = 0.0
@@ -125,7 +127,10 @@ class SimNetwork:
     def _check_kills(self) -> None:
         while self.kills and (self.kills[0].step, self.kills[0].after) <= \
                 (self.step, self.step_deliveries):
-            self.killed.append(self.kills.pop(0))
+            kill = self.kills.pop(0)
+            market = self.agents[kill.uav].market
+            self.killed.append(kill)
+            self.mid_session.append(market is not None and market.active)
 
     def faults_block(self, faults: FaultModel, fault_seed: int, kills) -> dict:
         """What was injected, for the result."""
@@ -133,6 +138,6 @@ class SimNetwork:
                           'reorder': faults.reorder},
                 'seed': fault_seed, 'kills': [k.describe() for k in kills],
                 'injected': dict(self.injector.counts),
-                'killed': [{'uav': k.uav, 'step': k.step, 'after': k.after}
-                           for k in self.killed],
+                'killed': [{'uav': k.uav, 'step': k.step, 'after': k.after,
+                            'mid_session': mid} for k, mid in zip(self.killed, self.mid_session)],
                 'deliveries': self.deliveries}
