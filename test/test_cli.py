@@ -12,7 +12,7 @@ from replanner_uav.cli import main
 from replanner_uav.config import SECTIONS
 
 ROOT = Path(__file__).resolve().parents[1]
-SUBCOMMANDS = ['scenario', 'train', 'fly', 'tables', 'check', 'evaluate', 'bench']
+SUBCOMMANDS = ['scenario', 'train', 'fly', 'tables', 'keys', 'check', 'evaluate', 'bench']
 
 SMALL_YAML = {'world': {'ros__parameters': {'scenario': {
     'name': 'cli-small', 'width': 12, 'length': 12, 'uav_count': 3, 'poi_count': 5,
@@ -158,3 +158,48 @@ def test_fly_a_baseline_needs_no_tables(tmp_path, small_yaml):
     assert done.returncode == 0, done.stderr
     assert json.loads(out.read_text())['planner'] == 'ssi-minimax'
     assert not (tmp_path / 'cache').exists()
+
+
+def test_fly_with_faults_records_them_and_is_reproducible(tmp_path, small_yaml):
+    outs = []
+    for i in range(2):
+        out = tmp_path / f'f{i}.json'
+        done = run('fly', '--scenario', small_yaml, '--planner', 'economic', '--episodes', 600,
+                   '--out', out, '--cache', tmp_path / 'cache', '--faults',
+                   'loss=0.2,duplicate=0.1,reorder=0.2', '--fault-seed', 3, '--kill', '1@0+40')
+        assert done.returncode == 0, done.stderr
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]
+    result = json.loads(outs[0])
+    faults = result['faults']
+    assert faults['model'] == {'loss': 0.2, 'duplicate': 0.1, 'reorder': 0.2}
+    assert faults['seed'] == 3 and faults['kills'] == ['1@0+40']
+    assert faults['killed'][0]['uav'] == 1 and faults['injected']['lost'] > 0
+    assert result['gc'] == 100.0 and result['market_breaches'] == []
+    assert len(result['paths'][1]) < len(result['paths'][0])        # UAV 1 stopped flying
+
+
+@pytest.mark.parametrize('flags, field', [
+    (['--faults', 'loss=2'], 'faults.loss'),
+    (['--faults', 'lose=0.1'], 'faults'),
+    (['--faults', 'loss=abc'], 'faults.loss'),
+    (['--kill', '9@1'], 'kill'),
+    (['--kill', '1'], 'kill'),
+    (['--kill', '1@-3'], 'kill'),
+])
+def test_bad_fault_flags_exit_2_naming_the_field(small_yaml, flags, field, tmp_path):
+    out = tmp_path / 'r.json'
+    done = run('fly', '--scenario', small_yaml, '--planner', 'economic', '--out', out,
+               '--cache', tmp_path / 'cache', *flags)
+    assert done.returncode == 2 and field in done.stderr, done.stderr
+    assert not out.exists()
+
+
+def test_keys_makes_a_private_key_per_member_and_a_roster(tmp_path, small_yaml):
+    done = run('keys', '--scenario', small_yaml, '--out', tmp_path / 'keys')
+    assert done.returncode == 0, done.stderr
+    names = sorted(p.name for p in (tmp_path / 'keys').glob('*.key'))
+    assert names == ['operator.key', 'uav_0.key', 'uav_1.key', 'uav_2.key', 'world.key']
+    assert all(((tmp_path / 'keys' / n).stat().st_mode & 0o077) == 0 for n in names)
+    roster = json.loads((tmp_path / 'keys' / 'roster.json').read_text())
+    assert roster['format'] == 'replanner.roster/1' and len(roster['keys']) == 5

@@ -452,6 +452,9 @@ fault_cases = st.tuples(st.sampled_from([0.0, 0.05, 0.2, 0.4]), st.sampled_from(
 @settings(max_examples=80, deadline=None)
 @given(market_cases, fault_cases, st.integers(0, 400), st.integers(0, 4))
 @example((3, 8, 80, 5, 1), (0.2, 0.1, 0.2, 1), 25, 1)
+@example((3, 2, 15, 0, 1), (0.4, 0.0, 0.0, 0), 0, 0)         # a roll answered after a timeout
+@example((4, 4, 15, 0, 2), (0.2, 0.0, 0.0, 56), 16, 0)       # a lost seller's award unseen
+@example((5, 6, 102, 738, 2), (0.4, 0.1, 0.2, 53594), 292, 0)  # an award to a lost winner
 def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, faults, kill_at,
                                                                      pick):
     """Random markets, random losses, duplicates and reorderings, and a UAV killed at a

@@ -56,3 +56,29 @@ def test_trading_flies_less_distance_than_uncoordinated_pursuit(small_scenario,
     eco = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
     ql = fly(small_scenario, small_tables['qlearning'], 'qlearning', small_settings())
     assert eco['dt'] < ql['dt']
+
+
+def test_lost_duplicated_and_reordered_messages_change_nothing(small_scenario, small_tables):
+    """Ticks, reports and market messages alike: the protocol re-sends what is lost and
+    ignores what arrives twice, so the mission is the one flown on a perfect bus."""
+    from replanner_msgs_py.faults import FaultModel
+    clean = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
+    faulty = fly(small_scenario, small_tables['economic'], 'economic', small_settings(),
+                 faults=FaultModel(0.2, 0.1, 0.2), fault_seed=4)
+    assert faulty['faults']['injected']['lost'] > 50
+    assert {k: v for k, v in faulty.items() if k not in ('faults', 'messages')} == \
+        {k: v for k, v in clean.items() if k != 'messages'}
+
+
+@pytest.mark.parametrize('kill', ['0@0+10', '1@0+40', '2@0+90', '1@3', '0@6+5'])
+def test_a_uav_killed_anywhere_leaves_every_contract_with_one_live_holder(small_scenario,
+                                                                          small_tables, kill):
+    from replanner_msgs_py.faults import FaultModel, parse_kill
+    from replanner_uav.invariants import check_network
+    runs = [fly(small_scenario, small_tables['economic'], 'economic', small_settings(),
+                faults=FaultModel(0.1, 0.05, 0.1), fault_seed=seed, kills=[parse_kill(kill)],
+                observer=check_network) for seed in (1, 1, 2)]
+    assert runs[0] == runs[1]                                # the same seeds, the same run
+    for result in runs[1:]:
+        assert result['faults']['killed'], 'the kill must land'
+        assert result['gc'] == 100.0 and result['market_breaches'] == []

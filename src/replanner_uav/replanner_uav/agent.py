@@ -150,6 +150,11 @@ class UavAgent:
             self._left_out()
             return
         if not self.flying:
+            if tick.step > 0 and tick.roster != tick.step and self.market is not None:
+                # New to a mission under way (restarted, or missed the world's word that it
+                # was lost): wait, announcing itself as not flying, until the world lets it
+                # join at a step with a roll call, so that what it held is re-placed.
+                return
             self._join(tick)
         self.brain.observe_tick(tick)
         if self._market_due(tick):
