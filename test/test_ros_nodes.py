@@ -2,6 +2,7 @@
 import json
 import os
 import time
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -68,8 +69,11 @@ def spin_until(executor, condition, timeout: float) -> bool:
     return condition()
 
 
-def make_uav(context, root, planner, u, settings, tables=None, **extra):
+def make_uav(context, root, planner, u, settings, tables=None, signed=None, **extra):
     tables = tables or root / planner
+    if signed is not None:
+        extra.update(key_file=str(signed / f'uav_{u}.key'),
+                     roster_file=str(signed / 'roster.json'))
     return UavNode(f'uav_{u}', context=context, parameter_overrides=overrides({
         'uav_id': u, 'planner': planner, 'table': str(tables / f'uav_{u}.npz'),
         'scenario_file': str(root / 'scenario.json'), **settings_overrides(settings), **extra}))
@@ -304,3 +308,111 @@ def test_bad_node_parameters_name_the_field(context, files):
             'planner': 'greedy', 'table': 'x.npz', 'scenario_file': str(root / 'scenario.json')}))
     with pytest.raises(InputError, match='scenario.width'):
         WorldNode(context=context, parameter_overrides=overrides({'scenario.width': 'wide'}))
+
+
+class Rogue:
+    """A stranger on the domain: it records every message, replays them, mutates them,
+    forges new ones in every member's name (unsigned, or signed with a key of its own that
+    is in no roster) and calls the world's services."""
+
+    TOPICS = ['world/tick', 'world/action', 'world/control', 'market/auction', 'market/offer',
+              'market/award', 'market/ack', 'market/heartbeat']
+
+    def __init__(self, context, tmp_path):
+        from replanner_msgs_py.auth import Signer, make_keys
+        from replanner_msgs_py.ros import QOS_OF_TOPIC
+        from std_srvs.srv import Trigger
+        make_keys(tmp_path / 'rogue', 3, 'rogue')
+        self.signer = Signer.load(tmp_path / 'rogue' / 'world.key')
+        self.node = rclpy.create_node('rogue', context=context)
+        self.heard: list[tuple[str, str]] = []
+        self.pubs = {t: self.node.create_publisher(String, t, QOS_OF_TOPIC[t])
+                     for t in self.TOPICS}
+        for topic in self.TOPICS:
+            self.node.create_subscription(
+                String, topic, lambda msg, t=topic: self.heard.append((t, msg.data)),
+                QOS_OF_TOPIC[topic])
+        self.services = [self.node.create_client(Trigger, s)
+                         for s in ('world/reset', 'world/start')]
+        self.rng = np.random.default_rng(11)
+        self.sent = 0
+        self.last = 0.0
+
+    def attack(self, period=0.1):
+        """Every ``period``: replay, mutate and forge a few of the messages heard so far
+        (a flood is another matter: it can crowd out a topic's queue, as on any DDS)."""
+        from std_srvs.srv import Trigger
+        if time.monotonic() - self.last < period:
+            return
+        self.last = time.monotonic()
+        for client in self.services:
+            if client.service_is_ready():
+                client.call_async(Trigger.Request())
+        if not self.heard:
+            return
+        for _ in range(4):
+            topic, text = self.heard[self.rng.integers(len(self.heard))]
+            self.publish(topic, text)                                  # a replay
+            self.publish(topic, self.mutate(json.loads(text)))
+            self.publish(topic, self.forge(json.loads(text)))
+
+    def publish(self, topic, text):
+        self.pubs[topic].publish(String(data=text))
+        self.sent += 1
+
+    def mutate(self, data):
+        """The same message with its content changed and the signature kept."""
+        for key, value in list(data.items()):
+            if isinstance(value, bool):
+                data[key] = not value
+            elif isinstance(value, (int, float)) and key not in ('schema', 'epoch', 'seq'):
+                data[key] = value * 10 + 5
+        data['seq'] += 1
+        return json.dumps(data)
+
+    def forge(self, data):
+        """A new message in a member's name: a future step, a done mission, a huge price,
+        a winner of its choosing; signed with its own key, or not at all."""
+        for key, value in {'step': 150, 'done': True, 'price': 999.0, 'winner': 2,
+                           'finish': 1e6, 'command': 'reset', 'alive': [False] * 3}.items():
+            if key in data:
+                data[key] = value
+        data['seq'] += 7
+        data.pop('sig', None)
+        from replanner_msgs_py.messages import canonical
+        if self.rng.random() < 0.5:
+            data['sig'] = self.signer.sign(canonical(data))
+        return json.dumps(data, sort_keys=True)
+
+
+def test_a_rogue_on_the_domain_changes_nothing_in_a_signed_mission(context, files, tmp_path,
+                                                                   small_scenario):
+    from replanner_msgs_py.auth import make_keys
+    root, tables = files
+    settings = small_settings(1500)
+    keys = tmp_path / 'keys'
+    make_keys(keys, small_scenario.n_uavs, small_scenario.digest)
+    world, uavs, executor = start_swarm(
+        context, root, 'economic', small_scenario.n_uavs, settings,
+        world_extra={'world.key_file': str(keys / 'world.key'),
+                     'world.roster_file': str(keys / 'roster.json'), 'world.rate': 5.0},
+        signed=keys)
+    rogue = Rogue(context, tmp_path)
+    executor.add_node(rogue.node)
+    try:
+        def attacked_until_done():
+            rogue.attack()
+            return world.finished
+        assert spin_until(executor, attacked_until_done, timeout=90.0), (
+            world.controller.running, world.controller.last_heard, world.controller.dropped,
+            world.link.rejected, [(u.agent.dropped, u.link.rejected, u._ready) for u in uavs])
+    finally:
+        stop_swarm(executor, [world, *uavs, rogue.node])
+    assert rogue.sent > 100
+    expected = fly(small_scenario, tables['economic'], 'economic', settings)
+    assert world.result == expected
+    rejected = world.link.rejected + sum((u.link.rejected for u in uavs), Counter())
+    assert rejected['message.sig: wrong signature'] > 0 and rejected['message.sig: unsigned'] > 0
+    replays = world.controller.dropped['duplicate or replay'] + \
+        sum(u.agent.dropped['duplicate or replay'] for u in uavs)
+    assert replays > 0

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
@@ -43,18 +44,25 @@ def mission_files(tmp_path_factory, small_scenario):
     return root
 
 
-def start(root, n_uavs, rate):
+def start(root, n_uavs, rate, keys=None):
     common = ['--params-file', str(ROOT / 'config' / 'replanner.yaml')]
+
+    def signed(name, prefix=''):
+        if keys is None:
+            return []
+        return ['-p', f'{prefix}key_file:={keys / f"{name}.key"}',
+                '-p', f'{prefix}roster_file:={keys / "roster.json"}']
     world = subprocess.Popen(
         [str(BIN / 'world_node'), '--ros-args', *common,
          '-p', f'world.scenario_file:={root / "scenario.json"}', '-p', f'world.out_dir:={root}',
          '-p', 'world.exit_on_done:=true', '-p', f'world.rate:={rate}',
-         '-p', 'world.lost_after:=1.0'],
+         '-p', 'world.lost_after:=1.0', *signed('world', 'world.')],
         env=ros_env(), stdout=open(root / 'world.log', 'w'), stderr=subprocess.STDOUT)
     uavs = [subprocess.Popen(
         [str(BIN / 'uav_node'), '--ros-args', '-r', f'__node:=uav_{u}', *common,
          '-p', f'uav_id:={u}', '-p', f'table:={root / "tables" / f"uav_{u}.npz"}',
-         '-p', f'scenario_file:={root / "scenario.json"}', '-p', 'exit_on_done:=true'],
+         '-p', f'scenario_file:={root / "scenario.json"}', '-p', 'exit_on_done:=true',
+         *signed(f'uav_{u}')],
         env=ros_env(), stdout=open(root / f'uav_{u}.log', 'w'), stderr=subprocess.STDOUT)
         for u in range(n_uavs)]
     return world, uavs
@@ -73,7 +81,8 @@ def stop(processes):
 
 
 class StepWatcher:
-    """Follows world/state from this process, on the same private domain."""
+    """Follows world/state and the market's announcements from this process, on the same
+    private domain."""
 
     def __init__(self):
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -81,21 +90,31 @@ class StepWatcher:
         rclpy.init(context=self.context, domain_id=DOMAIN)
         self.node = rclpy.create_node('watcher', context=self.context)
         self.step = -1
+        self.announcements = 0
         self.node.create_subscription(String, 'world/state', self._state, qos.STATE)
+        self.node.create_subscription(String, 'market/auction', self._announce, qos.MARKET)
 
     def _state(self, msg):
-        self.step = json.loads(msg.data)['step']
+        state = json.loads(msg.data)
+        if state['running'] or state['finished']:
+            self.step = state['step']
 
-    def wait_for_step(self, step, timeout):
+    def _announce(self, msg):
+        self.announcements += 1
+
+    def wait_for(self, condition, timeout):
         from rclpy.executors import SingleThreadedExecutor
         executor = SingleThreadedExecutor(context=self.context)
         executor.add_node(self.node)
         deadline = time.monotonic() + timeout
-        while self.step < step and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
+        while not condition() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
         executor.remove_node(self.node)
         executor.shutdown()
-        return self.step >= step
+        return condition()
+
+    def wait_for_step(self, step, timeout):
+        return self.wait_for(lambda: self.step >= step, timeout)
 
     def close(self):
         self.node.destroy_node()
@@ -160,3 +179,30 @@ def test_mission_script_gives_the_same_result_as_the_engine(tmp_path):
     assert (tmp_path / 'm' / 'result.png').exists()
     timing = json.loads((tmp_path / 'm' / 'timing.json').read_text())
     assert timing['steps'] == flown['steps'] and timing['wall_seconds'] > 0
+
+
+@pytest.mark.parametrize('seed', [1, 2])
+def test_a_signed_uav_process_killed_mid_session_loses_no_contract(mission_files,
+                                                                   small_scenario, seed):
+    """SIGKILL at a random announcement of the step-0 market session (the seed picks the
+    victim and the moment): its contracts, those it was selling and buying included, are
+    re-placed, and the mission completes every POI with no audit breach."""
+    from replanner_msgs_py.auth import make_keys
+    root = mission_files
+    keys = make_keys(root / f'keys{seed}', small_scenario.n_uavs, small_scenario.digest).parent
+    rng = np.random.default_rng(seed)
+    victim, moment = int(rng.integers(small_scenario.n_uavs)), int(rng.integers(1, 8))
+    watcher = StepWatcher()
+    world, uavs = start(root, small_scenario.n_uavs, rate=2.0, keys=keys)
+    try:
+        assert watcher.wait_for(lambda: watcher.announcements >= moment, timeout=60.0), \
+            (root / 'world.log').read_text()
+        uavs[victim].kill()
+        assert wait_exit(world, timeout=90.0) == 0, (root / 'world.log').read_text()
+    finally:
+        watcher.close()
+        stop([world, *uavs])
+    result = json.loads((root / 'result.json').read_text())
+    assert result['gc'] == 100.0 and result['market_breaches'] == []
+    assert len(result['paths'][victim]) - 1 < result['steps']
+    assert f'UAV {victim} is silent: lost' in (root / 'world.log').read_text()
