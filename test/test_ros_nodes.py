@@ -416,3 +416,49 @@ def test_a_rogue_on_the_domain_changes_nothing_in_a_signed_mission(context, file
     replays = world.controller.dropped['duplicate or replay'] + \
         sum(u.agent.dropped['duplicate or replay'] for u in uavs)
     assert replays > 0
+
+
+def test_a_signed_world_takes_its_reset_from_the_operator_only(context, files, tmp_path,
+                                                              small_scenario):
+    """The services refuse; scripts/control.sh (world_control) with the operator's key
+    resets it, and the next mission runs."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    from std_srvs.srv import Trigger
+    from replanner_msgs_py.auth import make_keys
+    root, _ = files
+    settings = small_settings(1500)
+    keys = tmp_path / 'keys'
+    make_keys(keys, small_scenario.n_uavs, small_scenario.digest)
+    world, uavs, executor = start_swarm(
+        context, root, 'economic', small_scenario.n_uavs, settings,
+        world_extra={'world.key_file': str(keys / 'world.key'),
+                     'world.roster_file': str(keys / 'roster.json')}, signed=keys)
+    caller = rclpy.create_node('caller', context=context)
+    executor.add_node(caller)
+    try:
+        assert spin_until(executor, lambda: world.finished, timeout=60.0)
+        first = world.controller.epoch
+        client = caller.create_client(Trigger, 'world/reset')
+        assert spin_until(executor, client.service_is_ready, timeout=10.0)
+        future = client.call_async(Trigger.Request())
+        assert spin_until(executor, future.done, timeout=10.0)
+        assert not future.result().success and 'signed' in future.result().message
+        assert world.controller.epoch == first
+        tool = Path(sys.executable).parent / 'world_control'
+        env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN))
+        done = subprocess.Popen([str(tool), 'reset', '--keys', str(keys), '--timeout', '30'],
+                                env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
+        try:
+            assert spin_until(executor, lambda: done.poll() is not None, timeout=40.0)
+        finally:
+            if done.poll() is None:
+                done.kill()
+        assert done.returncode == 0, done.stdout.read()
+        assert world.controller.epoch > first
+        assert spin_until(executor, lambda: world.finished, timeout=60.0)
+        assert world.result['gc'] == 100.0
+    finally:
+        stop_swarm(executor, [world, *uavs, caller])
