@@ -310,6 +310,17 @@ def test_bad_node_parameters_name_the_field(context, files):
         WorldNode(context=context, parameter_overrides=overrides({'scenario.width': 'wide'}))
 
 
+def start_signed_swarm(context, files, tmp_path, scenario, settings, **world_extra):
+    """The swarm with new keys: each node its own private key and the roster."""
+    from replanner_msgs_py.auth import make_keys
+    keys = tmp_path / 'keys'
+    make_keys(keys, scenario.n_uavs, scenario.digest)
+    world_extra.update({'world.key_file': str(keys / 'world.key'),
+                        'world.roster_file': str(keys / 'roster.json')})
+    return (*start_swarm(context, files[0], 'economic', scenario.n_uavs, settings,
+                         world_extra=world_extra, signed=keys), keys)
+
+
 class Rogue:
     """A stranger on the domain: it records every message, replays them, mutates them,
     forges new ones in every member's name (unsigned, or signed with a key of its own that
@@ -387,16 +398,10 @@ class Rogue:
 
 def test_a_rogue_on_the_domain_changes_nothing_in_a_signed_mission(context, files, tmp_path,
                                                                    small_scenario):
-    from replanner_msgs_py.auth import make_keys
     root, tables = files
     settings = small_settings(1500)
-    keys = tmp_path / 'keys'
-    make_keys(keys, small_scenario.n_uavs, small_scenario.digest)
-    world, uavs, executor = start_swarm(
-        context, root, 'economic', small_scenario.n_uavs, settings,
-        world_extra={'world.key_file': str(keys / 'world.key'),
-                     'world.roster_file': str(keys / 'roster.json'), 'world.rate': 5.0},
-        signed=keys)
+    world, uavs, executor, _ = start_signed_swarm(context, files, tmp_path, small_scenario,
+                                                  settings, **{'world.rate': 5.0})
     rogue = Rogue(context, tmp_path)
     executor.add_node(rogue.node)
     try:
@@ -426,15 +431,9 @@ def test_a_signed_world_takes_its_reset_from_the_operator_only(context, files, t
     import sys
     from pathlib import Path
     from std_srvs.srv import Trigger
-    from replanner_msgs_py.auth import make_keys
-    root, _ = files
     settings = small_settings(1500)
-    keys = tmp_path / 'keys'
-    make_keys(keys, small_scenario.n_uavs, small_scenario.digest)
-    world, uavs, executor = start_swarm(
-        context, root, 'economic', small_scenario.n_uavs, settings,
-        world_extra={'world.key_file': str(keys / 'world.key'),
-                     'world.roster_file': str(keys / 'roster.json')}, signed=keys)
+    world, uavs, executor, keys = start_signed_swarm(context, files, tmp_path, small_scenario,
+                                                     settings)
     caller = rclpy.create_node('caller', context=context)
     executor.add_node(caller)
     try:

@@ -148,15 +148,15 @@ def test_a_uav_killed_mid_mission_leaves_gc_at_100(mission_files, small_scenario
         watcher.close()
         stop([world, *uavs])
     result = json.loads((root / 'result.json').read_text())
-    assert result['gc'] == 100.0
+    logs = ''.join(f'--- {p.name}\n' + p.read_text()[-20000:] for p in sorted(root.glob('*.log')))
+    assert result['gc'] == 100.0, logs
     died = len(result['paths'][victim]) - 1
     assert died < result['steps'] and died <= 6
     # What the victim would still have flown was re-auctioned and flown by the others.
     by = {v['poi']: v['uav'] for v in result['visits']}
     assert all(by[poi] != victim for poi in ahead)
-    assert result['market_breaches'] == []
+    assert result['market_breaches'] == [], logs
     assert f'UAV {victim} is silent: lost' in (root / 'world.log').read_text()
-    logs = ''.join((root / f'uav_{u}.log').read_text() for u in range(small_scenario.n_uavs))
     assert 'auctioning contracts' in logs
 
 
@@ -203,6 +203,7 @@ def test_a_signed_uav_process_killed_mid_session_loses_no_contract(mission_files
         watcher.close()
         stop([world, *uavs])
     result = json.loads((root / 'result.json').read_text())
-    assert result['gc'] == 100.0 and result['market_breaches'] == []
+    logs = ''.join(f'--- {p.name}\n' + p.read_text()[-20000:] for p in sorted(root.glob('*.log')))
+    assert result['gc'] == 100.0 and result['market_breaches'] == [], logs
     assert len(result['paths'][victim]) - 1 < result['steps']
     assert f'UAV {victim} is silent: lost' in (root / 'world.log').read_text()

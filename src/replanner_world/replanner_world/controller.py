@@ -95,6 +95,9 @@ class WorldController:
         self.seen: set[int] = set()
         """UAVs heard in this mission's epoch (one that then says it is not flying restarted)."""
         self.joining: set[int] = set()
+        self.admitted: set[int] = set()
+        """UAVs let in that have not reported yet (their heartbeats may still say that
+        they are not flying)."""
         self.running = False
         self.finished = False
         self.result: dict | None = None
@@ -174,6 +177,8 @@ class WorldController:
 
     def _maybe_step(self, now: float) -> None:
         live = {u for u in range(self.scenario.n_uavs) if self.alive[u]}
+        if not live and not self.joining:
+            return   # every UAV is lost: the mission waits for one to join
         if live - set(self.reports):
             if now - self.tick_sent_at >= self.params.tick_resend:
                 self._send_tick(now)    # a tick or a report may have been lost
@@ -189,13 +194,18 @@ class WorldController:
         if self.referee.done:
             self._finish(now)
             return
-        for uav in sorted(self.joining):
-            self.events.append(('info', f'UAV {uav} joins at step {self.referee.step}'))
-            self.referee.revive(uav)
-        self.joining.clear()
+        self._admit()
         if self.params.rate > 0:
             self.next_tick_at = now + 1.0 / self.params.rate
         self._send_tick(now)
+
+    def _admit(self) -> None:
+        """The UAVs that asked to join fly from the step about to be ticked."""
+        for uav in sorted(self.joining):
+            self.events.append(('info', f'UAV {uav} joins at step {self.referee.step}'))
+            self.referee.revive(uav)
+        self.admitted |= self.joining
+        self.joining.clear()
 
     def _lose_silent(self, now: float) -> None:
         for uav, heard in sorted(self.last_heard.items()):
@@ -245,9 +255,10 @@ class WorldController:
             return
         if not self.running:
             return
-        # Not flying during the mission: a UAV the world counts lost, or one that restarted.
+        # Not flying during the mission: a UAV the world counts lost, or one that restarted
+        # (unless it was just let in, and this was sent before it heard so).
         self.last_heard[beat.uav] = now
-        if self.alive[beat.uav] and beat.uav in self.seen:
+        if self.alive[beat.uav] and beat.uav in self.seen and beat.uav not in self.admitted:
             self._lose(beat.uav, f'UAV {beat.uav} restarted: lost at step '
                                  f'{self.referee.step}, it joins again', now)
         if not self.alive[beat.uav]:
@@ -272,6 +283,7 @@ class WorldController:
             require(0 <= contract < n_contracts, 'contracts', f'no contract {contract}')
         if self.running and report.step == self.referee.step and self.alive[report.uav]:
             self.reports.setdefault(report.uav, report)
+            self.admitted.discard(report.uav)
             self._maybe_step(now)
 
     def _on_market(self, message, now: float) -> None:

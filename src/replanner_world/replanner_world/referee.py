@@ -32,7 +32,6 @@ class Referee:
         self.world = World(scenario)
         self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
         self.rewards = np.zeros(scenario.n_uavs)
-        self._alive_checked = tuple([True] * scenario.n_uavs)
         self.roster = 0
         """The step from which the current set of live UAVs holds."""
         self.idle = np.zeros(scenario.n_uavs, dtype=bool)
@@ -118,9 +117,8 @@ class Referee:
     def _check_market(self, reports: dict[int, ActionReport]) -> None:
         """Audit the holdings the UAVs settled on for this step (economic planner only)."""
         w = self.world
-        changed, self._alive_checked = self._alive_checked != tuple(w.alive), tuple(w.alive)
-        if self.planner != 'economic' or changed:
-            return   # a UAV was just lost: its contracts are re-placed at the next step
+        if self.planner != 'economic' or self.roster > w.step_count:
+            return   # a UAV was lost during this step: the next step's roll call re-places
         holdings = {u: tuple({*r.contracts, *r.trust}) for u, r in reports.items()
                     if w.alive[u]}
         found = self.audit.breaches(holdings, w.remaining, self.scenario.contract_pois)
