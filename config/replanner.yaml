@@ -29,6 +29,6 @@
       max_turns: 2000
       offer_timeout: 30.0
       turn_timeout: 60.0
-      retry_interval: 0.5
+      retry_interval: 1.0
       latency_price: 1.0
       makespan_price: 5.0

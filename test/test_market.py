@@ -378,7 +378,7 @@ class FaultyBus:
     """A simulated broadcast with losses, duplicates, held-back copies and a kill: the
     world's part is played by telling the live agents of the loss ``lost_after`` later."""
 
-    POLL = 0.05
+    POLL = 0.25
 
     def __init__(self, faults: FaultModel, seed: int, latency=0.001):
         self.agents = []
@@ -407,7 +407,7 @@ class FaultyBus:
         return [a for a in self.agents if a.uav not in self.dead]
 
     def run(self, session, remaining, check, kill=None, roll=False, lost_after=0.3,
-            limit=600.0):
+            limit=3600.0):
         """One session; ``kill``: (delivery number, uav). Returns the simulated time."""
         members = [a.uav for a in self.live()]
         for agent in self.live():
@@ -455,6 +455,7 @@ fault_cases = st.tuples(st.sampled_from([0.0, 0.05, 0.2, 0.4]), st.sampled_from(
 @example((3, 2, 15, 0, 1), (0.4, 0.0, 0.0, 0), 0, 0)         # a roll answered after a timeout
 @example((4, 4, 15, 0, 2), (0.2, 0.0, 0.0, 56), 16, 0)       # a lost seller's award unseen
 @example((5, 6, 102, 738, 2), (0.4, 0.1, 0.2, 53594), 292, 0)  # an award to a lost winner
+@example((4, 10, 15, 0, 3), (0.4, 0.0, 0.0, 0), 0, 0)        # slow: 40% loss, 30 contracts
 def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, faults, kill_at,
                                                                      pick):
     """Random markets, random losses, duplicates and reorderings, and a UAV killed at a

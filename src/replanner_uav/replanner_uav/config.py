@@ -73,7 +73,7 @@ class MarketConfig:
     turn_timeout: float = 60.0
     """Seconds after which the silent turn of a live UAV counts as passed (a last resort,
     as above)."""
-    retry_interval: float = 0.5
+    retry_interval: float = 1.0
     """Seconds after which an unanswered market message is sent again (the interval then
     doubles, up to 4 times this)."""
     latency_price: float = 1.0

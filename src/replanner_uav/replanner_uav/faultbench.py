@@ -2,8 +2,8 @@
 
 Every evaluation map (``config/evaluation``) is flown fault-free, then with message loss of
 0, 5, 10 and 20% (plus 5% duplicated and 10% held-back deliveries), each with several fault
-seeds, without and with a UAV killed for good at a random delivery of an early step (most
-of them inside a market session). Every run is checked after every delivery (no contract
+seeds, without and with a UAV killed for good at a random delivery of a step with a market
+session (most of them land inside it). Every run is checked after every delivery (no contract
 with two live holders, money conserved) and at every step by the world's audit.
 """
 from __future__ import annotations
@@ -25,9 +25,9 @@ from .store import DEFAULT_CACHE, cached_tables
 
 LOSSES = (0.0, 0.05, 0.10, 0.20)
 DUPLICATE, REORDER = 0.05, 0.10
-KILL_STEPS = 21
-"""Kills land in the first steps, where the sessions are (step 0 and every period)."""
-KILL_DELIVERIES = 400
+KILL_DELIVERIES = 150
+"""Kills land at a random delivery among the first of a session's step (step 0 or the
+first periodic session), so that most of them hit a UAV in the middle of trading."""
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,9 @@ def fly_run(item) -> dict:
     if run.kill:
         rng = np.random.default_rng([run.seed, int(scenario.digest[:8], 16),
                                      int(run.loss * 100), 0x4B111])
-        kills = (Kill(int(rng.integers(scenario.n_uavs)), int(rng.integers(KILL_STEPS)),
-                      int(rng.integers(KILL_DELIVERIES))),)
+        step = int(rng.choice([0, settings.market.period]))
+        kills = (Kill(int(rng.integers(scenario.n_uavs)), step,
+                      int(rng.integers(1, KILL_DELIVERIES))),)
     broken = ''
     try:
         result = fly(scenario, tables, 'economic', settings, faults=run.faults,

@@ -44,6 +44,7 @@ pass after ``turn_timeout``, or a seller decide with the offers at hand after
 """
 from __future__ import annotations
 
+import math
 from collections import Counter, defaultdict, deque
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -177,6 +178,7 @@ class MarketAgent:
         """Payments this UAV received as a seller, by auction."""
         self.journal: dict[str, Message] = {}
         """The last message this UAV sent about each auction of the latest sessions."""
+        self._republished: dict[tuple, float] = {}
         self.unanswered: dict[str, tuple[int, ...]] = {}
         """What this UAV held when it closed a turn it never answered, by auction."""
         self.session: _Session | None = None
@@ -199,6 +201,8 @@ class MarketAgent:
                         if parse_auction(a)[0] >= session - 1}
         self.unanswered = {a: h for a, h in self.unanswered.items()
                            if parse_auction(a)[0] >= session - 1}
+        self._republished = {k: t for k, t in self._republished.items()
+                             if parse_auction(k[0])[0] >= session - 1}
         self._start_turn(now)
         self._drain(now)
 
@@ -263,8 +267,7 @@ class MarketAgent:
         s = self.session
         mine = Nudge(s.auction, self.uav) if s.phase == 'wait' else self.journal.get(s.auction)
         if mine is not None:
-            self.resent += 1
-            self._publish(mine)
+            self._republish(mine, now)
         s.retry_gap = min(2 * s.retry_gap, RETRY_CAP * self.config.retry_interval)
         s.retry_at = now + s.retry_gap
 
@@ -298,12 +301,12 @@ class MarketAgent:
         session, turn = parse_auction(message.auction)
         s = self.session
         if s is not None and isinstance(message, Nudge):
-            self._on_nudge(message, session, turn)
+            self._on_nudge(message, session, turn, now)
             return 'drop'
         if s is None or session > s.id or (session == s.id and turn > s.turn and not s.done):
             return 'wait'
         if session < s.id or turn < s.turn or s.done:
-            self._answer_late(message)
+            self._answer_late(message, now)
             return 'drop'
         if message.sender not in s.members:
             self.dropped['not a member of the session'] += 1
@@ -312,10 +315,10 @@ class MarketAgent:
                    Claim: self._on_answer, Award: self._on_award, Ack: self._on_ack}
         verdict = handler[type(message)](message, now)
         if verdict == 'drop':
-            self._answer_late(message)
+            self._answer_late(message, now)
         return verdict
 
-    def _on_nudge(self, m: Nudge, session: int, turn: int) -> None:
+    def _on_nudge(self, m: Nudge, session: int, turn: int, now: float) -> None:
         """A member waits for this UAV's announcement: send it again; or, when this UAV's
         session is over (the member saw the session go on), pass that turn. A nudge for a
         turn this UAV has not reached yet needs nothing: it will announce there."""
@@ -324,12 +327,11 @@ class MarketAgent:
             return
         mine = self.journal.get(m.auction)
         if mine is not None:
-            self.resent += 1
-            self._publish(mine)
+            self._republish(mine, now)
         elif session == s.id and s.done and turn >= s.turn:
             self._send_recorded(Announce(m.auction, session, turn, self.uav, None, None))
 
-    def _answer_late(self, message: Message) -> None:
+    def _answer_late(self, message: Message, now: float) -> None:
         """Answer a peer that is still waiting on a turn this UAV has closed: the seller
         re-sends its close (the award), the winner its ack, a member its answer. A member
         that closed a turn without answering it (its announcement was lost, the turn timed
@@ -348,8 +350,18 @@ class MarketAgent:
             isinstance(mine, (Award, Ack))
         waiting_for_ack = isinstance(message, Award) and isinstance(mine, Ack)
         if waiting_for_answer or waiting_for_close or waiting_for_ack:
-            self.resent += 1
-            self._publish(mine)
+            self._republish(mine, now)
+
+    def _republish(self, message: Message, now: float) -> None:
+        """Send again what this UAV sent about an auction, at most once per retry interval:
+        when many peers ask at once, one broadcast answers them all (and a swarm slower
+        than the interval does not drown in its own re-sends)."""
+        key = (message.auction, type(message))
+        if now - self._republished.get(key, -math.inf) < self.config.retry_interval:
+            return
+        self._republished[key] = now
+        self.resent += 1
+        self._publish(message)
 
     # -- a member's side -------------------------------------------------------------------
 
