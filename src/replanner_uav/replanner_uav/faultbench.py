@@ -21,6 +21,7 @@ from .config import Settings
 from .evaluate import map_jobs
 from .invariants import InvariantBroken, check_network
 from .mission import fly
+from .network import Stalled
 from .store import DEFAULT_CACHE, cached_tables
 
 LOSSES = (0.0, 0.05, 0.10, 0.20)
@@ -66,8 +67,8 @@ def fly_run(item) -> dict:
     try:
         result = fly(scenario, tables, 'economic', settings, faults=run.faults,
                      fault_seed=run.seed, kills=kills, observer=check_network)
-    except InvariantBroken as error:
-        broken, result = str(error), None
+    except (InvariantBroken, Stalled) as error:
+        broken, result = f'{type(error).__name__}: {error}', None
     faults = (result or {}).get('faults', {})
     return {'run': run, 'gc': result['gc'] if result else None,
             'ttr': result['ttr'] if result else None,

@@ -267,7 +267,8 @@ class MarketAgent:
         s = self.session
         mine = Nudge(s.auction, self.uav) if s.phase == 'wait' else self.journal.get(s.auction)
         if mine is not None:
-            self._republish(mine, now)
+            self.resent += 1
+            self._publish(mine)
         s.retry_gap = min(2 * s.retry_gap, RETRY_CAP * self.config.retry_interval)
         s.retry_at = now + s.retry_gap
 
