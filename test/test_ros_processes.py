@@ -121,6 +121,20 @@ class StepWatcher:
         rclpy.try_shutdown(context=self.context)
 
 
+def kill_and_finish(root, watcher, world, uavs, victim):
+    """SIGKILL the victim (no goodbye), wait for the mission's end, stop every process;
+    the result and the nodes' logs."""
+    try:
+        uavs[victim].kill()
+        assert wait_exit(world, timeout=90.0) == 0, (root / 'world.log').read_text()
+    finally:
+        watcher.close()
+        stop([world, *uavs])
+    result = json.loads((root / 'result.json').read_text())
+    logs = ''.join(f'--- {p.name}\n' + p.read_text()[-20000:] for p in sorted(root.glob('*.log')))
+    return result, logs
+
+
 def wait_exit(process, timeout):
     try:
         return process.wait(timeout=timeout)
@@ -142,13 +156,11 @@ def test_a_uav_killed_mid_mission_leaves_gc_at_100(mission_files, small_scenario
     world, uavs = start(root, small_scenario.n_uavs, rate=2.0)
     try:
         assert watcher.wait_for_step(2, timeout=60.0), (root / 'world.log').read_text()
-        uavs[victim].kill()                                 # SIGKILL: no goodbye
-        assert wait_exit(world, timeout=90.0) == 0, (root / 'world.log').read_text()
-    finally:
+    except BaseException:
         watcher.close()
         stop([world, *uavs])
-    result = json.loads((root / 'result.json').read_text())
-    logs = ''.join(f'--- {p.name}\n' + p.read_text()[-20000:] for p in sorted(root.glob('*.log')))
+        raise
+    result, logs = kill_and_finish(root, watcher, world, uavs, victim)
     assert result['gc'] == 100.0, logs
     died = len(result['paths'][victim]) - 1
     assert died < result['steps'] and died <= 6
@@ -197,13 +209,11 @@ def test_a_signed_uav_process_killed_mid_session_loses_no_contract(mission_files
     try:
         assert watcher.wait_for(lambda: watcher.announcements >= moment, timeout=60.0), \
             (root / 'world.log').read_text()
-        uavs[victim].kill()
-        assert wait_exit(world, timeout=90.0) == 0, (root / 'world.log').read_text()
-    finally:
+    except BaseException:
         watcher.close()
         stop([world, *uavs])
-    result = json.loads((root / 'result.json').read_text())
-    logs = ''.join(f'--- {p.name}\n' + p.read_text()[-20000:] for p in sorted(root.glob('*.log')))
+        raise
+    result, logs = kill_and_finish(root, watcher, world, uavs, victim)
     assert result['gc'] == 100.0 and result['market_breaches'] == [], logs
     assert len(result['paths'][victim]) - 1 < result['steps']
     assert f'UAV {victim} is silent: lost' in (root / 'world.log').read_text()

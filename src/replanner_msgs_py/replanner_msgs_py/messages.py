@@ -22,8 +22,6 @@ from .schema import InputError, from_mapping
 SCHEMA_VERSION = 3
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
-MAX_DEPTH = 8
-"""Deepest nesting of lists and objects in any message (a tick's cells: 3)."""
 MAX_DIGITS = 18
 """Longest integer literal decoded; Python would otherwise parse 4,300 digits."""
 
@@ -288,7 +286,8 @@ def decode(text: str | bytes, verify=None) -> Envelope:
 
 
 def parse(text: str | bytes) -> dict:
-    """JSON with the limits above, as a dict (InputError for anything else)."""
+    """JSON with the limits above, as a dict (InputError for anything else; nesting deeper
+    than any field allows is refused by the strict schema that follows)."""
     if len(text) > MAX_BYTES:
         raise InputError('message', f'larger than {MAX_BYTES} bytes')
     try:
@@ -301,8 +300,6 @@ def parse(text: str | bytes) -> dict:
         raise InputError('message', f'not JSON: {error}') from None
     if not isinstance(data, dict):
         raise InputError('message', 'expected a JSON object')
-    if _depth(data) > MAX_DEPTH:
-        raise InputError('message', f'nested deeper than {MAX_DEPTH}')
     return data
 
 
@@ -314,16 +311,6 @@ def _integer(text: str) -> int:
 
 def _no_constant(name: str):
     raise InputError('message', f'{name} is not a number')
-
-
-def _depth(value, level: int = 0) -> int:
-    if level > MAX_DEPTH:
-        return level
-    if isinstance(value, dict):
-        return max((_depth(v, level + 1) for v in value.values()), default=level + 1)
-    if isinstance(value, list):
-        return max((_depth(v, level + 1) for v in value), default=level + 1)
-    return level
 
 
 def from_dict(data) -> Envelope:
