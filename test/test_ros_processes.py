@@ -13,6 +13,7 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from rclpy.context import Context  # noqa: E402
+from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from replanner_msgs_py import qos  # noqa: E402
@@ -44,7 +45,7 @@ def mission_files(tmp_path_factory, small_scenario):
     return root
 
 
-def start(root, n_uavs, rate, keys=None):
+def start(root, n_uavs, rate, keys=None, autostart=True):
     common = ['--params-file', str(ROOT / 'config' / 'replanner.yaml')]
 
     def signed(name, prefix=''):
@@ -56,7 +57,8 @@ def start(root, n_uavs, rate, keys=None):
         [str(BIN / 'world_node'), '--ros-args', *common,
          '-p', f'world.scenario_file:={root / "scenario.json"}', '-p', f'world.out_dir:={root}',
          '-p', 'world.exit_on_done:=true', '-p', f'world.rate:={rate}',
-         '-p', 'world.lost_after:=1.0', *signed('world', 'world.')],
+         '-p', 'world.lost_after:=1.0', '-p', f'world.autostart:={str(autostart).lower()}',
+         *signed('world', 'world.')],
         env=ros_env(), stdout=open(root / 'world.log', 'w'), stderr=subprocess.STDOUT)
     uavs = [subprocess.Popen(
         [str(BIN / 'uav_node'), '--ros-args', '-r', f'__node:=uav_{u}', *common,
@@ -90,12 +92,20 @@ class StepWatcher:
         rclpy.init(context=self.context, domain_id=DOMAIN)
         self.node = rclpy.create_node('watcher', context=self.context)
         self.step = -1
+        self.heard = []
         self.announcements = 0
+        self.auctioneers = 0
         self.node.create_subscription(String, 'world/state', self._state, qos.STATE)
-        self.node.create_subscription(String, 'market/auction', self._announce, qos.MARKET)
+        self.node.create_subscription(
+            String, 'market/auction', self._announce, qos.MARKET,
+            event_callbacks=SubscriptionEventCallbacks(matched=self._matched))
+
+    def _matched(self, status):
+        self.auctioneers = status.current_count
 
     def _state(self, msg):
         state = json.loads(msg.data)
+        self.heard = state['heard']
         if state['running'] or state['finished']:
             self.step = state['step']
 
@@ -204,9 +214,18 @@ def test_a_signed_uav_process_killed_mid_session_loses_no_contract(mission_files
     keys = make_keys(root / f'keys{seed}', small_scenario.n_uavs, small_scenario.digest).parent
     rng = np.random.default_rng(seed)
     victim, moment = int(rng.integers(small_scenario.n_uavs)), int(rng.integers(1, 8))
+    n = small_scenario.n_uavs
     watcher = StepWatcher()
-    world, uavs = start(root, small_scenario.n_uavs, rate=2.0, keys=keys)
+    world, uavs = start(root, n, rate=2.0, keys=keys, autostart=False)
     try:
+        # Count announcements from the first one: start only once this process hears every
+        # UAV's auctions and the world has heard every UAV.
+        assert watcher.wait_for(lambda: watcher.auctioneers == n and len(watcher.heard) == n,
+                                timeout=60.0), (root / 'world.log').read_text()
+        control = subprocess.run([str(BIN / 'world_control'), 'start', '--keys', str(keys),
+                                  '--timeout', '30'], env=ros_env(), capture_output=True,
+                                 text=True, timeout=60)
+        assert control.returncode == 0, control.stdout + control.stderr
         assert watcher.wait_for(lambda: watcher.announcements >= moment, timeout=60.0), \
             (root / 'world.log').read_text()
     except BaseException:

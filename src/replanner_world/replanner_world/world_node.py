@@ -137,7 +137,7 @@ class WorldNode(Node):
         tick = c.referee.tick()
         self.state_pub.publish(String(data=json.dumps({
             'epoch': c.epoch, 'running': c.running, 'finished': c.finished,
-            'step': tick.step, 'cells': tick.cells, 'alive': tick.alive,
+            'heard': sorted(c.last_heard), 'step': tick.step, 'cells': tick.cells, 'alive': tick.alive,
             'remaining': tick.remaining, 'rewards': c.referee.rewards.round(3).tolist()})))
 
     def _finish(self) -> None:
