@@ -95,7 +95,7 @@ def _valid():
     (lambda d: d['pois'].__setitem__(0, [99, 0]), 'scenario.pois[0]'),
     (lambda d: d['uav_starts'].__setitem__(0, [1]), 'scenario.uav_starts[0]'),
     (lambda d: d.update(max_steps='many'), 'scenario.max_steps'),
-    (lambda d: d.update(extra=1), 'scenario.extra'),
+    (lambda d: d.update(poi_appear=[0, 0, 35]), 'scenario.poi_appear'),
     (lambda d: d.pop('width'), 'scenario.width'),
 ])
 def test_bad_scenario_json_names_the_field(mutate, field):
@@ -104,6 +104,23 @@ def test_bad_scenario_json_names_the_field(mutate, field):
     with pytest.raises(InputError) as caught:
         scenario_from_json(data)
     assert caught.value.field == field
+
+
+def test_a_reader_ignores_fields_it_does_not_know_with_a_warning(caplog):
+    data = _valid()
+    data['generator'] = {'tool': 'outside', 'version': 3}
+    with caplog.at_level('WARNING', logger='replanner'):
+        scenario = scenario_from_json(data)
+    assert scenario.to_json() == _valid()
+    assert 'generator' in caplog.text and 'ignoring' in caplog.text
+
+
+def test_a_config_file_still_refuses_an_unknown_key(tmp_path):
+    path = tmp_path / 'scenario.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    scenario:\n      widht: 9\n')
+    with pytest.raises(InputError) as caught:
+        load_scenario(path)
+    assert caught.value.field == 'scenario.widht'
 
 
 def test_unreachable_poi_in_json_is_refused():

@@ -95,13 +95,14 @@ class Roster:
 
     @classmethod
     def load(cls, path) -> 'Roster':
-        from .schema import require
+        from .schema import ignore_unknown, require
         try:
             data = json.loads(Path(path).read_text())
         except (OSError, ValueError) as error:
             raise InputError(str(path), f'cannot read the roster: {error}') from None
         require(isinstance(data, dict) and data.get('format') == ROSTER_FORMAT,
                 str(path), f'not a {ROSTER_FORMAT} document')
+        data = ignore_unknown(data, {'format', 'scenario', 'keys'}, str(path))
         keys = data.get('keys')
         require(isinstance(keys, dict) and all(isinstance(v, str) for v in keys.values()),
                 f'{path}: keys', 'expected a mapping of names to hex keys')

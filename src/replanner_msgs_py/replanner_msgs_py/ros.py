@@ -1,6 +1,7 @@
 """Carrying the JSON messages over ROS 2 as std_msgs/String, robust to bad input."""
 from __future__ import annotations
 
+import logging
 import time
 from collections import Counter
 
@@ -117,28 +118,87 @@ def log_events(logger, events: list[tuple[str, str]]) -> None:
     events.clear()
 
 
-def declare_dataclass(node, prefix: str, cls):
+def declare_dataclass(node, prefix: str, cls, live=()):
     """Declare one ROS parameter per field of ``cls``, named ``prefix.field`` (or just
     ``field`` with an empty prefix), default the field's default, and build ``cls`` from
-    their values; a bad value raises InputError naming the parameter."""
+    their values; a bad value raises InputError naming the parameter. Fields not in
+    ``live`` are read-only, so ``ros2 param set`` refuses them; :func:`watch_dataclass`
+    applies the live ones."""
     import dataclasses
 
     from rcl_interfaces.msg import ParameterDescriptor
 
     from .schema import from_mapping
 
-    # Dynamic typing: a wrong type in a parameter file reaches from_mapping, which names it.
-    any_type = ParameterDescriptor(dynamic_typing=True)
     values = {}
     for f in dataclasses.fields(cls):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         if isinstance(default, tuple):
             default = list(default)
-        name = f'{prefix}.{f.name}' if prefix else f.name
-        values[f.name] = node.declare_parameter(name, default, any_type).value
-        if isinstance(values[f.name], (list, tuple)) or hasattr(values[f.name], 'tolist'):
-            values[f.name] = list(values[f.name])
+        name = _parameter_name(prefix, f.name)
+        # Dynamic typing: a wrong type in a parameter file reaches from_mapping, which names it.
+        descriptor = ParameterDescriptor(
+            dynamic_typing=True, read_only=f.name not in live,
+            description='can change while the node runs' if f.name in live else
+            'fixed while the node runs: restart the node to change it')
+        values[f.name] = _plain(node.declare_parameter(name, default, descriptor).value)
     return from_mapping(cls, values, prefix or 'parameter')
+
+
+def watch_dataclass(node, prefix: str, current, apply) -> None:
+    """Take new values of the live parameters declared by :func:`declare_dataclass` for the
+    dataclass ``current()`` while the node runs: a value is checked as a parameter file's
+    would be (a bad one is refused with the reason) and ``apply`` gets the new dataclass
+    at once."""
+    import dataclasses
+
+    from rcl_interfaces.msg import SetParametersResult
+
+    from .schema import from_mapping
+    pending = {}
+
+    def check(parameters) -> SetParametersResult:
+        params = current()
+        names = {_parameter_name(prefix, f.name): f.name for f in dataclasses.fields(params)}
+        changes = {names[p.name]: _plain(p.value) for p in parameters if p.name in names}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            pending[0] = from_mapping(type(params), {**dataclasses.asdict(params), **changes},
+                                      prefix or 'parameter')
+        except InputError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def commit(parameters) -> None:
+        if 0 in pending:
+            apply(pending.pop(0))
+
+    node.add_on_set_parameters_callback(check)
+    node.add_post_set_parameters_callback(commit)
+
+
+def _parameter_name(prefix: str, field: str) -> str:
+    return f'{prefix}.{field}' if prefix else field
+
+
+def _plain(value):
+    """A parameter value as from_mapping takes it (ROS arrays arrive as array.array)."""
+    if isinstance(value, (list, tuple)) or hasattr(value, 'tolist'):
+        return list(value)
+    return value
+
+
+class RosLogHandler(logging.Handler):
+    """The pure modules' Python log records (e.g. fields a reader ignored) in the ROS log."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        import rclpy.logging
+        logger = rclpy.logging.get_logger(record.name)
+        if record.levelno >= logging.ERROR:
+            logger.error(record.getMessage())
+        else:
+            logger.warning(record.getMessage())
 
 
 def run_node(make_node, program: str, args=None) -> None:
@@ -147,6 +207,8 @@ def run_node(make_node, program: str, args=None) -> None:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    library = logging.getLogger('replanner')
+    library.addHandler(RosLogHandler(logging.WARNING))
     rclpy.init(args=args)
     node = None
     try:

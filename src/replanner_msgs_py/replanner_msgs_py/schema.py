@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
 import math
 import types
 import typing
@@ -103,3 +104,14 @@ def coerce(value, hint, name: str):
 def require(condition: bool, field: str, problem: str) -> None:
     if not condition:
         raise InputError(field, problem)
+
+
+def ignore_unknown(data: dict, known, field: str) -> dict:
+    """``data`` without the keys a reader of an interchange document does not know, each
+    dropped with a warning (any writer may add fields; configuration files, read with
+    :func:`from_mapping`, refuse them instead)."""
+    unknown = sorted(str(key) for key in data if key not in known)
+    if unknown:
+        logging.getLogger('replanner').warning(
+            '%s: ignoring fields this reader does not know: %s', field, ', '.join(unknown))
+    return {key: value for key, value in data.items() if key in known}

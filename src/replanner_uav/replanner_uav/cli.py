@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 import time
@@ -15,7 +16,7 @@ from pathlib import Path
 from replanner_msgs_py.faults import parse_faults, parse_kill
 from replanner_msgs_py.schema import InputError
 from replanner_world.fields import read_json, write_json
-from replanner_world.metrics import replay
+from replanner_world.metrics import outcome, replay
 from replanner_world.scenario import load_scenario
 
 from .baselines import BASELINES, fly_baseline
@@ -23,6 +24,7 @@ from .config import LearningConfig, Settings, load_settings
 from .evaluate import DEFAULT_CACHE as EVALUATION_CACHE
 from .evaluate import QUICK, Plan, run_plan
 from .store import DEFAULT_CACHE, atomic_text, cached_tables, table_dir, train_tables
+from .paths import CASE_STUDY, EVALUATION_OUT, ROOT
 from .uav import PLANNERS
 
 AUTHORS_AGENT_STEPS = 100_000
@@ -32,7 +34,7 @@ PAPER_EPISODES = LearningConfig().episodes
 
 def _common(parser: argparse.ArgumentParser, scenario_required: bool = True) -> None:
     parser.add_argument('--scenario', required=scenario_required, metavar='FILE',
-                        default=None if scenario_required else 'config/case_study.yaml',
+                        default=None if scenario_required else str(CASE_STUDY),
                         help='config YAML (ROS parameter file with a scenario block) or a '
                              'resolved replanner.scenario/1 JSON')
     _config(parser)
@@ -44,6 +46,12 @@ def _config(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--config', metavar='FILE', default=None,
                         help='learning/reward/market parameters (default: built-in, the '
                              'same as config/replanner.yaml)')
+
+
+def _allow_incomplete(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--allow-incomplete', action='store_true',
+                        help='exit 0 even if POIs a surviving UAV could have served are left '
+                             '(market breaches still exit 4)')
 
 
 def _non_negative(text: str) -> int:
@@ -115,6 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--kill', metavar='U@S[+M]', action='append', default=[],
                    help='UAV U dies for good at step S, after M deliveries of that step '
                         '(repeatable)')
+    _allow_incomplete(p)
 
     p = sub.add_parser('tables', help='print the directory of the cached tables (training '
                                       'them first if none are cached)',
@@ -139,6 +148,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    'paths of a replanner.result/1 JSON; exit 1 on mismatch.')
     p.add_argument('result', metavar='RESULT', help='result JSON')
 
+    p = sub.add_parser('outcome', help='say whether a result is a successful mission '
+                                       '(exit 0, 3 or 4)',
+                       description='Print the summary of a replanner.result/1 JSON and whether '
+                                   'the mission succeeded: exit 3 if it ended with POIs left '
+                                   'that a surviving UAV could have served, 4 if the contract '
+                                   'audit found market breaches, else 0.')
+    p.add_argument('result', metavar='RESULT', help='result JSON')
+    _allow_incomplete(p)
+
     p = sub.add_parser('evaluate', help="rerun the paper's evaluation over many seeds, with "
                                         'baselines, and write the report',
                        description="The paper's five experiments (time against swarm size, "
@@ -149,8 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    'cached, so a rerun resumes.')
     p.add_argument('--quick', action='store_true',
                    help='2 seeds, small maps and short training: a smoke run (about a minute)')
-    p.add_argument('--out', metavar='DIR', default='out/evaluation',
-                   help='where the report goes (default: out/evaluation)')
+    p.add_argument('--out', metavar='DIR', default=str(EVALUATION_OUT),
+                   help=f'where the report goes (default: {EVALUATION_OUT})')
     p.add_argument('--cache', metavar='DIR', default=str(EVALUATION_CACHE),
                    help=f'finished cells (default: {EVALUATION_CACHE})')
     p.add_argument('--jobs', type=_positive, default=None,
@@ -176,7 +194,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Warnings(logging.Handler):
+    """The library's warnings (e.g. fields a reader ignored), one line each on stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(f'replanner: {record.levelname.lower()}: {record.getMessage()}', file=sys.stderr)
+
+
 def main(argv=None) -> int:
+    library = logging.getLogger('replanner')
+    if not any(isinstance(h, _Warnings) for h in library.handlers):
+        library.addHandler(_Warnings(logging.WARNING))
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -196,14 +224,14 @@ def _settings(args) -> Settings:
 def cmd_scenario(args) -> int:
     scenario = load_scenario(args.scenario)
     write_json(args.out, scenario.to_json())
-    print(f'{args.out}: {scenario.name} ({scenario.digest})')
+    print(f'{Path(args.out).resolve()}: {scenario.name} ({scenario.digest})')
     return 0
 
 
 def cmd_train(args) -> int:
     scenario = load_scenario(args.scenario)
     settings = _settings(args)
-    directory = Path(args.tables) if args.tables else \
+    directory = Path(args.tables).resolve() if args.tables else \
         table_dir(DEFAULT_CACHE, scenario, settings, args.planner)
     _, stats = train_tables(scenario, settings, args.planner, directory, resume=args.resume)
     if args.curve:
@@ -235,19 +263,46 @@ def cmd_fly(args) -> int:
             cached_tables(scenario, settings, args.planner, args.cache)
         result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed,
                      faults, args.fault_seed, kills)
-    png = args.png or str(Path(args.out).with_suffix('.png'))
-    write_json(args.out, result)
+    out = Path(args.out).resolve()
+    png = Path(args.png).resolve() if args.png else out.with_suffix('.png')
+    write_json(out, result)
     plot_result(result, png)
-    print(f"{args.out}: {args.planner} GC {result['gc']:.1f}% TTR {result['ttr']} "
-          f"DT {result['dt']:.1f} EAR {result['ear']:.1f} collisions {result['collisions']} "
-          f"NFZ violations {result['nfz_violations']}; figure {png}")
-    return 0
+    print(f'{out}: {summary(result)}; figure {png}')
+    code, why = outcome(result, args.allow_incomplete)
+    print(f'{out}: {why}', file=sys.stderr if code else sys.stdout)
+    return code
+
+
+def summary(result: dict) -> str:
+    return (f"{result['planner']} GC {result['gc']:.1f}% TTR {result['ttr']} "
+            f"DT {result['dt']:.1f} EAR {result['ear']:.1f} collisions {result['collisions']} "
+            f"NFZ violations {result['nfz_violations']}")
+
+
+def cmd_outcome(args) -> int:
+    path = Path(args.result).resolve()
+    result = read_json(path)
+    text, (code, why) = _of_result(args.result, lambda: (
+        summary(result), outcome(result, args.allow_incomplete)))
+    print(f'{path}: {text}')
+    print(f'{path}: {why}', file=sys.stderr if code else sys.stdout)
+    return code
+
+
+def _of_result(path: str, compute):
+    """``compute()`` on a result document, whose missing or mistyped fields are bad input."""
+    try:
+        return compute()
+    except (KeyError, TypeError, ValueError) as error:
+        if isinstance(error, InputError):
+            raise
+        raise InputError(path, f'not a replanner.result/1 document: {error}') from None
 
 
 def cmd_tables(args) -> int:
     scenario, settings = load_scenario(args.scenario), _settings(args)
     cached_tables(scenario, settings, args.planner, args.cache)
-    print(table_dir(args.cache, scenario, settings, args.planner))
+    print(table_dir(args.cache, scenario, settings, args.planner).resolve())
     return 0
 
 
@@ -255,23 +310,18 @@ def cmd_keys(args) -> int:
     from replanner_msgs_py.auth import make_keys
     scenario = load_scenario(args.scenario)
     roster = make_keys(args.out, scenario.n_uavs, scenario.digest)
-    print(f'{roster}: keys of the world, the operator and {scenario.n_uavs} UAVs')
+    print(f'{Path(roster).resolve()}: keys of the world, the operator and {scenario.n_uavs} UAVs')
     return 0
 
 
 def cmd_check(args) -> int:
     result = read_json(args.result)
-    try:
-        again = replay(result)
-    except (KeyError, TypeError, ValueError) as error:
-        if isinstance(error, InputError):
-            raise
-        raise InputError(args.result, f'not a replanner.result/1 document: {error}') from None
+    again = _of_result(args.result, lambda: replay(result))
     bad = [k for k in ('dt', 'gc', 'ttr', 'collisions', 'visits') if again[k] != result.get(k)]
     for key in bad:
         print(f'{key}: result says {json.dumps(result.get(key))}, '
               f'the paths give {json.dumps(again[key])}')
-    print(f'{args.result}: ' + ('consistent with its paths' if not bad else 'MISMATCH'))
+    print(f'{Path(args.result).resolve()}: ' + ('consistent with its paths' if not bad else 'MISMATCH'))
     return 1 if bad else 0
 
 
@@ -285,7 +335,7 @@ def cmd_evaluate(args) -> int:
     cpu = sum(record['seconds'] for record in records.values())
     rows = write_report(plan, records, args.out, command, cpu)
     print(f'{len(records)} cells ({done.run} run, {done.cached} from the cache '
-          f'{args.cache}); report {Path(args.out) / "report.md"}')
+          f'{Path(args.cache).resolve()}); report {Path(args.out).resolve() / "report.md"}')
     for claim, measured, verdict in rows:
         print(f'- {claim}: {verdict}. {measured}')
     return 0
@@ -294,7 +344,6 @@ def cmd_evaluate(args) -> int:
 MISSION_BENCH = (('config/case_study.yaml', True), ('config/evaluation/uav9_poi20.yaml', True),
                  ('config/bench/uav20_poi20.yaml', False))
 """Maps of the mission benchmark, and whether to fly them unsigned too."""
-ROOT = Path(__file__).resolve().parents[3]
 
 
 def cmd_bench(args) -> int:
@@ -371,7 +420,7 @@ def bench_train(args) -> int:
 
 
 COMMANDS = {'scenario': cmd_scenario, 'train': cmd_train, 'fly': cmd_fly, 'tables': cmd_tables,
-            'keys': cmd_keys, 'check': cmd_check, 'evaluate': cmd_evaluate, 'bench': cmd_bench}
+            'keys': cmd_keys, 'check': cmd_check, 'outcome': cmd_outcome, 'evaluate': cmd_evaluate, 'bench': cmd_bench}
 
 if __name__ == '__main__':
     sys.exit(main())

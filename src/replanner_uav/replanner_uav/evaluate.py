@@ -30,6 +30,7 @@ from .baselines import BASELINES, REFERENCE_SOLUTIONS, ExactPaths, exact_finish,
 from .config import Settings
 from .market import MARKET_RULES
 from .mission import allocate, fly
+from .paths import EVALUATION_CACHE
 from .trainer import Trainer
 
 CASE_STUDY = ScenarioConfig(name='paper-40x40-3uav-20poi')
@@ -38,7 +39,7 @@ LEARNED = ('qlearning', 'economic')
 PAPER_VALUATION = 'paper-valuation'
 """Variant of a cell: the economic planner valuing contracts by the reward alone (no
 market prices of time)."""
-DEFAULT_CACHE = Path('.cache') / 'evaluation'
+DEFAULT_CACHE = EVALUATION_CACHE
 
 
 @dataclass(frozen=True)

@@ -11,10 +11,11 @@ from replanner_world.scenario import Scenario
 
 from .config import Settings
 from .market import MARKET_RULES
+from .paths import TABLE_CACHE
 from .qtable import QTable
 from .trainer import Trainer, TrainStats
 
-DEFAULT_CACHE = Path('.cache') / 'tables'
+DEFAULT_CACHE = TABLE_CACHE
 
 
 def table_dir(root, scenario: Scenario, settings: Settings, planner: str) -> Path:

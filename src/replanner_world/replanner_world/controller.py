@@ -11,8 +11,11 @@ the world counts it alive) is lost first and joins the same way.
 """
 from __future__ import annotations
 
+import math
+
 from collections import Counter
 from dataclasses import dataclass
+from typing import ClassVar
 
 from replanner_msgs_py.auth import ReplayGuard
 from replanner_msgs_py.faults import parse_faults
@@ -59,6 +62,9 @@ class WorldParams:
     signed, every message received must be signed by its sender, and only the operator's
     signed control messages start or reset a mission."""
     roster_file: str = ''
+    LIVE: ClassVar[tuple[str, ...]] = ('rate', 'tick_resend', 'lost_after')
+    """The parameters that may change during a mission (``ros2 param set``); the others are
+    read-only."""
 
     def __post_init__(self):
         require(self.rate >= 0, 'world.rate', 'must be non-negative')
@@ -104,7 +110,7 @@ class WorldController:
         self.created = now
         self.started_at = now
         self.tick_sent_at = now
-        self.next_tick_at = now
+        self.stepped_at = -math.inf
         self.auction_opened: dict[str, float] = {}
         self.auction_latency: list[float] = []
         self._outbox: list[Message] = []
@@ -183,8 +189,8 @@ class WorldController:
             if now - self.tick_sent_at >= self.params.tick_resend:
                 self._send_tick(now)    # a tick or a report may have been lost
             return
-        if now < self.next_tick_at:
-            return
+        if self.params.rate > 0 and now < self.stepped_at + 1.0 / self.params.rate:
+            return   # read each time: a new rate (ros2 param set) holds from this step
         breaches = len(self.referee.breaches)
         self.referee.apply({u: r for u, r in self.reports.items() if u in live})
         self.reports = {}
@@ -195,8 +201,7 @@ class WorldController:
             self._finish(now)
             return
         self._admit()
-        if self.params.rate > 0:
-            self.next_tick_at = now + 1.0 / self.params.rate
+        self.stepped_at = now
         self._send_tick(now)
 
     def _admit(self) -> None:

@@ -104,3 +104,40 @@ def _collisions_at(paths, live, t: int) -> int:
                     and paths[i][t - 1] != paths[j][t - 1])
             count += same or swap
     return count
+
+
+EXIT_INCOMPLETE = 3
+"""Exit code of a mission that ended with POIs left that a surviving UAV could have served."""
+EXIT_BREACHES = 4
+"""Exit code of a mission whose contract audit found breaches (never allowed)."""
+
+
+def outcome(result: dict, allow_incomplete: bool = False) -> tuple[int, str]:
+    """(exit code, one line saying why) for a finished mission's result.
+
+    A POI counts as left only if it could still have been completed: the UAVs that visited
+    it and those still flying at the end are at least as many as its redundancy needs. POIs
+    that only lost UAVs could have served are reported but are not a failure.
+    """
+    scenario = scenario_from_json(result['scenario'], 'result.scenario')
+    steps = int(result['steps'])
+    survivors = {u for u, path in enumerate(result['paths']) if len(path) - 1 >= steps}
+    visitors: dict[int, set[int]] = {}
+    for visit in result['visits']:
+        visitors.setdefault(int(visit['poi']), set()).add(int(visit['uav']))
+    left = [j for j, need in enumerate(scenario.redundancy)
+            if len(visitors.get(j, ())) < need]
+    servable = [j for j in left if len(visitors.get(j, set()) | survivors)
+                >= scenario.redundancy[j]]
+    breaches = result.get('market_breaches') or []
+    if breaches:
+        return EXIT_BREACHES, f'{len(breaches)} market breaches, the first: {breaches[0]}'
+    lost_only = len(left) - len(servable)
+    why = f' ({lost_only} that only lost UAVs could have served)' if lost_only else ''
+    if servable and not allow_incomplete:
+        return EXIT_INCOMPLETE, (f'incomplete: {len(servable)} of {scenario.n_pois} POIs left '
+                                 f'that a surviving UAV could have served{why}; pass '
+                                 '--allow-incomplete if the experiment expects it')
+    if left:
+        return 0, f'incomplete{" as allowed" if servable else ""}: {len(left)} POIs left{why}'
+    return 0, 'complete'

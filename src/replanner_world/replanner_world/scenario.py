@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from replanner_msgs_py.schema import InputError, from_mapping, require
+from replanner_msgs_py.schema import InputError, from_mapping, ignore_unknown, require
 
 from .fields import read_json, read_yaml, ros_parameters
 from .rules import Grid, shortest_steps
@@ -131,16 +131,21 @@ class Scenario:
         return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
 
 
+KNOWN_FIELDS = {'format', 'name', 'seed', 'width', 'length', 'max_steps', 'uav_starts', 'pois',
+                'redundancy', 'no_fly_zones'}
+UNSUPPORTED = ('poi_appear', 'poi_moves')
+"""Fields of the format this reader knows but cannot honour (refused, never ignored)."""
+
+
 def scenario_from_json(data: dict, field: str = 'scenario') -> Scenario:
     """Validate a ``replanner.scenario/1`` document against the format and the world rules."""
     if not isinstance(data, dict):
         raise InputError(field, 'expected a JSON object')
     require(data.get('format') == FORMAT, f'{field}.format', f'must be "{FORMAT}"')
-    known = {'format', 'name', 'seed', 'width', 'length', 'max_steps', 'uav_starts', 'pois',
-             'redundancy', 'no_fly_zones'}
-    for key in data:
-        require(key in known, f'{field}.{key}', 'unknown key')
-    body = dict(data)
+    for key in UNSUPPORTED:
+        require(key not in data, f'{field}.{key}', 'dynamic POIs are not supported by this '
+                'version: it would fly a different mission than the file describes')
+    body = ignore_unknown(data, KNOWN_FIELDS, field)
     body.pop('format')
     body.setdefault('redundancy', [1] * len(body.get('pois', [])))
     scenario = from_mapping(_ScenarioFields, body, field, partial=False)

@@ -15,14 +15,14 @@ from pathlib import Path
 from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path as PathMsg
 from rclpy.node import Node
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.ros import (MessageLink, declare_dataclass, load_keys, log_events,
-                                   run_node)
+                                   run_node, watch_dataclass)
 
 from .controller import WorldController, WorldParams
 from .fields import write_json
@@ -40,7 +40,8 @@ epoch from them)."""
 class WorldNode(Node):
     def __init__(self, **kwargs):
         super().__init__('world', **kwargs)
-        self.params = declare_dataclass(self, 'world', WorldParams)
+        self.params = declare_dataclass(self, 'world', WorldParams, WorldParams.LIVE)
+        watch_dataclass(self, 'world', lambda: self.params, self._set_params)
         self.scenario = load_scenario(self.params.scenario_file) if self.params.scenario_file \
             else generate(declare_dataclass(self, 'scenario', ScenarioConfig))
         reward = declare_dataclass(self, 'reward', RewardConfig)
@@ -68,6 +69,7 @@ class WorldNode(Node):
         self.create_service(Trigger, 'world/reset', self._reset_service)
         self._shown = 0
         self._written = 0
+        self._stamped_epoch, self._step_stamps = None, []
         self.map_pub.publish(self._occupancy())
         self.create_timer(LOOP_PERIOD, self._loop)
         self.create_timer(STATUS_PERIOD, self._publish_status)
@@ -107,6 +109,11 @@ class WorldNode(Node):
         if c.finished and c.epoch != self._written:
             self._written = c.epoch
             self._finish()
+
+    def _set_params(self, params: WorldParams) -> None:
+        self.params = self.controller.params = params
+        self.get_logger().info(f'parameters now: rate {params.rate}, tick_resend '
+                               f'{params.tick_resend}, lost_after {params.lost_after}')
 
     def _start_service(self, request, response):
         if self._refuse_unsigned(response):
@@ -158,7 +165,8 @@ class WorldNode(Node):
     def _occupancy(self) -> OccupancyGrid:
         s = self.scenario
         grid = OccupancyGrid()
-        grid.header.frame_id = 'map'
+        grid.header = self._header()
+        grid.info.map_load_time = grid.header.stamp
         grid.info.resolution = 1.0
         grid.info.width, grid.info.height = s.width, s.length
         grid.info.origin.position.x = grid.info.origin.position.y = -0.5
@@ -168,42 +176,49 @@ class WorldNode(Node):
         grid.data = cells
         return grid
 
+    def _header(self, stamp=None) -> Header:
+        """A ``map`` frame header stamped with ``stamp``, or now on the node's clock."""
+        return Header(frame_id='map', stamp=self.get_clock().now().to_msg() if stamp is None
+                      else stamp)
+
     def _publish_views(self) -> None:
         self._publish_status()
-        tick = self.referee.tick()
-        self.marker_pub.publish(self._markers(tick))
+        if self._stamped_epoch != self.controller.epoch:
+            self._stamped_epoch, self._step_stamps = self.controller.epoch, []
+        header = self._header()
+        steps = max(len(path) for path in self.referee.world.paths)
+        self._step_stamps += [header.stamp] * (steps - len(self._step_stamps))
+        self.marker_pub.publish(self._markers(self.referee.tick(), header))
         for uav, pub in enumerate(self.path_pubs):
-            pub.publish(self._path(uav))
+            pub.publish(self._path(uav, header))
 
-    def _markers(self, tick) -> MarkerArray:
+    def _markers(self, tick, header: Header) -> MarkerArray:
         markers = MarkerArray()
-        nfz = _marker('nfz', 0, Marker.CUBE_LIST, 0, 0, (0.5, 0.5, 0.5))
+        nfz = _marker(header, 'nfz', 0, Marker.CUBE_LIST, 0, 0, (0.5, 0.5, 0.5))
         nfz.points = [Point(x=float(x), y=float(y)) for x, y in self.scenario.no_fly_zones]
         markers.markers.append(nfz)
         for j, (x, y) in enumerate(self.scenario.pois):
             done = tick.remaining[j] == 0
-            markers.markers.append(_marker('pois', j, Marker.SPHERE, x, y,
+            markers.markers.append(_marker(header, 'pois', j, Marker.SPHERE, x, y,
                                            (0.2, 0.8, 0.2) if done else (1.0, 0.8, 0.0)))
         for u, (x, y) in enumerate(tick.cells):
-            markers.markers.append(_marker('uavs', u, Marker.CUBE, x, y,
+            markers.markers.append(_marker(header, 'uavs', u, Marker.CUBE, x, y,
                                            (0.1, 0.3, 1.0) if tick.alive[u] else (0.4, 0.4, 0.4)))
         return markers
 
-    def _path(self, uav: int) -> PathMsg:
-        path = PathMsg()
-        path.header.frame_id = 'map'
+    def _path(self, uav: int, header: Header) -> PathMsg:
+        """UAV ``uav``'s path, each pose stamped with the time the world made its step."""
+        path = PathMsg(header=header)
         grid = self.scenario.grid
-        for cell in self.referee.world.paths[uav]:
-            pose = PoseStamped()
-            pose.header.frame_id = 'map'
+        for step, cell in enumerate(self.referee.world.paths[uav]):
+            pose = PoseStamped(header=self._header(self._step_stamps[step]))
             pose.pose.position.x, pose.pose.position.y = map(float, grid.cell(cell))
             path.poses.append(pose)
         return path
 
 
-def _marker(ns: str, ident: int, kind: int, x: int, y: int, rgb) -> Marker:
-    marker = Marker()
-    marker.header.frame_id = 'map'
+def _marker(header: Header, ns: str, ident: int, kind: int, x: int, y: int, rgb) -> Marker:
+    marker = Marker(header=header)
     marker.ns, marker.id, marker.type, marker.action = ns, ident, kind, Marker.ADD
     marker.pose.position.x, marker.pose.position.y = float(x), float(y)
     marker.pose.orientation.w = 1.0
