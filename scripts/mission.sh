@@ -4,7 +4,8 @@ set -euo pipefail
 usage() {
   cat <<'USAGE'
 Usage: scripts/mission.sh --scenario FILE --out DIR [--planner economic|qlearning]
-                          [--timeout SECONDS] [--unsigned] [-- REPLANNER_ARGS...]
+                          [--config FILE] [--param NAME:=VALUE]... [--timeout SECONDS]
+                          [--unsigned] [--allow-incomplete] [-- REPLANNER_ARGS...]
 
 Makes sure the UAV tables are trained (the same cache as `replanner fly`), starts the world
 node and one process per UAV on a DDS domain of its own (kept on this machine), waits for
@@ -12,12 +13,23 @@ the mission to end, and writes DIR/result.json, DIR/result.png, DIR/scenario.jso
 nodes' logs under DIR/logs. Every message is signed: the keys of the world, the operator
 and each UAV go to DIR/keys (replanner keys), each node gets its own private key and the
 roster; --unsigned runs without (anyone on the domain could then forge messages). It
-stops every process it started, by PID, and exits non-zero if the mission did not finish
-within the timeout (default 300 s).
+stops every process it started, by PID.
+
+--config FILE is a ROS 2 parameter file over config/replanner.yaml (learning, reward,
+market and world blocks, the file `replanner --config` takes); --param NAME:=VALUE sets one
+parameter (e.g. --param world.rate:=5). Both are checked first, merged into
+DIR/params.yaml, and given to the training of the tables and to every node (the script's
+own settings, such as world.scenario_file, come last and win).
 Arguments after -- go to `replanner tables` (e.g. -- --episodes 5000).
+
+Exit codes: 0 the mission completed (or ended incomplete with --allow-incomplete, or only
+POIs no surviving UAV could serve were left); 1 it did not finish within --timeout (default
+300 s) or the world node failed; 2 bad arguments or parameters; 3 it ended with POIs left
+that a surviving UAV could have served; 4 the contract audit found market breaches.
 USAGE
 }
-scenario='' out='' planner=economic timeout=300 signed=true
+scenario='' out='' planner=economic timeout=300 signed=true config='' allow=()
+params=()
 while [ $# -gt 0 ]; do
   case "$1" in
     -h|--help) usage; exit 0 ;;
@@ -26,6 +38,9 @@ while [ $# -gt 0 ]; do
     --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
     --timeout) timeout="${2:?--timeout needs seconds}"; shift 2 ;;
     --unsigned) signed=false; shift ;;
+    --allow-incomplete) allow=(--allow-incomplete); shift ;;
+    --config) config="${2:?--config needs a file}"; shift 2 ;;
+    --param) params+=(--param "${2:?--param needs NAME:=VALUE}"); shift 2 ;;
     --) shift; break ;;
     *) echo "mission.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
   esac
@@ -39,8 +54,11 @@ source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
 
 mkdir -p "$out/logs"
 out="$(realpath "$out")"
+"$venv_bin/replanner" params ${config:+--config "$config"} "${params[@]}" \
+  --out "$out/params.yaml" >/dev/null
 "$venv_bin/replanner" scenario --scenario "$scenario" --out "$out/scenario.json" >/dev/null
-tables="$("$venv_bin/replanner" tables --scenario "$out/scenario.json" --planner "$planner" "$@")"
+tables="$("$venv_bin/replanner" tables --scenario "$out/scenario.json" --planner "$planner" \
+  --config "$out/params.yaml" "$@")"
 uavs="$("$venv_bin/python" -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["uav_starts"]))' "$out/scenario.json")"
 rm -f "$out/result.json" "$out/result.png"
 world_keys=()
@@ -63,6 +81,7 @@ trap cleanup EXIT
 trap 'exit 130' INT TERM
 
 "$venv_bin/world_node" --ros-args --params-file "$root/config/replanner.yaml" \
+  --params-file "$out/params.yaml" \
   -p "world.scenario_file:=$out/scenario.json" -p "world.planner:=$planner" \
   -p "world.out_dir:=$out" -p world.exit_on_done:=true "${world_keys[@]}" \
   >"$out/logs/world.log" 2>&1 &
@@ -70,6 +89,7 @@ world=$!
 pids+=("$world")
 for ((u = 0; u < uavs; u++)); do
   "$venv_bin/uav_node" --ros-args -r "__node:=uav_$u" --params-file "$root/config/replanner.yaml" \
+    --params-file "$out/params.yaml" \
     -p "uav_id:=$u" -p "planner:=$planner" -p "table:=$tables/uav_$u.npz" \
     -p "scenario_file:=$out/scenario.json" -p exit_on_done:=true $(uav_keys "$u") \
     >"$out/logs/uav_$u.log" 2>&1 &
@@ -91,9 +111,4 @@ if [ "$status" -ne 0 ] || [ ! -s "$out/result.json" ]; then
   echo "mission.sh: the world node failed (exit $status); see $out/logs/world.log" >&2
   exit 1
 fi
-"$venv_bin/python" - "$out/result.json" <<'PY'
-import json, sys
-r = json.load(open(sys.argv[1]))
-print(f"{sys.argv[1]}: {r['planner']} GC {r['gc']}% TTR {r['ttr']} DT {r['dt']} "
-      f"collisions {r['collisions']} NFZ violations {r['nfz_violations']}")
-PY
+"$venv_bin/replanner" outcome "$out/result.json" "${allow[@]}"

@@ -4,14 +4,16 @@ set -euo pipefail
 usage() {
   cat <<'USAGE'
 Usage: scripts/uav.sh --scenario FILE --id N --table FILE.npz [--planner NAME]
-                      [--exit-on-done] [-- ROS_ARGS...]
+                      [--exit-on-done] [--config FILE] [--param NAME:=VALUE]...
+                      [-- ROS_ARGS...]
 
 Starts UAV N of the scenario as its own replanner_uav node (named uav_N), flying with its
 Q-table (as `replanner train` or `replanner tables` made it) and config/replanner.yaml.
-Same DDS settings as scripts/world.sh (ROS_DOMAIN_ID, default 42).
+--config and --param as for scripts/world.sh. Same DDS settings as scripts/world.sh
+(ROS_DOMAIN_ID, default 42).
 USAGE
 }
-scenario='' id='' table='' planner=economic exit_on_done=false
+scenario='' id='' table='' planner=economic exit_on_done=false config='' params=()
 while [ $# -gt 0 ]; do
   case "$1" in
     -h|--help) usage; exit 0 ;;
@@ -20,6 +22,8 @@ while [ $# -gt 0 ]; do
     --table) table="${2:?--table needs a file}"; shift 2 ;;
     --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
     --exit-on-done) exit_on_done=true; shift ;;
+    --config) config="${2:?--config needs a file}"; shift 2 ;;
+    --param) params+=("${2:?--param needs NAME:=VALUE}"); shift 2 ;;
     --) shift; break ;;
     *) echo "uav.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
   esac
@@ -27,7 +31,8 @@ done
 [ -n "$scenario" ] && [ -n "$table" ] || { echo "uav.sh: --scenario and --table are required" >&2; exit 2; }
 case "$id" in ''|*[!0-9]*) echo "uav.sh: --id must be a non-negative integer" >&2; exit 2 ;; esac
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
+node_parameters "$config" "${params[@]}"
 exec "$venv_bin/uav_node" --ros-args -r "__node:=uav_$id" \
-  --params-file "$root/config/replanner.yaml" -p "uav_id:=$id" -p "planner:=$planner" \
+  --params-file "$root/config/replanner.yaml" "${node_args[@]}" -p "uav_id:=$id" -p "planner:=$planner" \
   -p "table:=$(realpath "$table")" -p "scenario_file:=$(realpath "$scenario")" \
   -p "exit_on_done:=$exit_on_done" "$@"

@@ -4,16 +4,19 @@ set -euo pipefail
 usage() {
   cat <<'USAGE'
 Usage: scripts/world.sh --scenario FILE [--planner NAME] [--out DIR] [--exit-on-done]
-                        [-- ROS_ARGS...]
+                        [--config FILE] [--param NAME:=VALUE]... [-- ROS_ARGS...]
 
 Starts the replanner_world node with config/replanner.yaml. It waits for every UAV of the
 scenario to send a heartbeat, runs the mission, and writes DIR/result.json and
 DIR/result.png. DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) on
 ROS_DOMAIN_ID (default 42); start the UAVs (scripts/uav.sh) on the same domain.
-Arguments after -- go to the node, e.g. -- -p world.rate:=5.0
+--config FILE is a ROS 2 parameter file over config/replanner.yaml (the file `replanner
+--config` takes) and --param NAME:=VALUE sets one parameter, e.g. --param world.rate:=5;
+both are checked first (exit 2 naming a bad key). Arguments after -- go to the node as
+they are.
 USAGE
 }
-scenario='' planner=economic out='' exit_on_done=false
+scenario='' planner=economic out='' exit_on_done=false config='' params=()
 while [ $# -gt 0 ]; do
   case "$1" in
     -h|--help) usage; exit 0 ;;
@@ -21,12 +24,15 @@ while [ $# -gt 0 ]; do
     --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
     --out) out="${2:?--out needs a directory}"; shift 2 ;;
     --exit-on-done) exit_on_done=true; shift ;;
+    --config) config="${2:?--config needs a file}"; shift 2 ;;
+    --param) params+=("${2:?--param needs NAME:=VALUE}"); shift 2 ;;
     --) shift; break ;;
     *) echo "world.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
   esac
 done
 [ -n "$scenario" ] || { echo "world.sh: --scenario is required" >&2; exit 2; }
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
+node_parameters "$config" "${params[@]}"
 exec "$venv_bin/world_node" --ros-args --params-file "$root/config/replanner.yaml" \
-  -p "world.scenario_file:=$(realpath "$scenario")" -p "world.planner:=$planner" \
+  "${node_args[@]}" -p "world.scenario_file:=$(realpath "$scenario")" -p "world.planner:=$planner" \
   -p "world.out_dir:=$out" -p "world.exit_on_done:=$exit_on_done" "$@"

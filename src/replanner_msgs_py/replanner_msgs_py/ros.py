@@ -145,6 +145,17 @@ def declare_dataclass(node, prefix: str, cls, live=()):
     return from_mapping(cls, values, prefix or 'parameter')
 
 
+def refuse_undeclared(node, sections) -> None:
+    """A parameter given to the node (a file, ``-p``) under one of the node's ``sections``
+    ('' for names without a dot) that it never declared is a typo: InputError, not a
+    setting silently ignored. Other nodes' sections in a shared file are left alone."""
+    # rclpy keeps the overrides it was started with in this attribute (no public accessor).
+    for name in sorted(getattr(node, '_parameter_overrides', {})):
+        section = name.split('.', 1)[0] if '.' in name else ''
+        if section in sections and not node.has_parameter(name):
+            raise InputError(name, 'unknown parameter of this node')
+
+
 def watch_dataclass(node, prefix: str, current, apply) -> None:
     """Take new values of the live parameters declared by :func:`declare_dataclass` for the
     dataclass ``current()`` while the node runs: a value is checked as a parameter file's

@@ -20,7 +20,7 @@ from replanner_world.metrics import outcome, replay
 from replanner_world.scenario import load_scenario
 
 from .baselines import BASELINES, fly_baseline
-from .config import LearningConfig, Settings, load_settings
+from .config import LearningConfig, Settings, effective_parameters, load_settings
 from .evaluate import DEFAULT_CACHE as EVALUATION_CACHE
 from .evaluate import QUICK, Plan, run_plan
 from .store import DEFAULT_CACHE, atomic_text, cached_tables, table_dir, train_tables
@@ -134,6 +134,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--planner', choices=PLANNERS, required=True)
     p.add_argument('--cache', metavar='DIR', default=str(DEFAULT_CACHE),
                    help=f'the table cache (default: {DEFAULT_CACHE})')
+
+    p = sub.add_parser('params', help='check and merge parameters into the file every node '
+                                      'of a mission gets',
+                       description='Merge a parameter file (the one --config takes; it may '
+                                   'also hold a world block) and NAME:=VALUE overrides over '
+                                   'the defaults, check every key and value, and write the '
+                                   'resulting ROS 2 parameter file (stdout without --out). '
+                                   'scripts/mission.sh, world.sh and uav.sh use it.')
+    _config(p)
+    p.add_argument('--param', metavar='NAME:=VALUE', action='append', default=[],
+                   help='set one parameter, e.g. world.rate:=5 or market.capital:=500 '
+                        '(repeatable; the value is YAML)')
+    p.add_argument('--out', metavar='FILE', default=None, help='parameter file to write')
 
     p = sub.add_parser('keys', help='make the key pairs of a signed mission',
                        description='Make an Ed25519 key pair for every UAV of the scenario, '
@@ -306,6 +319,17 @@ def cmd_tables(args) -> int:
     return 0
 
 
+def cmd_params(args) -> int:
+    import yaml
+    text = yaml.safe_dump(effective_parameters(args.config, args.param), sort_keys=False)
+    if args.out is None:
+        print(text, end='')
+    else:
+        atomic_text(args.out, text)
+        print(Path(args.out).resolve())
+    return 0
+
+
 def cmd_keys(args) -> int:
     from replanner_msgs_py.auth import make_keys
     scenario = load_scenario(args.scenario)
@@ -420,6 +444,7 @@ def bench_train(args) -> int:
 
 
 COMMANDS = {'scenario': cmd_scenario, 'train': cmd_train, 'fly': cmd_fly, 'tables': cmd_tables,
+            'params': cmd_params,
             'keys': cmd_keys, 'check': cmd_check, 'outcome': cmd_outcome, 'evaluate': cmd_evaluate, 'bench': cmd_bench}
 
 if __name__ == '__main__':

@@ -6,9 +6,13 @@ below; the defaults here are the paper's values where it gives one.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass, field
 
+import yaml
+
 from replanner_msgs_py.schema import InputError, from_mapping, require
+from replanner_world.controller import WorldParams
 from replanner_world.fields import read_yaml, ros_parameters
 from replanner_world.reward import RewardConfig
 
@@ -116,12 +120,17 @@ class Settings:
 
 
 SECTIONS = {'learning': LearningConfig, 'reward': RewardConfig, 'market': MarketConfig}
+NODE_SECTIONS = {'world': WorldParams}
+"""Sections a shared parameter file may hold for the nodes alone (checked, not used here)."""
 
 
 def settings_from_mapping(params: dict, prefix: str = '') -> Settings:
+    known = {**SECTIONS, **NODE_SECTIONS}
     for key in params:
-        if key not in SECTIONS:
-            raise InputError(f'{prefix}{key}', f'unknown section (known: {", ".join(SECTIONS)})')
+        if key not in known:
+            raise InputError(f'{prefix}{key}', f'unknown section (known: {", ".join(known)})')
+    for name, cls in NODE_SECTIONS.items():
+        from_mapping(cls, params.get(name, {}), f'{prefix}{name}')
     parts = {name: from_mapping(cls, params.get(name, {}), f'{prefix}{name}')
              for name, cls in SECTIONS.items()}
     return Settings(**parts)
@@ -132,3 +141,28 @@ def load_settings(path=None) -> Settings:
     if path is None:
         return Settings()
     return settings_from_mapping(ros_parameters(read_yaml(path), path))
+
+
+def effective_parameters(path=None, overrides=()) -> dict:
+    """The parameter file every node of a mission gets: the ``learning``, ``reward`` and
+    ``market`` blocks in full (the file at ``path`` over the defaults), the ``world`` keys
+    given, then each ``SECTION.FIELD:=VALUE`` of ``overrides`` (values in YAML, as
+    ``ros2 run ... -p`` reads them); every key and value is checked."""
+    params = copy.deepcopy(ros_parameters(read_yaml(path), path)) if path else {}
+    for text in overrides:
+        name, assign, value = text.partition(':=')
+        section, dot, key = name.partition('.')
+        require(bool(assign and dot and key), f'param {text}', 'expected SECTION.FIELD:=VALUE')
+        require(isinstance(params.setdefault(section, {}), dict), f'param {name}',
+                f'{section} is not a section')
+        try:
+            params[section][key] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise InputError(f'param {name}', f'not a YAML value: {value!r}') from None
+    settings = settings_from_mapping(params)
+    nodes = {}
+    for name, cls in NODE_SECTIONS.items():
+        if params.get(name):   # typed as the node declares them (5 -> 5.0 for a float)
+            checked = from_mapping(cls, params[name], name)
+            nodes[name] = {key: getattr(checked, key) for key in params[name]}
+    return {'/**': {'ros__parameters': {**settings.to_json(), **nodes}}}

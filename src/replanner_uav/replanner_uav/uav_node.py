@@ -14,7 +14,7 @@ from rclpy.node import Node
 
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.ros import (MessageLink, declare_dataclass, load_keys, log_events,
-                                   run_node)
+                                   refuse_undeclared, run_node)
 from replanner_msgs_py.schema import require
 from replanner_world.reward import RewardConfig
 from replanner_world.scenario import ScenarioConfig, generate, load_scenario
@@ -80,6 +80,8 @@ class UavNode(Node):
         self.settings = Settings(declare_dataclass(self, 'learning', LearningConfig),
                                  declare_dataclass(self, 'reward', RewardConfig),
                                  declare_dataclass(self, 'market', MarketConfig))
+        refuse_undeclared(self, ('', 'learning', 'reward', 'market') if p.scenario_file
+                          else ('', 'learning', 'reward', 'market', 'scenario'))
         self.table = QTable.load(p.table, self.scenario, p.uav_id)
         learner = OnlineLearner(p.uav_id, self.table.values, self.scenario,
                                 self.settings) if p.learning else None

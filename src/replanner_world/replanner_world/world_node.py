@@ -22,7 +22,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.ros import (MessageLink, declare_dataclass, load_keys, log_events,
-                                   run_node, watch_dataclass)
+                                   refuse_undeclared, run_node, watch_dataclass)
 
 from .controller import WorldController, WorldParams
 from .fields import write_json
@@ -46,6 +46,8 @@ class WorldNode(Node):
             else generate(declare_dataclass(self, 'scenario', ScenarioConfig))
         reward = declare_dataclass(self, 'reward', RewardConfig)
         gamma = float(self.declare_parameter('learning.gamma', 0.95).value)
+        refuse_undeclared(self, ('world', 'reward') if self.params.scenario_file
+                          else ('world', 'reward', 'scenario'))
         # Epochs from the clock: a restarted world never reuses one.
         self.controller = WorldController(self.scenario, reward, gamma, self.params,
                                           time.monotonic(), epoch=time.time_ns() // 10**9)
