@@ -12,7 +12,8 @@ from replanner_uav.cli import main
 from replanner_uav.config import SECTIONS
 
 ROOT = Path(__file__).resolve().parents[1]
-SUBCOMMANDS = ['scenario', 'train', 'fly', 'tables', 'keys', 'check', 'evaluate', 'bench']
+SUBCOMMANDS = ['scenario', 'train', 'fly', 'tables', 'params', 'keys', 'check', 'outcome',
+               'evaluate', 'bench']
 
 SMALL_YAML = {'world': {'ros__parameters': {'scenario': {
     'name': 'cli-small', 'width': 12, 'length': 12, 'uav_count': 3, 'poi_count': 5,
@@ -203,3 +204,95 @@ def test_keys_makes_a_private_key_per_member_and_a_roster(tmp_path, small_yaml):
     assert all(((tmp_path / 'keys' / n).stat().st_mode & 0o077) == 0 for n in names)
     roster = json.loads((tmp_path / 'keys' / 'roster.json').read_text())
     assert roster['format'] == 'replanner.roster/1' and len(roster['keys']) == 5
+
+
+def _too_short(tmp_path, max_steps=3):
+    """The small map with too few steps to reach every POI."""
+    data = json.loads(json.dumps(SMALL_YAML))
+    data['world']['ros__parameters']['scenario']['max_steps'] = max_steps
+    path = tmp_path / 'short.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_fly_exits_3_for_an_incomplete_mission_unless_allowed(tmp_path):
+    scenario, cache = _too_short(tmp_path), tmp_path / 'cache'
+    args = ('fly', '--scenario', scenario, '--planner', 'economic', '--episodes', 300,
+            '--cache', cache, '--out', tmp_path / 'r.json')
+    done = run(*args)
+    assert done.returncode == 3, done.stderr
+    why, = done.stderr.splitlines()
+    assert 'incomplete' in why and 'surviving UAV could have served' in why
+    assert json.loads((tmp_path / 'r.json').read_text())['ttr'] is None
+    allowed = run(*args, '--allow-incomplete')
+    assert allowed.returncode == 0 and 'incomplete as allowed' in allowed.stdout
+    assert allowed.stderr == ''
+
+
+def test_outcome_exit_codes(tmp_path, small_yaml):
+    out = tmp_path / 'r.json'
+    assert run('fly', '--scenario', small_yaml, '--planner', 'economic', '--episodes', 600,
+               '--out', out, '--cache', tmp_path / 'cache').returncode == 0
+    complete = json.loads(out.read_text())
+    assert complete['gc'] == 100.0
+    done = run('outcome', out)
+    assert done.returncode == 0 and done.stdout.endswith(': complete\n')
+    # Every UAV lost at step 1: the POIs left could only have been served by lost UAVs.
+    lost = dict(complete, paths=[p[:2] for p in complete['paths']], visits=[], gc=0.0,
+                ttr=None)
+    (tmp_path / 'lost.json').write_text(json.dumps(lost))
+    done = run('outcome', tmp_path / 'lost.json')
+    assert done.returncode == 0 and 'only lost UAVs could have served' in done.stdout
+    # One UAV survives: what it could still serve is a failure.
+    lost['paths'][0] = complete['paths'][0]
+    (tmp_path / 'one.json').write_text(json.dumps(lost))
+    assert run('outcome', tmp_path / 'one.json').returncode == 3
+    breached = dict(complete, market_breaches=['step 3: contract 2 held by UAVs 0 and 1'])
+    (tmp_path / 'breached.json').write_text(json.dumps(breached))
+    for extra in ((), ('--allow-incomplete',)):
+        done = run('outcome', tmp_path / 'breached.json', *extra)
+        assert done.returncode == 4 and 'market breaches' in done.stderr
+    (tmp_path / 'bad.json').write_text('{"format": "replanner.result/1"}')
+    done = run('outcome', tmp_path / 'bad.json')
+    assert done.returncode == 2 and 'bad.json' in done.stderr
+
+
+def test_params_merges_checks_and_writes_one_node_file(tmp_path):
+    config = tmp_path / 'mine.yaml'
+    config.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'market': {'capital': 500.0}, 'world': {'tick_resend': 0.25}}}}))
+    out = tmp_path / 'params.yaml'
+    done = run('params', '--config', config, '--param', 'world.rate:=5', '--param',
+               'learning.episodes:=100', '--out', out)
+    assert done.returncode == 0, done.stderr
+    params = yaml.safe_load(out.read_text())['/**']['ros__parameters']
+    assert params['world'] == {'tick_resend': 0.25, 'rate': 5.0}
+    assert params['market']['capital'] == 500.0 and params['learning']['episodes'] == 100
+    assert params['reward'] == yaml.safe_load(
+        (ROOT / 'config' / 'replanner.yaml').read_text())['/**']['ros__parameters']['reward']
+    for bad, field in ((('--param', 'world.rat:=5'), 'world.rat'),
+                       (('--param', 'world.rate:=-5'), 'world.rate'),
+                       (('--param', 'rate=5'), 'param rate=5'),
+                       (('--param', 'wrld.rate:=5'), 'wrld')):
+        done = run('params', *bad, '--out', tmp_path / 'no.yaml')
+        assert done.returncode == 2 and field in done.stderr, done.stderr
+    assert not (tmp_path / 'no.yaml').exists()
+
+
+def test_the_tools_work_the_same_from_any_directory(tmp_path, small_yaml):
+    from replanner_uav.cli import build_parser
+    parser = build_parser()
+    defaults = [parser.parse_args(['bench']).scenario,
+                parser.parse_args(['tables', '--scenario', 'x', '--planner', 'economic']).cache,
+                parser.parse_args(['evaluate']).out, parser.parse_args(['evaluate']).cache]
+    for default in defaults:
+        assert Path(default).is_absolute() and Path(default).is_relative_to(ROOT), default
+    assert Path(defaults[0]).is_file()
+    elsewhere = tmp_path / 'elsewhere'
+    elsewhere.mkdir()
+    done = run('tables', '--scenario', small_yaml, '--planner', 'economic', '--episodes', 50,
+               '--cache', 'cache', cwd=elsewhere)
+    assert done.returncode == 0, done.stderr
+    printed = Path(done.stdout.strip())
+    assert printed.is_absolute() and printed.is_relative_to(elsewhere / 'cache')
+    assert (printed / 'uav_0.npz').is_file()

@@ -310,6 +310,94 @@ def test_bad_node_parameters_name_the_field(context, files):
         WorldNode(context=context, parameter_overrides=overrides({'scenario.width': 'wide'}))
 
 
+def test_nodes_refuse_parameters_of_their_own_sections_they_do_not_know(context, files):
+    from replanner_msgs_py.schema import InputError
+    root, _ = files
+    with pytest.raises(InputError, match='world.rat'):
+        WorldNode(context=context, parameter_overrides=overrides({
+            'world.scenario_file': str(root / 'scenario.json'), 'world.rat': 5.0}))
+    with pytest.raises(InputError, match='market.captial'):
+        UavNode('uav_0', context=context, parameter_overrides=overrides({
+            'table': str(root / 'economic' / 'uav_0.npz'),
+            'scenario_file': str(root / 'scenario.json'), 'market.captial': 5.0}))
+    # Another node's section in a shared file is that node's business.
+    world = WorldNode(context=context, parameter_overrides=overrides({
+        'world.scenario_file': str(root / 'scenario.json'), 'market.capital': 5.0}))
+    world.destroy_node()
+
+
+def set_parameters(executor, client_node, target: str, values: dict):
+    """Set parameters through the node's parameter service, as `ros2 param set` does."""
+    from rcl_interfaces.srv import SetParameters
+    client = client_node.create_client(SetParameters, f'/{target}/set_parameters')
+    assert spin_until(executor, client.service_is_ready, timeout=10.0)
+    future = client.call_async(SetParameters.Request(
+        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
+    assert spin_until(executor, future.done, timeout=10.0)
+    client_node.destroy_client(client)
+    return future.result().results
+
+
+def test_parameters_that_cannot_change_are_refused_and_world_rate_applies_at_once(
+        context, files, small_scenario):
+    root, _ = files
+    settings = small_settings(1500)
+    world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
+                                        settings, world_extra={'world.rate': 0.2})
+    operator = rclpy.create_node('param_cli', context=context)
+    executor.add_node(operator)
+    try:
+        refused, = set_parameters(executor, operator, 'world', {'world.scenario_file': 'x.json'})
+        assert not refused.successful and 'read-only' in refused.reason
+        refused, = set_parameters(executor, operator, 'uav_0', {'market.capital': 5.0})
+        assert not refused.successful and 'read-only' in refused.reason
+        refused, = set_parameters(executor, operator, 'world', {'world.rate': -1.0})
+        assert not refused.successful and 'world.rate' in refused.reason
+        assert world.params.rate == 0.2
+        # At 0.2 ticks/s the mission would take a minute; the new rate holds at once.
+        assert spin_until(executor, lambda: world.referee.step >= 1, timeout=20.0)
+        taken, = set_parameters(executor, operator, 'world', {'world.rate': 50.0})
+        assert taken.successful
+        assert world.controller.params.rate == 50.0
+        assert world.get_parameter('world.rate').value == 50.0
+        assert spin_until(executor, lambda: world.finished, timeout=20.0)
+    finally:
+        stop_swarm(executor, [world, *uavs, operator])
+
+
+def test_stamped_messages_carry_the_node_clock(context, files, small_scenario):
+    from nav_msgs.msg import OccupancyGrid, Path as PathMsg
+    from visualization_msgs.msg import MarkerArray
+
+    from replanner_msgs_py import qos
+    root, _ = files
+    settings = small_settings(1500)
+    world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
+                                        settings)
+    viewer = rclpy.create_node('viewer', context=context)
+    executor.add_node(viewer)
+    seen = {}
+    for kind, topic, profile in ((OccupancyGrid, 'map', qos.STATIC),
+                                 (MarkerArray, 'world/markers', qos.STATE),
+                                 (PathMsg, 'uav_0/path', qos.STATE)):
+        viewer.create_subscription(kind, topic, lambda m, t=topic: seen.__setitem__(t, m),
+                                   profile)
+    started = time.time()
+    try:
+        assert spin_until(executor, lambda: len(seen) == 3 and len(seen['uav_0/path'].poses) > 2,
+                          timeout=60.0)
+    finally:
+        stop_swarm(executor, [world, *uavs, viewer])
+    stamps = [seen['map'].header.stamp, seen['map'].info.map_load_time,
+              seen['uav_0/path'].header.stamp,
+              *(pose.header.stamp for pose in seen['uav_0/path'].poses),
+              *(marker.header.stamp for marker in seen['world/markers'].markers)]
+    times = [stamp.sec + stamp.nanosec * 1e-9 for stamp in stamps]
+    assert all(started - 5.0 < t <= time.time() for t in times), times
+    poses = times[3:3 + len(seen['uav_0/path'].poses)]
+    assert poses == sorted(poses)
+
+
 def start_signed_swarm(context, files, tmp_path, scenario, settings, **world_extra):
     """The swarm with new keys: each node its own private key and the roster."""
     from replanner_msgs_py.auth import make_keys

@@ -236,3 +236,38 @@ def test_a_signed_uav_process_killed_mid_session_loses_no_contract(mission_files
     assert result['gc'] == 100.0 and result['market_breaches'] == [], logs
     assert len(result['paths'][victim]) - 1 < result['steps']
     assert f'UAV {victim} is silent: lost' in (root / 'world.log').read_text()
+
+
+def test_mission_script_exit_codes_and_parameters(tmp_path):
+    """mission.sh --param reaches the nodes (world.rate paces the mission), an incomplete
+    mission exits 3 unless --allow-incomplete, a bad parameter exits 2 before any node."""
+    scenario = tmp_path / 'short.json'
+    scenario.write_text(json.dumps({
+        'format': 'replanner.scenario/1', 'name': 'too-short', 'seed': 0, 'width': 12,
+        'length': 12, 'max_steps': 3, 'uav_starts': [[0, 0], [11, 11]],
+        'pois': [[6, 0], [0, 6], [11, 4]], 'no_fly_zones': []}))
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+
+    def mission(out, *extra):
+        return subprocess.run(
+            ['bash', str(ROOT / 'scripts' / 'mission.sh'), '--scenario', str(scenario),
+             '--out', str(tmp_path / out), '--timeout', '120', *extra, '--', '--episodes',
+             '300', '--cache', str(tmp_path / 'cache')],
+            capture_output=True, text=True, env=env)
+    done = mission('short', '--param', 'world.rate:=2')
+    assert done.returncode == 3, done.stderr
+    assert 'incomplete: 3 of 3 POIs left' in done.stderr.splitlines()[-1]
+    timing = json.loads((tmp_path / 'short' / 'timing.json').read_text())
+    assert timing['steps'] == 3 and timing['wall_seconds'] >= (3 - 1) / 2
+    params = (tmp_path / 'short' / 'params.yaml').read_text()
+    assert 'rate: 2.0' in params
+    config = tmp_path / 'mine.yaml'
+    config.write_text('/**:\n  ros__parameters:\n    world:\n      rate: 2.0\n')
+    done = mission('allowed', '--config', str(config), '--allow-incomplete')
+    assert done.returncode == 0, done.stderr
+    assert 'incomplete as allowed' in done.stdout
+    timing = json.loads((tmp_path / 'allowed' / 'timing.json').read_text())
+    assert timing['wall_seconds'] >= (3 - 1) / 2
+    done = mission('bad', '--param', 'world.rat:=2')
+    assert done.returncode == 2 and 'world.rat' in done.stderr
+    assert not (tmp_path / 'bad' / 'logs' / 'world.log').exists()
