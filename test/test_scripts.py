@@ -27,3 +27,17 @@ def test_bad_arguments_exit_2(name, args, says):
     done = subprocess.run(['bash', str(ROOT / 'scripts' / f'{name}.sh'), *args],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and says in done.stderr
+
+
+def test_setup_prints_one_line_per_stage():
+    """Every stage runs (--reinstall); the installers' chatter (setuptools' editable-install
+    banners among it) stays in the log, and only pip's own warnings may show."""
+    done = subprocess.run(['bash', str(ROOT / 'scripts' / 'setup.sh'), '--reinstall'],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    lines = (done.stdout + done.stderr).splitlines()
+    stages = [line for line in lines if line.startswith('setup.sh: ')]
+    assert [s.split(':')[1].split()[0] for s in stages] == [
+        'updating', 'installing', 'installing', '.venv']
+    assert all(line.startswith(('setup.sh: ', 'WARNING: ')) for line in lines), lines
+    assert 'Editable installation' in (ROOT / '.venv' / 'setup.log').read_text()
