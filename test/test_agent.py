@@ -6,6 +6,7 @@ import pytest
 from replanner_msgs_py.messages import ActionReport, Announce, Envelope, Heartbeat
 from replanner_uav.agent import UavAgent
 from replanner_world.referee import Referee
+from replanner_world.rules import HOVER
 
 from conftest import small_settings
 
@@ -84,3 +85,21 @@ def test_a_uav_that_restarts_mid_mission_waits_until_the_world_lets_it_join(agen
     out = wire.send(joined)
     assert agent.flying and agent.brain.wallet.contracts == {}
     assert [m for m in out if isinstance(m, Announce) and m.roll]   # it calls the roll
+
+
+def test_the_result_names_the_pois_left_and_who_held_them(small_scenario):
+    settings = small_settings()
+    referee = Referee(small_scenario, settings.reward, settings.learning.gamma, 'economic')
+    pois = small_scenario.contract_pois
+    first = {pois[c]: c for c in reversed(range(len(pois)))}
+    held, trusted = first[0], first[1]
+    reports = {0: ActionReport(0, 0, HOVER, -1, (held,), (), False),
+               1: ActionReport(1, 0, HOVER, -1, (), (trusted,), True)}
+    for uav in range(2, small_scenario.n_uavs):
+        reports[uav] = ActionReport(uav, 0, HOVER, -1, (), (), True)
+    referee.apply(reports)
+    unserved = {left['poi']: left for left in referee.result()['unserved']}
+    assert set(unserved) == set(range(small_scenario.n_pois))
+    assert unserved[0]['holders'] == [0] and unserved[0]['in_trust'] == []
+    assert unserved[1]['holders'] == [] and unserved[1]['in_trust'] == [1]
+    assert unserved[2]['visits_left'] == small_scenario.redundancy[2]

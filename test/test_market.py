@@ -54,6 +54,16 @@ def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=MarketConfig()
             for u in range(n_uavs)]
 
 
+def assert_nothing_placeable_in_trust(agents):
+    """A contract left in trust after a session is one that no member can serve (its table
+    cannot reach the POI in time, or it holds that POI already): none is stranded."""
+    for a in agents:
+        for poi in a.trust.values():
+            able = [b.uav for b in agents
+                    if not b.wallet.holds_poi(poi) and b.valuer.can_serve(poi)]
+            assert able == [], (a.uav, poi, able)
+
+
 def total_utility(agents):
     return sum(a.valuer.tour.value() for a in agents)
 
@@ -67,11 +77,13 @@ def holders(agents, with_trust=False):
 
 
 def assert_holdings_sound(agents, contracts, capital):
-    """Every contract has exactly one holder, nobody holds two contracts of one POI, tours
-    match wallets, and capital only moves (it is conserved)."""
-    owners = holders(agents)
+    """Every contract has exactly one holder (in its wallet, or in trust when no UAV can
+    serve it), nobody holds two contracts of one POI, tours match wallets, and capital only
+    moves (it is conserved)."""
+    owners = holders(agents, with_trust=True)
     assert sorted(owners) == list(range(contracts))
     assert all(len(h) == 1 for h in owners.values())
+    assert_nothing_placeable_in_trust(agents)
     for a in agents:
         assert len(set(a.wallet.contracts.values())) == len(a.wallet.contracts)
         assert sorted(a.valuer.tour.order) == sorted(a.wallet.contracts.values())
@@ -314,11 +326,7 @@ def test_a_roll_call_re_places_what_a_lost_uav_held_with_exactly_one_live_holder
     owners = holders(live, with_trust=True)
     assert sorted(owners) == list(range(sum(redundancy)))
     assert all(len(h) == 1 for h in owners.values())
-    # A contract stays in trust only if its caller cannot hold it (it holds the POI) and no
-    # other UAV valued it.
-    caller = live[0]
-    for c in caller.trust:
-        assert caller.wallet.holds_poi(caller.trust[c])
+    assert_nothing_placeable_in_trust(live)
     assert sum(a.wallet.capital for a in live) == pytest.approx(capital)
     assert all(len(set(a.wallet.contracts.values())) == len(a.wallet.contracts) for a in live)
 
@@ -478,6 +486,7 @@ def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, fault
     owners = holders(survivors, with_trust=True)
     assert sorted(owners) == list(range(sum(redundancy)))
     assert all(len(h) == 1 for h in owners.values())
+    assert_nothing_placeable_in_trust(survivors)
     for a in survivors:
         assert len(set(a.wallet.contracts.values())) == len(a.wallet.contracts)
         assert sorted(a.valuer.tour.order) == sorted(a.wallet.contracts.values())
@@ -485,6 +494,9 @@ def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, fault
 
 @settings(max_examples=25, deadline=None)
 @given(market_cases, fault_cases)
+# A seller gave up on a member stuck re-sending an earlier turn (offer_timeout counted from
+# the announcement, not from the member's silence).
+@example((3, 4, 15, 0, 1), (0.4, 0.1, 0.2, 151))
 def test_losses_duplicates_and_reordering_do_not_change_the_outcome(case, faults):
     """Without kills, what a session settles on does not depend on the faults."""
     n_uavs, n_pois, horizon, seed, k = case
@@ -497,3 +509,49 @@ def test_losses_duplicates_and_reordering_do_not_change_the_outcome(case, faults
         outcomes.append([(a.wallet.contracts, round(a.wallet.capital, 6)) for a in agents])
         assert all(a.session.converged for a in agents)
     assert outcomes[0] == outcomes[1]
+
+
+def blind_to(agent, poi, reward=REWARD):
+    """Re-cost the agent's tour as if its table could not fly to ``poi`` from anywhere."""
+    model = agent.valuer.tour.model
+    lead = Legs(model.lead.steps.copy(), model.lead.distance.copy())
+    legs = Legs(model.legs.steps.copy(), model.legs.distance.copy())
+    lead.steps[poi] = legs.steps[:, poi] = np.inf
+    agent.valuer.tour = Tour(CostModel(lead, legs, model.now, model.horizon, reward),
+                             agent.valuer.tour.order)
+
+
+def costly(agent, reward):
+    model = agent.valuer.tour.model
+    agent.valuer.tour = Tour(CostModel(model.lead, model.legs, model.now, model.horizon,
+                                       reward), agent.valuer.tour.order)
+
+
+def test_a_contract_its_holder_cannot_reach_goes_to_a_uav_that_can_even_at_a_loss():
+    poi_xy = np.array([[5, 0], [29, 29]])
+    bus = LocalBus()
+    holder = make_agent(0, 2, (0, 0), poi_xy, {0: 0, 1: 1}, 100, bus, [1, 1])
+    other = make_agent(1, 2, (29, 0), poi_xy, {}, 100, bus, [1, 1])
+    blind_to(holder, 1)
+    # Flying there costs the other UAV more than the visit pays: it would never buy it.
+    costly(other, RewardConfig(step_cost=5.0))
+    assert other.valuer.marginal(1) < 0
+    assert run_session([holder, other], 0, remaining=(1, 1))
+    assert holder.wallet.contracts == {0: 0} and holder.trust == {}
+    assert other.wallet.contracts == {1: 1} and other.valuer.tour.order == [1]
+    assert holder.wallet.capital + other.wallet.capital == 2 * MarketConfig().capital
+    assert_holdings_sound([holder, other], 2, 2 * MarketConfig().capital)
+
+
+def test_a_contract_no_uav_can_reach_stays_in_trust_and_is_reported():
+    poi_xy = np.array([[5, 0], [29, 29]])
+    bus = LocalBus()
+    holder = make_agent(0, 2, (0, 0), poi_xy, {0: 0, 1: 1}, 100, bus, [1, 1])
+    other = make_agent(1, 2, (29, 0), poi_xy, {}, 100, bus, [1, 1])
+    for agent in (holder, other):
+        blind_to(agent, 1)
+    assert run_session([holder, other], 0, remaining=(1, 1))
+    assert holder.trust == {1: 1} and 1 not in other.wallet.contracts
+    assert any(level == 'warning' and 'contract 1 (POI 1)' in text
+               for level, text in holder.events)
+    assert_holdings_sound([holder, other], 2, 2 * MarketConfig().capital)

@@ -187,7 +187,8 @@ class ActionReport:
     contracts: tuple[int, ...]
     """The contracts it holds as its own: the world rewards visits to their POIs."""
     trust: tuple[int, ...]
-    """Contracts of lost UAVs it holds in trust (audited, never rewarded)."""
+    """Contracts it holds in trust, of lost UAVs or its own that it cannot reach (audited,
+    never rewarded)."""
     idle: bool
 
     @property

@@ -71,12 +71,13 @@ class MarketConfig:
     max_turns: int = 2000
     """Safety cap on the turns of one session."""
     offer_timeout: float = 30.0
-    """Seconds after which a seller decides with the offers at hand: a last resort against
-    a member that is alive but never answers (lost members leave the session at once, and
+    """Seconds of silence (nothing at all about the session) from a member still to answer
+    after which a seller decides with the offers at hand: a last resort against a member
+    that is alive but never answers (lost members leave the session at once, and
     unanswered messages are sent again every ``retry_interval`` or so)."""
     turn_timeout: float = 60.0
-    """Seconds after which the silent turn of a live UAV counts as passed (a last resort,
-    as above)."""
+    """Seconds after which the silent turn of a live UAV counts as passed, and the longest
+    a seller waits for offers (last resorts, as above)."""
     retry_interval: float = 1.0
     """Seconds after which an unanswered market message is sent again (the interval then
     doubles, up to 4 times this)."""

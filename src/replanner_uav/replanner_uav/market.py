@@ -102,7 +102,7 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-MARKET_RULES = 3
+MARKET_RULES = 4
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
@@ -148,6 +148,8 @@ class _Session:
     started: float = 0.0
     retry_at: float = 0.0
     retry_gap: float = 0.0
+    heard: dict = field(default_factory=dict)
+    """When this UAV last heard each member say anything about this session."""
 
 
 class MarketAgent:
@@ -169,7 +171,10 @@ class MarketAgent:
         self.config = config
         self.bus = bus
         self.trust: dict[int, int] = {}
-        """Contracts of lost UAVs this UAV holds in trust and auctions (contract -> POI)."""
+        """Contracts this UAV holds in trust and auctions first, for nothing, to whoever can
+        serve them (contract -> POI): those of lost UAVs, and its own that it cannot serve."""
+        self.unplaced: set[int] = set()
+        """Contracts in trust that no member could take (reported once)."""
         self.escrow: dict[int, int] = {}
         """Contracts awarded and not yet acknowledged by the winner (contract -> POI)."""
         self.paid: dict[str, float] = {}
@@ -197,6 +202,7 @@ class MarketAgent:
 
     def begin(self, session: int, members, now: float, remaining=(), roll: bool = False) -> None:
         self.session = _Session(session, set(members) | {self.uav}, tuple(remaining), roll)
+        self._entrust_unservable()
         self.journal = {a: m for a, m in self.journal.items()
                         if parse_auction(a)[0] >= session - 1}
         self.unanswered = {a: h for a, h in self.unanswered.items()
@@ -205,6 +211,16 @@ class MarketAgent:
                              if parse_auction(k[0])[0] >= session - 1}
         self._start_turn(now)
         self._drain(now)
+
+    def _entrust_unservable(self) -> None:
+        """Contracts whose POI this UAV's table cannot reach within the mission go into its
+        trust: no price makes selling them a loss, and someone must fly there."""
+        for contract, poi in sorted(self.wallet.contracts.items()):
+            if not self.valuer.can_serve(poi):
+                self.trust[contract] = self.wallet.contracts.pop(contract)
+                self.valuer.give(poi)
+                self.events.append(('info', f'contract {contract} (POI {poi}): this UAV '
+                                            'cannot reach it in time; auctioning it'))
 
     @property
     def active(self) -> bool:
@@ -252,7 +268,7 @@ class MarketAgent:
         s = self.session
         if not self.active:
             return
-        if s.phase == 'collect' and s.kind == 'sale' and now - s.started >= self.config.offer_timeout:
+        if s.phase == 'collect' and s.kind == 'sale' and now >= self._offer_deadline():
             self.timeouts += 1
             self._decide(now)
         elif s.phase == 'wait' and now - s.started >= self.config.turn_timeout:
@@ -262,6 +278,18 @@ class MarketAgent:
         elif now >= s.retry_at:
             self._resend(now)
         self._drain(now)
+
+    def _offer_deadline(self) -> float:
+        """When the seller decides without the members still to answer: once one of them
+        has said nothing about this session for ``offer_timeout`` (a member still busy with
+        an earlier turn keeps re-sending there), and at the latest ``turn_timeout`` after
+        the announcement."""
+        s = self.session
+        missing = s.members - {self.uav} - set(s.answers)
+        silent_since = min((max(s.heard.get(m, s.started), s.started) for m in missing),
+                           default=s.started)
+        return min(silent_since + self.config.offer_timeout,
+                   s.started + self.config.turn_timeout)
 
     def _resend(self, now: float) -> None:
         s = self.session
@@ -281,9 +309,12 @@ class MarketAgent:
         answered from the journal if its sender is waiting for this UAV."""
         if message.sender == self.uav:
             return
-        if parse_auction(message.auction) is None:
+        where = parse_auction(message.auction)
+        if where is None:
             self.dropped['malformed auction id'] += 1
             return
+        if self.session is not None and where[0] == self.session.id:
+            self.session.heard[message.sender] = now
         self.pending.append(message)
         self._drain(now)
 
@@ -386,7 +417,8 @@ class MarketAgent:
             return 'done'
         quote = None if m.finish is None or m.finish_without is None \
             else (m.finish, m.finish_without)
-        price = None if s.moves[m.contract] >= len(s.members) else self._bid(m.poi, quote)
+        price = None if s.moves[m.contract] >= len(s.members) \
+            else self._bid(m.poi, quote, m.trust)
         self._set_phase('bid', now)
         self._send_recorded(Pass(m.auction, self.uav) if price is None
                             else Offer(m.auction, self.uav, price))
@@ -407,10 +439,14 @@ class MarketAgent:
             return 'finish step outside the mission'
         return ''
 
-    def _bid(self, poi: int, quote) -> float | None:
+    def _bid(self, poi: int, quote, trust: bool = False) -> float | None:
+        """This UAV's offer: its marginal value, capped by its capital; for a contract in
+        trust (paid nothing, and someone must serve it) even a loss, which ranks the offers."""
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi):
             return None
         price = min(self.valuer.marginal(poi, quote), self.wallet.capital)
+        if trust:
+            return round(float(max(price, -self.max_price)), 6)
         return round(float(price), 6) if price > 0 else None
 
     def _on_award(self, m: Award, now: float) -> str:
@@ -515,8 +551,9 @@ class MarketAgent:
         if not isinstance(m, expected):
             self.dropped['answer that does not fit the announcement'] += 1
             return 'drop'
-        if isinstance(m, Offer) and not 0 <= m.price <= self.max_price:
-            self.dropped['price above all the money there is'] += 1
+        if isinstance(m, Offer) and not (-self.max_price if s.trust else 0) <= m.price \
+                <= self.max_price:
+            self.dropped['price beyond all the money there is'] += 1
             return 'drop'
         if isinstance(m, Claim) and not all(0 <= c < len(self.contract_pois)
                                             for c in m.contracts):
@@ -578,6 +615,11 @@ class MarketAgent:
         elif best is not None:
             self._award(-best[1], 0.0, now)
         else:
+            if not able and s.contract not in self.unplaced:
+                self.unplaced.add(s.contract)
+                self.events.append(('warning', f'contract {s.contract} (POI {s.poi}): no '
+                                               'member can reach it in time; it stays '
+                                               'unserved unless a UAV joins that can'))
             self._close_without_sale(now)
 
     def _settle(self, m: Ack, now: float) -> str:

@@ -20,9 +20,10 @@ from .uav import UavBrain
 
 def allocate(scenario: Scenario, tables, settings: Settings, seed: int) -> list[list[int]]:
     """The tours the market settles on at step 0, from a random deal (used by the trainer):
-    one session on a fault-free bus, no world."""
+    one session on a fault-free bus, no world. A UAV keeps what its table cannot reach yet
+    (that is what it must learn to reach)."""
     bus = LocalBus()
-    brains = [UavBrain(u, scenario, tables[u], 'economic', settings, bus)
+    brains = [UavBrain(u, scenario, tables[u], 'economic', settings, bus, training=True)
               for u in range(scenario.n_uavs)]
     held = initial_deal(scenario.redundancy, range(scenario.n_uavs), seed)
     for brain in brains:

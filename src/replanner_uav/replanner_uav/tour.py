@@ -35,8 +35,11 @@ class CostModel:
         self._lead = (self.lead.steps.tolist(), self.lead.distance.tolist())
         self._legs = (self.legs.steps.tolist(), self.legs.distance.tolist())
 
-    def reachable(self, poi: int) -> bool:
-        return bool(self.now + self.lead.steps[poi] <= self.horizon)
+    def reachable(self, poi: int, via=()) -> bool:
+        """The table flies to ``poi`` in time from here, or at all from a POI of ``via``."""
+        if self.now + self._lead[0][poi] <= self.horizon:
+            return True
+        return any(self._legs[0][q][poi] < math.inf for q in via if q != poi)
 
     def leg(self, prev: int | None, poi: int) -> tuple[float, float]:
         if prev is None:
@@ -145,10 +148,14 @@ class TourValuer:
     :attr:`replanner_uav.config.MarketConfig.makespan_price`).
     """
 
-    def __init__(self, tour: Tour, can_serve=None, makespan_price: float = 0.0):
+    def __init__(self, tour: Tour, can_serve=None, makespan_price: float = 0.0,
+                 needs_route: bool = True):
         self.tour = tour
         self._can_serve = can_serve
         self.makespan_price = makespan_price
+        self.needs_route = needs_route
+        """Serving a POI needs a route of the table to it (False while the tables learn,
+        when a UAV keeps what it cannot reach yet: that is what it must learn)."""
         self._bid_at: tuple[int, int] | None = None
 
     def reservation(self, poi: int) -> float:
@@ -173,7 +180,10 @@ class TourValuer:
         return gain
 
     def can_serve(self, poi: int) -> bool:
-        return self._can_serve is None or self._can_serve(poi)
+        """The POI still needs this UAV, and its table can fly there (in time from here, or
+        from a POI of its tour)."""
+        return (self._can_serve is None or self._can_serve(poi)) \
+            and (not self.needs_route or self.tour.model.reachable(poi, self.tour.order))
 
     def gain(self, poi: int) -> None:
         """Insert ``poi`` where this UAV last bid for it, or at its best place."""

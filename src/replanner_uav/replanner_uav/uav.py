@@ -24,7 +24,7 @@ class UavBrain:
     """Target choice and move choice for one UAV, and (economic planner) its market side."""
 
     def __init__(self, uav: int, scenario: Scenario, values: np.ndarray, planner: str,
-                 settings: Settings, bus: Bus | None = None):
+                 settings: Settings, bus: Bus | None = None, training: bool = False):
         if planner not in PLANNERS:
             raise ValueError(f'planner must be one of {PLANNERS}, got {planner!r}')
         self.uav = uav
@@ -40,7 +40,7 @@ class UavBrain:
         self._legs: Legs | None = None
         self.wallet = Wallet(capital=settings.market.capital)
         self.valuer = TourValuer(Tour(self._model()), self.can_serve,
-                                 settings.market.makespan_price)
+                                 settings.market.makespan_price, needs_route=not training)
         self.market = MarketAgent(uav, scenario.n_uavs, self.wallet, self.valuer,
                                   settings.market, bus, scenario.contract_pois,
                                   scenario.max_steps) \

@@ -234,6 +234,12 @@ class WorldController:
         self.finished = True
         self.result = self.referee.result()
         self.finished_at = now
+        for left in self.result['unserved']:
+            who = (f"held in trust by UAV {left['in_trust'][0]}: no live UAV could reach it "
+                   'in time' if left['in_trust'] else
+                   f"held by UAVs {left['holders']}" if left['holders'] else 'held by no live UAV')
+            self.events.append(('warning', f"POI {left['poi']} unserved "
+                                           f"({left['visits_left']} visits left), {who}"))
         self._outbox.append(self.referee.tick())   # done=True: the UAVs may stop
 
     # -- what the world hears ----------------------------------------------------------------

@@ -35,6 +35,8 @@ class Referee:
         self.roster = 0
         """The step from which the current set of live UAVs holds."""
         self.idle = np.zeros(scenario.n_uavs, dtype=bool)
+        self.held: dict[int, tuple[tuple[int, ...], tuple[int, ...]]] = {}
+        """Each UAV's contracts and contracts in trust, from its latest report."""
 
     @property
     def done(self) -> bool:
@@ -81,6 +83,7 @@ class Referee:
         baseline gives the POIs it ``assigned`` to each UAV instead."""
         s, w = self.scenario, self.world
         self._check_market(reports)
+        self.held.update({u: (r.contracts, r.trust) for u, r in reports.items()})
         actions = np.full(s.n_uavs, HOVER, dtype=np.int64)
         targets = np.full((1, s.n_uavs), -1, dtype=np.int64)
         goals = self._goals(reports, assigned)
@@ -128,4 +131,19 @@ class Referee:
         result = build_result(self.scenario, self.planner, self.world, self.rewards,
                               self.audit.summary())
         result['market_breaches'] = list(self.breaches)
+        result['unserved'] = self.unserved()
         return result
+
+    def unserved(self) -> list[dict]:
+        """The POIs still needing visits, with who held their contracts at the last report:
+        ``holders`` meant to fly there, ``in_trust`` could find no UAV able to."""
+        w, pois = self.world, self.scenario.contract_pois
+        out = []
+        for j in np.flatnonzero(w.remaining > 0):
+            holders = [u for u, (own, _) in sorted(self.held.items())
+                       if w.alive[u] and any(pois[c] == j for c in own if c < len(pois))]
+            trust = [u for u, (_, kept) in sorted(self.held.items())
+                     if w.alive[u] and any(pois[c] == j for c in kept if c < len(pois))]
+            out.append({'poi': int(j), 'visits_left': int(w.remaining[j]), 'holders': holders,
+                        'in_trust': trust})
+        return out
