@@ -97,6 +97,7 @@ market_cases = st.tuples(st.integers(1, 5), st.integers(1, 12), st.integers(15, 
 
 @settings(max_examples=60, deadline=None)
 @given(market_cases)
+@example((5, 5, 15, 1, 1))   # a contract placed at a loss: no sale's gain to show for it
 def test_market_invariants(case):
     n_uavs, n_pois, horizon, seed, k = case
     redundancy = [min(k, n_uavs)] * n_pois
@@ -106,13 +107,16 @@ def test_market_invariants(case):
     before = total_utility(agents)
     converged = run_session(agents, 0)
     assert_holdings_sound(agents, contracts, capital)
-    # The session converged, within the bound every trade's gain implies.
+    # The session converged, within the bound every trade's gain implies; a contract its
+    # holder could not serve went to a UAV that can, at the value that UAV offered.
     trades = sum(a.trades for a in agents)
+    placed = sum(a.placed_value for a in agents)
     gain = total_utility(agents) - before
     assert converged
-    assert gain >= trades * MarketConfig().min_gain - 1e-6
+    assert gain >= trades * MarketConfig().min_gain + placed - 1e-6
     turns = agents[0].session.turn
-    bound = (trades + 1) * (contracts + n_uavs) + n_uavs
+    placements = sum(a.placements for a in agents)
+    bound = (trades + placements + 1) * (contracts + n_uavs) + n_uavs
     assert turns <= bound
     # Every agent saw the same session.
     assert len({a.session.turn for a in agents}) == 1

@@ -194,6 +194,11 @@ class MarketAgent:
         self.events: list[tuple[str, str]] = []
         """(level, text) for the node's log."""
         self.trades = 0
+        """Sales this UAV made (each raised the pair's estimated utility by ``min_gain``)."""
+        self.placements = 0
+        """Contracts in trust this UAV placed (with another member, or kept itself)."""
+        self.placed_value = 0.0
+        """What the contracts placed with this UAV changed its estimated utility by."""
         self.auctions = 0
         self.timeouts = 0
         self.resent = 0
@@ -485,6 +490,8 @@ class MarketAgent:
             self.wallet.capital -= m.price
             self.paid[m.auction] = m.price
             self.valuer.gain(poi)
+            if s.trust:
+                self.placed_value += mine.price
         self._send_recorded(Ack(m.auction, self.uav, m.seller, m.contract, m.price, ok))
         self._end_turn('trade' if ok else 'no_sale', now)
         return 'done'
@@ -610,6 +617,8 @@ class MarketAgent:
         if able and (best is None or own >= best[0]):
             self.wallet.contracts[s.contract] = self.trust.pop(s.contract)
             self.valuer.gain(s.poi)
+            self.placements += 1
+            self.placed_value += own
             self._send_recorded(Award(s.auction, self.uav, s.contract, self.uav, 0.0))
             self._end_turn('trade', now)
         elif best is not None:
@@ -634,11 +643,13 @@ class MarketAgent:
             self._end_turn('no_sale', now)
             return 'done'
         self.escrow.pop(s.contract)
-        if not s.trust:
+        if s.trust:
+            self.placements += 1
+        else:
             self.wallet.capital += m.price
             self.received[m.auction] = m.price
             self.valuer.give(s.poi)
-        self.trades += 1
+            self.trades += 1
         s.moves[s.contract] += 1
         self._end_turn('trade', now)
         return 'done'
