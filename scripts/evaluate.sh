@@ -18,5 +18,4 @@ USAGE
 esac
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/setup.sh"
-cd "$root"
 exec "$root/.venv/bin/replanner" evaluate "$@"

@@ -52,6 +52,8 @@ case "$timeout" in ''|*[!0-9]*) echo "mission.sh: --timeout must be whole second
 export REPLANNER_DEFAULT_DOMAIN=$(( $$ % 90 + 110 ))
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
 
+# Check the parameters before anything is made or started.
+"$venv_bin/replanner" params ${config:+--config "$config"} "${params[@]}" >/dev/null
 mkdir -p "$out/logs"
 out="$(realpath "$out")"
 "$venv_bin/replanner" params ${config:+--config "$config"} "${params[@]}" \

@@ -7,17 +7,20 @@ export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-${REPLANNER_DEFAULT_DOMAIN:-42}}"
 export AMENT_PREFIX_PATH="$root/.venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 venv_bin="$root/.venv/bin"
 
-# node_parameters CONFIG [NAME:=VALUE...]: check a parameter file and overrides with
-# `replanner params` (exit 2 naming the bad key), and set node_args to the ROS arguments
-# that give them to a node (after config/replanner.yaml, before the script's own settings).
+# node_parameters CONFIG [NAME:=VALUE...]: merge a parameter file and overrides into one
+# checked file (`replanner params`; exit 2 naming a bad key) and set node_args to the ROS
+# arguments that give it to a node. One file under /**, so that what it sets beats
+# config/replanner.yaml and the script's own settings (-p after it) beat it. The file is
+# named by its content under .cache/params: runs with the same parameters share it.
 node_parameters() {
-  local config="$1" checks=() assignment
+  local config="$1" checks=() assignment text file
   shift
-  node_args=()
-  if [ -n "$config" ]; then node_args+=(--params-file "$(realpath "$config")"); fi
-  for assignment in "$@"; do
-    checks+=(--param "$assignment")
-    node_args+=(-p "$assignment")
-  done
-  "$venv_bin/replanner" params ${config:+--config "$config"} "${checks[@]}" >/dev/null
+  for assignment in "$@"; do checks+=(--param "$assignment"); done
+  text="$("$venv_bin/replanner" params ${config:+--config "$config"} "${checks[@]}")" || exit 2
+  file="$root/.cache/params/$(printf '%s\n' "$text" | sha256sum | cut -c1-16).yaml"
+  if [ ! -f "$file" ]; then
+    mkdir -p "$(dirname "$file")"
+    printf '%s\n' "$text" > "$file.$$.tmp" && mv "$file.$$.tmp" "$file"
+  fi
+  node_args=(--params-file "$file")
 }

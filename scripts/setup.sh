@@ -48,7 +48,16 @@ stage() {
     echo "setup.sh: failed: $text (the whole output: $log)" >&2
     exit 1
   fi
-  grep -E '^(WARNING|ERROR):' "$output" >&2 || true
+  # pip's own warnings show, but never screens of them: a misconfigured index warns once
+  # per package.
+  local warned
+  warned="$(grep -cE '^(WARNING|ERROR):' "$output" || true)"
+  if [ "$warned" -gt 0 ]; then
+    grep -m 1 -E '^(WARNING|ERROR):' "$output" >&2
+    if [ "$warned" -gt 1 ]; then
+      echo "setup.sh: pip warned $((warned - 1)) more times in this stage; see $log" >&2
+    fi
+  fi
   cat "$output" >>"$log" && rm -f "$output"
 }
 

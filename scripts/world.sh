@@ -33,6 +33,9 @@ done
 [ -n "$scenario" ] || { echo "world.sh: --scenario is required" >&2; exit 2; }
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
 node_parameters "$config" "${params[@]}"
+# An empty -p value is not a parameter override rcl accepts: give out_dir only when set.
+out_args=()
+if [ -n "$out" ]; then out_args=(-p "world.out_dir:=$(realpath -m "$out")"); fi
 exec "$venv_bin/world_node" --ros-args --params-file "$root/config/replanner.yaml" \
   "${node_args[@]}" -p "world.scenario_file:=$(realpath "$scenario")" -p "world.planner:=$planner" \
-  -p "world.out_dir:=$out" -p "world.exit_on_done:=$exit_on_done" "$@"
+  "${out_args[@]}" -p "world.exit_on_done:=$exit_on_done" "$@"

@@ -222,10 +222,10 @@ def test_fly_exits_3_for_an_incomplete_mission_unless_allowed(tmp_path):
     done = run(*args)
     assert done.returncode == 3, done.stderr
     why, = done.stderr.splitlines()
-    assert 'incomplete' in why and 'surviving UAV could have served' in why
+    assert 'incomplete' in why and '--allow-incomplete' in why
     assert json.loads((tmp_path / 'r.json').read_text())['ttr'] is None
     allowed = run(*args, '--allow-incomplete')
-    assert allowed.returncode == 0 and 'incomplete as allowed' in allowed.stdout
+    assert allowed.returncode == 0 and 'as allowed' in allowed.stdout
     assert allowed.stderr == ''
 
 
@@ -237,16 +237,16 @@ def test_outcome_exit_codes(tmp_path, small_yaml):
     assert complete['gc'] == 100.0
     done = run('outcome', out)
     assert done.returncode == 0 and done.stdout.endswith(': complete\n')
-    # Every UAV lost at step 1: the POIs left could only have been served by lost UAVs.
+    # Every UAV lost at step 1 (or counted lost for a while at the end): still a mission
+    # that did not complete.
     lost = dict(complete, paths=[p[:2] for p in complete['paths']], visits=[], gc=0.0,
                 ttr=None)
     (tmp_path / 'lost.json').write_text(json.dumps(lost))
     done = run('outcome', tmp_path / 'lost.json')
-    assert done.returncode == 0 and 'only lost UAVs could have served' in done.stdout
-    # One UAV survives: what it could still serve is a failure.
-    lost['paths'][0] = complete['paths'][0]
-    (tmp_path / 'one.json').write_text(json.dumps(lost))
-    assert run('outcome', tmp_path / 'one.json').returncode == 3
+    assert done.returncode == 3
+    assert 'UAVs lost by then' in done.stderr and '--allow-incomplete' in done.stderr
+    done = run('outcome', tmp_path / 'lost.json', '--allow-incomplete')
+    assert done.returncode == 0 and 'as allowed' in done.stdout
     breached = dict(complete, market_breaches=['step 3: contract 2 held by UAVs 0 and 1'])
     (tmp_path / 'breached.json').write_text(json.dumps(breached))
     for extra in ((), ('--allow-incomplete',)):

@@ -351,6 +351,8 @@ def test_parameters_that_cannot_change_are_refused_and_world_rate_applies_at_onc
         assert not refused.successful and 'read-only' in refused.reason
         refused, = set_parameters(executor, operator, 'uav_0', {'market.capital': 5.0})
         assert not refused.successful and 'read-only' in refused.reason
+        refused, = set_parameters(executor, operator, 'world', {'learning.gamma': 0.3})
+        assert not refused.successful and 'read-only' in refused.reason
         refused, = set_parameters(executor, operator, 'world', {'world.rate': -1.0})
         assert not refused.successful and 'world.rate' in refused.reason
         assert world.params.rate == 0.2
@@ -363,6 +365,25 @@ def test_parameters_that_cannot_change_are_refused_and_world_rate_applies_at_onc
         assert spin_until(executor, lambda: world.finished, timeout=20.0)
     finally:
         stop_swarm(executor, [world, *uavs, operator])
+
+
+def test_a_signed_node_takes_no_parameter_change_from_the_services(context, files, tmp_path,
+                                                                  small_scenario):
+    """The parameter services carry no signature: in a signed mission even the live
+    world.rate is refused, on the world and on every UAV."""
+    world, uavs, executor, _ = start_signed_swarm(context, files, tmp_path, small_scenario,
+                                                  small_settings(1500))
+    stranger = rclpy.create_node('stranger', context=context)
+    executor.add_node(stranger)
+    try:
+        for node, name in ((world, 'world.lost_after'), (world, 'world.rate'),
+                           (uavs[0], 'use_sim_time')):
+            value = True if name == 'use_sim_time' else 0.01
+            refused, = set_parameters(executor, stranger, node.get_name(), {name: value})
+            assert not refused.successful and 'signed' in refused.reason, name
+        assert world.controller.params.lost_after == world.params.lost_after != 0.01
+    finally:
+        stop_swarm(executor, [world, *uavs, stranger])
 
 
 def test_stamped_messages_carry_the_node_clock(context, files, small_scenario):

@@ -256,7 +256,7 @@ def test_mission_script_exit_codes_and_parameters(tmp_path):
             capture_output=True, text=True, env=env)
     done = mission('short', '--param', 'world.rate:=2')
     assert done.returncode == 3, done.stderr
-    assert 'incomplete: 3 of 3 POIs left' in done.stderr.splitlines()[-1]
+    assert 'incomplete: 3 of 3 POIs left at step 3' in done.stderr.splitlines()[-1]
     timing = json.loads((tmp_path / 'short' / 'timing.json').read_text())
     assert timing['steps'] == 3 and timing['wall_seconds'] >= (3 - 1) / 2
     params = (tmp_path / 'short' / 'params.yaml').read_text()
@@ -265,9 +265,38 @@ def test_mission_script_exit_codes_and_parameters(tmp_path):
     config.write_text('/**:\n  ros__parameters:\n    world:\n      rate: 2.0\n')
     done = mission('allowed', '--config', str(config), '--allow-incomplete')
     assert done.returncode == 0, done.stderr
-    assert 'incomplete as allowed' in done.stdout
+    assert 'as allowed' in done.stdout
     timing = json.loads((tmp_path / 'allowed' / 'timing.json').read_text())
     assert timing['wall_seconds'] >= (3 - 1) / 2
     done = mission('bad', '--param', 'world.rat:=2')
     assert done.returncode == 2 and 'world.rat' in done.stderr
-    assert not (tmp_path / 'bad' / 'logs' / 'world.log').exists()
+    assert not (tmp_path / 'bad').exists()
+
+
+def test_world_script_parameters_beat_the_shared_file_and_the_config(tmp_path, small_scenario):
+    """world.sh --config (a file with a node-name key, which rcl would rank above every
+    -p) and --param: the --param value wins, then the config's, then replanner.yaml's;
+    without --out the node starts too."""
+    from rcl_interfaces.srv import GetParameters
+    write_json(tmp_path / 'scenario.json', small_scenario.to_json())
+    config = tmp_path / 'mine.yaml'
+    config.write_text('world:\n  ros__parameters:\n    reward:\n      alpha: 0.3\n'
+                      '      beta: 0.2\n    world:\n      rate: 2.0\n')
+    env = ros_env()
+    world = subprocess.Popen(
+        ['bash', str(ROOT / 'scripts' / 'world.sh'), '--scenario', str(tmp_path / 'scenario.json'),
+         '--config', str(config), '--param', 'reward.alpha:=0.1', '--param', 'world.rate:=3'],
+        env=env, stdout=open(tmp_path / 'world.log', 'w'), stderr=subprocess.STDOUT)
+    watcher = StepWatcher()
+    try:
+        client = watcher.node.create_client(GetParameters, '/world/get_parameters')
+        assert watcher.wait_for(client.service_is_ready, timeout=30.0), \
+            (tmp_path / 'world.log').read_text()
+        future = client.call_async(GetParameters.Request(
+            names=['reward.alpha', 'reward.beta', 'world.rate', 'learning.gamma']))
+        assert watcher.wait_for(future.done, timeout=10.0)
+        values = [v.double_value for v in future.result().values]
+    finally:
+        watcher.close()
+        stop([world])
+    assert values == [0.1, 0.2, 3.0, 0.95]

@@ -37,7 +37,10 @@ def test_setup_prints_one_line_per_stage():
     assert done.returncode == 0, done.stderr
     lines = (done.stdout + done.stderr).splitlines()
     stages = [line for line in lines if line.startswith('setup.sh: ')]
-    assert [s.split(':')[1].split()[0] for s in stages] == [
-        'updating', 'installing', 'installing', '.venv']
-    assert all(line.startswith(('setup.sh: ', 'WARNING: ')) for line in lines), lines
+    steps = [s.split(':')[1].split()[0] for s in stages if 'pip warned' not in s]
+    assert steps == ['updating', 'installing', 'installing', '.venv']
+    # At most one of pip's own warnings per stage (the rest are counted, in the log).
+    warnings = [line for line in lines if not line.startswith('setup.sh: ')]
+    assert all(line.startswith(('WARNING: ', 'ERROR: ')) for line in warnings), lines
+    assert len(warnings) <= 3
     assert 'Editable installation' in (ROOT / '.venv' / 'setup.log').read_text()

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 import time
 from collections import Counter
 
@@ -15,6 +16,10 @@ from .schema import InputError
 QOS_OF_TOPIC = {topic: (qos.HEARTBEAT if cls is Heartbeat else
                         qos.CONTROL if topic.startswith('world/') else qos.MARKET)
                 for cls, topic in TOPICS.items()}
+
+
+SIGNED_PARAMETERS = ('this node is signed: its parameters cannot change through the '
+                     'parameter services, which carry no signature (restart it to change them)')
 
 
 class MessageLink:
@@ -126,8 +131,6 @@ def declare_dataclass(node, prefix: str, cls, live=()):
     applies the live ones."""
     import dataclasses
 
-    from rcl_interfaces.msg import ParameterDescriptor
-
     from .schema import from_mapping
 
     values = {}
@@ -136,13 +139,27 @@ def declare_dataclass(node, prefix: str, cls, live=()):
         if isinstance(default, tuple):
             default = list(default)
         name = _parameter_name(prefix, f.name)
-        # Dynamic typing: a wrong type in a parameter file reaches from_mapping, which names it.
-        descriptor = ParameterDescriptor(
-            dynamic_typing=True, read_only=f.name not in live,
-            description='can change while the node runs' if f.name in live else
-            'fixed while the node runs: restart the node to change it')
-        values[f.name] = _plain(node.declare_parameter(name, default, descriptor).value)
+        values[f.name] = _plain(node.declare_parameter(name, default,
+                                                       descriptor(f.name in live)).value)
     return from_mapping(cls, values, prefix or 'parameter')
+
+
+def descriptor(live: bool = False):
+    """A parameter's descriptor: read-only unless ``live``, and of dynamic type (a wrong
+    type in a parameter file reaches from_mapping, which names it)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+    return ParameterDescriptor(
+        dynamic_typing=True, read_only=not live,
+        description='can change while the node runs' if live else
+        'fixed while the node runs: restart the node to change it')
+
+
+def refuse_parameter_changes(node, reason: str) -> None:
+    """Refuse every change through the parameter services (a signed node: they carry no
+    signature, so anyone on the domain could call them)."""
+    from rcl_interfaces.msg import SetParametersResult
+    node.add_on_set_parameters_callback(
+        lambda parameters: SetParametersResult(successful=False, reason=reason))
 
 
 def refuse_undeclared(node, sections) -> None:
@@ -227,7 +244,7 @@ def run_node(make_node, program: str, args=None) -> None:
         while rclpy.ok() and not (node.finished and node.params.exit_on_done):
             rclpy.spin_once(node, timeout_sec=0.1)
     except InputError as error:
-        print(f'{program}: error: {error}')
+        print(f'{program}: error: {error}', file=sys.stderr)
         raise SystemExit(2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -16,7 +16,7 @@ from pathlib import Path
 from replanner_msgs_py.faults import parse_faults, parse_kill
 from replanner_msgs_py.schema import InputError
 from replanner_world.fields import read_json, write_json
-from replanner_world.metrics import outcome, replay
+from replanner_world.metrics import outcome, read_result, replay
 from replanner_world.scenario import load_scenario
 
 from .baselines import BASELINES, fly_baseline
@@ -294,7 +294,7 @@ def summary(result: dict) -> str:
 
 def cmd_outcome(args) -> int:
     path = Path(args.result).resolve()
-    result = read_json(path)
+    result = read_result(path)
     text, (code, why) = _of_result(args.result, lambda: (
         summary(result), outcome(result, args.allow_incomplete)))
     print(f'{path}: {text}')
@@ -339,7 +339,7 @@ def cmd_keys(args) -> int:
 
 
 def cmd_check(args) -> int:
-    result = read_json(args.result)
+    result = read_result(args.result)
     again = _of_result(args.result, lambda: replay(result))
     bad = [k for k in ('dt', 'gc', 'ttr', 'collisions', 'visits') if again[k] != result.get(k)]
     for key in bad:

@@ -7,6 +7,7 @@ below; the defaults here are the paper's values where it gives one.
 from __future__ import annotations
 
 import copy
+import re
 from dataclasses import asdict, dataclass, field
 
 import yaml
@@ -14,7 +15,10 @@ import yaml
 from replanner_msgs_py.schema import InputError, from_mapping, require
 from replanner_world.controller import WorldParams
 from replanner_world.fields import read_yaml, ros_parameters
+from replanner_msgs_py.faults import parse_faults
 from replanner_world.reward import RewardConfig
+
+PLANNERS = ('economic', 'qlearning')
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,45 @@ class MarketConfig:
 
 
 @dataclass(frozen=True)
+class UavParams:
+    """The UAV node's own parameters."""
+
+    uav_id: int = 0
+    planner: str = 'economic'
+    table: str = ''
+    """The UAV's Q-table (.npz, as `replanner train` writes them)."""
+    scenario_file: str = ''
+    """A resolved scenario JSON or a config YAML; empty: generate from ``scenario.*``."""
+    deal_seed: int = -1
+    """Seed of the initial contract deal, the same for every UAV (-1: the scenario seed)."""
+    learning: bool = False
+    """Keep learning online from the UAV's own moves; the table file is updated after each
+    mission (episode), so the next one starts from what this one taught."""
+    heartbeat_period: float = 1.0
+    """Seconds between liveness heartbeats."""
+    discovery_timeout: float = 10.0
+    """Seconds to wait for every UAV of the scenario to be discovered before announcing
+    this one anyway (the others may start later and join)."""
+    faults: str = ''
+    """Faults applied to every message this node receives (``loss=P,duplicate=P,
+    reorder=P``), for tests of the protocol over ROS."""
+    fault_seed: int = 0
+    key_file: str = ''
+    """This UAV's private key (``replanner keys``); with ``roster_file``, every message is
+    signed and every message received must be signed by its sender."""
+    roster_file: str = ''
+    """The public keys of the world, the operator and every UAV."""
+    exit_on_done: bool = False
+
+    def __post_init__(self):
+        require(self.uav_id >= 0, 'uav_id', 'must be non-negative')
+        require(self.planner in PLANNERS, 'planner', f'must be one of {PLANNERS}')
+        require(self.heartbeat_period > 0, 'heartbeat_period', 'must be positive')
+        require(self.fault_seed >= 0, 'fault_seed', 'must be non-negative')
+        parse_faults(self.faults)
+
+
+@dataclass(frozen=True)
 class Settings:
     learning: LearningConfig = field(default_factory=LearningConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -121,12 +164,31 @@ class Settings:
 
 
 SECTIONS = {'learning': LearningConfig, 'reward': RewardConfig, 'market': MarketConfig}
-NODE_SECTIONS = {'world': WorldParams}
-"""Sections a shared parameter file may hold for the nodes alone (checked, not used here)."""
+NODE_SECTIONS = {'world': WorldParams, 'uav': UavParams}
+"""Sections a shared parameter file may hold for the nodes alone (checked, not used here):
+the world's ``world.*``, and the UAV node's own parameters, whose names have no dot."""
+
+
+def sections(params: dict) -> dict:
+    """A ``ros__parameters`` block as {section: {field: value}}: sections nested
+    (``world: {rate: 5}``) or dotted (``world.rate: 5``), and the UAV node's dotless names
+    (``learning: true``) under ``uav``."""
+    out: dict = {}
+    for key, value in params.items():
+        section, dot, name = str(key).partition('.')
+        if not dot and not isinstance(value, dict):
+            section, name, value = 'uav', section, value
+        body = out.setdefault(section, {})
+        if not dot and isinstance(value, dict):
+            body.update(value)
+        else:
+            body[name] = value
+    return out
 
 
 def settings_from_mapping(params: dict, prefix: str = '') -> Settings:
     known = {**SECTIONS, **NODE_SECTIONS}
+    params = sections(params)
     for key in params:
         if key not in known:
             raise InputError(f'{prefix}{key}', f'unknown section (known: {", ".join(known)})')
@@ -146,24 +208,35 @@ def load_settings(path=None) -> Settings:
 
 def effective_parameters(path=None, overrides=()) -> dict:
     """The parameter file every node of a mission gets: the ``learning``, ``reward`` and
-    ``market`` blocks in full (the file at ``path`` over the defaults), the ``world`` keys
-    given, then each ``SECTION.FIELD:=VALUE`` of ``overrides`` (values in YAML, as
-    ``ros2 run ... -p`` reads them); every key and value is checked."""
-    params = copy.deepcopy(ros_parameters(read_yaml(path), path)) if path else {}
+    ``market`` sections in full (the file at ``path`` over the defaults), the ``world`` and
+    UAV-node keys given, then each ``NAME:=VALUE`` of ``overrides`` (``world.rate:=5``, or
+    a UAV node's ``learning:=true``; values in YAML, as ``ros2 run ... -p`` reads them);
+    every key and value is checked. Names are written dotted, one per line."""
+    params = sections(copy.deepcopy(ros_parameters(read_yaml(path), path))) if path else {}
     for text in overrides:
         name, assign, value = text.partition(':=')
+        require(bool(assign and name), f'param {text}', 'expected NAME:=VALUE')
         section, dot, key = name.partition('.')
-        require(bool(assign and dot and key), f'param {text}', 'expected SECTION.FIELD:=VALUE')
-        require(isinstance(params.setdefault(section, {}), dict), f'param {name}',
-                f'{section} is not a section')
-        try:
-            params[section][key] = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise InputError(f'param {name}', f'not a YAML value: {value!r}') from None
+        body = params.setdefault(section if dot else 'uav', {})
+        require(isinstance(body, dict), f'param {name}', f'{section} is not a section')
+        body[key if dot else name] = _ros_value(value, name)
     settings = settings_from_mapping(params)
-    nodes = {}
+    flat = {f'{section}.{key}': value for section, body in settings.to_json().items()
+            for key, value in body.items()}
     for name, cls in NODE_SECTIONS.items():
         if params.get(name):   # typed as the node declares them (5 -> 5.0 for a float)
             checked = from_mapping(cls, params[name], name)
-            nodes[name] = {key: getattr(checked, key) for key in params[name]}
-    return {'/**': {'ros__parameters': {**settings.to_json(), **nodes}}}
+            flat.update({key if name == 'uav' else f'{name}.{key}': getattr(checked, key)
+                         for key in params[name]})
+    return {'/**': {'ros__parameters': flat}}
+
+
+def _ros_value(text: str, name: str):
+    """A ``-p`` value as ROS reads it: YAML, where ``1e3`` is a number too."""
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise InputError(f'param {name}', f'not a YAML value: {text!r}') from None
+    if isinstance(value, str) and re.fullmatch(r'[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+', value):
+        return float(value)   # YAML 1.1 wants a dot in the mantissa; ROS does not
+    return value

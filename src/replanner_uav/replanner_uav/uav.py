@@ -12,12 +12,11 @@ from replanner_msgs_py.messages import ActionReport, Heartbeat, Tick
 from replanner_world.rules import HOVER
 from replanner_world.scenario import Scenario
 
-from .config import Settings
+from .config import PLANNERS, Settings
 from .market import Bus, MarketAgent, Wallet
 from .qtable import Legs, greedy_legs
 from .tour import CostModel, Tour, TourValuer
 
-PLANNERS = ('economic', 'qlearning')
 
 
 class UavBrain:

@@ -8,72 +8,32 @@ saves the table after a mission flown with online learning.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 from rclpy.node import Node
 
 from replanner_msgs_py.faults import parse_faults
-from replanner_msgs_py.ros import (MessageLink, declare_dataclass, load_keys, log_events,
+from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
+                                   load_keys, log_events, refuse_parameter_changes,
                                    refuse_undeclared, run_node)
 from replanner_msgs_py.schema import require
 from replanner_world.reward import RewardConfig
 from replanner_world.scenario import ScenarioConfig, generate, load_scenario
 
 from .agent import UavAgent
-from .config import LearningConfig, MarketConfig, Settings
+from .config import LearningConfig, MarketConfig, Settings, UavParams
 from .learning import OnlineLearner
 from .qtable import QTable
-from .uav import PLANNERS
 
 MARKET_TOPICS = {'market/auction', 'market/offer', 'market/award', 'market/ack'}
 POLL_PERIOD = 0.05
 """Seconds between two polls of the agent (market re-sends and deadlines, heartbeats)."""
 
 
-@dataclass(frozen=True)
-class UavParams:
-    """The UAV node's own parameters."""
-
-    uav_id: int = 0
-    planner: str = 'economic'
-    table: str = ''
-    """The UAV's Q-table (.npz, as `replanner train` writes them)."""
-    scenario_file: str = ''
-    """A resolved scenario JSON or a config YAML; empty: generate from ``scenario.*``."""
-    deal_seed: int = -1
-    """Seed of the initial contract deal, the same for every UAV (-1: the scenario seed)."""
-    learning: bool = False
-    """Keep learning online from the UAV's own moves; the table file is updated after each
-    mission (episode), so the next one starts from what this one taught."""
-    heartbeat_period: float = 1.0
-    """Seconds between liveness heartbeats."""
-    discovery_timeout: float = 10.0
-    """Seconds to wait for every UAV of the scenario to be discovered before announcing
-    this one anyway (the others may start later and join)."""
-    faults: str = ''
-    """Faults applied to every message this node receives (``loss=P,duplicate=P,
-    reorder=P``), for tests of the protocol over ROS."""
-    fault_seed: int = 0
-    key_file: str = ''
-    """This UAV's private key (``replanner keys``); with ``roster_file``, every message is
-    signed and every message received must be signed by its sender."""
-    roster_file: str = ''
-    """The public keys of the world, the operator and every UAV."""
-    exit_on_done: bool = False
-
-    def __post_init__(self):
-        require(self.uav_id >= 0, 'uav_id', 'must be non-negative')
-        require(self.planner in PLANNERS, 'planner', f'must be one of {PLANNERS}')
-        require(bool(self.table), 'table', 'give the path of the UAV\'s Q-table')
-        require(self.heartbeat_period > 0, 'heartbeat_period', 'must be positive')
-        require(self.fault_seed >= 0, 'fault_seed', 'must be non-negative')
-        parse_faults(self.faults)
-
-
 class UavNode(Node):
     def __init__(self, name: str = 'uav', **kwargs):
         super().__init__(name, **kwargs)
         self.params = p = declare_dataclass(self, '', UavParams)
+        require(bool(p.table), 'table', 'give the path of the UAV\'s Q-table')
         self.scenario = load_scenario(p.scenario_file) if p.scenario_file \
             else generate(declare_dataclass(self, 'scenario', ScenarioConfig))
         require(p.uav_id < self.scenario.n_uavs, 'uav_id', 'no such UAV in the scenario')
@@ -95,6 +55,8 @@ class UavNode(Node):
         if self.link.roster is None:
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give key_file and roster_file)')
+        else:
+            refuse_parameter_changes(self, SIGNED_PARAMETERS)
         self._ready = False
         self._created = time.monotonic()
         self._saved = 0

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from replanner_msgs_py.schema import InputError
+from replanner_msgs_py.schema import InputError, ignore_unknown, require
 
+from .fields import read_json
 from .rules import MOVES, path_distance
 from .scenario import Scenario, scenario_from_json
 
@@ -46,6 +47,19 @@ def build_result(scenario: Scenario, planner: str, world, rewards, messages: dic
             'collisions': [int(c) for c in world.collisions],
         },
     }
+
+
+RESULT_FIELDS = {'format', 'scenario', 'planner', 'steps', 'ttr', 'gc', 'dt', 'ear',
+                 'collisions', 'nfz_violations', 'paths', 'visits', 'messages', 'per_uav',
+                 'market_breaches', 'unserved', 'faults'}
+
+
+def read_result(path) -> dict:
+    """A ``replanner.result/1`` document from a file; fields this reader does not know are
+    dropped with a warning."""
+    data = read_json(path)
+    require(data.get('format') == FORMAT, f'{path}: format', f'must be "{FORMAT}"')
+    return ignore_unknown(data, RESULT_FIELDS, str(path))
 
 
 def replay(result: dict) -> dict:
@@ -107,37 +121,28 @@ def _collisions_at(paths, live, t: int) -> int:
 
 
 EXIT_INCOMPLETE = 3
-"""Exit code of a mission that ended with POIs left that a surviving UAV could have served."""
+"""Exit code of a mission that ended with POIs left (every POI of a valid scenario is
+reachable from every start)."""
 EXIT_BREACHES = 4
 """Exit code of a mission whose contract audit found breaches (never allowed)."""
 
 
 def outcome(result: dict, allow_incomplete: bool = False) -> tuple[int, str]:
-    """(exit code, one line saying why) for a finished mission's result.
-
-    A POI counts as left only if it could still have been completed: the UAVs that visited
-    it and those still flying at the end are at least as many as its redundancy needs. POIs
-    that only lost UAVs could have served are reported but are not a failure.
-    """
+    """(exit code, one line saying why) for a finished mission's result."""
     scenario = scenario_from_json(result['scenario'], 'result.scenario')
-    steps = int(result['steps'])
-    survivors = {u for u, path in enumerate(result['paths']) if len(path) - 1 >= steps}
-    visitors: dict[int, set[int]] = {}
+    visits = [0] * scenario.n_pois
     for visit in result['visits']:
-        visitors.setdefault(int(visit['poi']), set()).add(int(visit['uav']))
-    left = [j for j, need in enumerate(scenario.redundancy)
-            if len(visitors.get(j, ())) < need]
-    servable = [j for j in left if len(visitors.get(j, set()) | survivors)
-                >= scenario.redundancy[j]]
+        visits[int(visit['poi'])] += 1
+    left = sum(done < need for done, need in zip(visits, scenario.redundancy))
+    steps = int(result['steps'])
+    lost = sum(len(path) - 1 < steps for path in result['paths'])
     breaches = result.get('market_breaches') or []
     if breaches:
         return EXIT_BREACHES, f'{len(breaches)} market breaches, the first: {breaches[0]}'
-    lost_only = len(left) - len(servable)
-    why = f' ({lost_only} that only lost UAVs could have served)' if lost_only else ''
-    if servable and not allow_incomplete:
-        return EXIT_INCOMPLETE, (f'incomplete: {len(servable)} of {scenario.n_pois} POIs left '
-                                 f'that a surviving UAV could have served{why}; pass '
-                                 '--allow-incomplete if the experiment expects it')
-    if left:
-        return 0, f'incomplete{" as allowed" if servable else ""}: {len(left)} POIs left{why}'
-    return 0, 'complete'
+    if not left:
+        return 0, 'complete'
+    why = (f'incomplete: {left} of {scenario.n_pois} POIs left at step {steps} '
+           f'(GC {result["gc"]}%' + (f', {lost} UAVs lost by then)' if lost else ')'))
+    if allow_incomplete:
+        return 0, f'{why}, as allowed'
+    return EXIT_INCOMPLETE, f'{why}; pass --allow-incomplete if the experiment expects it'

@@ -21,8 +21,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
-from replanner_msgs_py.ros import (MessageLink, declare_dataclass, load_keys, log_events,
-                                   refuse_undeclared, run_node, watch_dataclass)
+from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
+                                   descriptor, load_keys, log_events,
+                                   refuse_parameter_changes, refuse_undeclared, run_node,
+                                   watch_dataclass)
 
 from .controller import WorldController, WorldParams
 from .fields import write_json
@@ -45,7 +47,7 @@ class WorldNode(Node):
         self.scenario = load_scenario(self.params.scenario_file) if self.params.scenario_file \
             else generate(declare_dataclass(self, 'scenario', ScenarioConfig))
         reward = declare_dataclass(self, 'reward', RewardConfig)
-        gamma = float(self.declare_parameter('learning.gamma', 0.95).value)
+        gamma = float(self.declare_parameter('learning.gamma', 0.95, descriptor()).value)
         refuse_undeclared(self, ('world', 'reward') if self.params.scenario_file
                           else ('world', 'reward', 'scenario'))
         # Epochs from the clock: a restarted world never reuses one.
@@ -61,6 +63,8 @@ class WorldNode(Node):
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give world.key_file and '
                                       'world.roster_file)')
+        else:
+            refuse_parameter_changes(self, SIGNED_PARAMETERS)
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', qos.STATIC)
         self.result_pub = self.create_publisher(String, 'world/result', qos.STATIC)
         self.state_pub = self.create_publisher(String, 'world/state', qos.STATE)
