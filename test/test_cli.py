@@ -266,13 +266,21 @@ def test_params_merges_checks_and_writes_one_node_file(tmp_path):
                'learning.episodes:=100', '--out', out)
     assert done.returncode == 0, done.stderr
     params = yaml.safe_load(out.read_text())['/**']['ros__parameters']
-    assert params['world'] == {'tick_resend': 0.25, 'rate': 5.0}
-    assert params['market']['capital'] == 500.0 and params['learning']['episodes'] == 100
-    assert params['reward'] == yaml.safe_load(
-        (ROOT / 'config' / 'replanner.yaml').read_text())['/**']['ros__parameters']['reward']
+    assert params['world.tick_resend'] == 0.25 and params['world.rate'] == 5.0
+    assert params['market.capital'] == 500.0 and params['learning.episodes'] == 100
+    shared = yaml.safe_load((ROOT / 'config' / 'replanner.yaml').read_text())
+    assert {k: params[f'reward.{k}'] for k in shared['/**']['ros__parameters']['reward']} \
+        == shared['/**']['ros__parameters']['reward']
+    # The file reads back as the same settings, and a UAV node's own name is one too.
+    done = run('params', '--config', out, '--param', 'learning:=true', '--param',
+               'learning.seed:=4')
+    again = yaml.safe_load(done.stdout)['/**']['ros__parameters']
+    assert again['learning'] is True and again['learning.seed'] == 4
+    assert again['market.capital'] == 500.0 and again['world.rate'] == 5.0
     for bad, field in ((('--param', 'world.rat:=5'), 'world.rat'),
                        (('--param', 'world.rate:=-5'), 'world.rate'),
                        (('--param', 'rate=5'), 'param rate=5'),
+                       (('--param', 'learnin:=true'), 'uav.learnin'),
                        (('--param', 'wrld.rate:=5'), 'wrld')):
         done = run('params', *bad, '--out', tmp_path / 'no.yaml')
         assert done.returncode == 2 and field in done.stderr, done.stderr
