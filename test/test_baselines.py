@@ -86,3 +86,16 @@ def test_exact_finish_of_tours_on_an_open_map():
     pois = scenario.pois
     expected = cheb(start, pois[2]) + cheb(pois[2], pois[0]) + cheb(pois[0], pois[3])
     assert exact_finish(ExactPaths(scenario), scenario, tours) == [expected, 0]
+
+
+def test_the_lower_bound_is_the_farthest_poi_from_its_kth_nearest_start(small_scenario):
+    from replanner_uav.allocbench import lower_bound
+    line = Scenario(name='line', seed=0, width=12, length=1, max_steps=50,
+                    uav_starts=((0, 0), (11, 0)), pois=((3, 0), (7, 0)), redundancy=(1, 2),
+                    no_fly_zones=())
+    # POI 0: nearest start 3 steps away; POI 1 needs both UAVs, the farther is 7 away.
+    assert lower_bound(line) == 7
+    bound = lower_bound(small_scenario)
+    for planner in BASELINES:
+        result = fly_baseline(small_scenario, planner, Settings())
+        assert result['ttr'] is None or result['ttr'] >= bound, planner

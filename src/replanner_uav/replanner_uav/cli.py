@@ -19,7 +19,7 @@ from replanner_world.fields import read_json, write_json
 from replanner_world.metrics import outcome, read_result, replay
 from replanner_world.scenario import load_scenario
 
-from .baselines import BASELINES, fly_baseline
+from .baselines import BASELINES, REFERENCE_SOLUTIONS, fly_baseline
 from .config import LearningConfig, Settings, effective_parameters, load_settings
 from .evaluate import DEFAULT_CACHE as EVALUATION_CACHE
 from .evaluate import QUICK, Plan, run_plan
@@ -196,14 +196,26 @@ def build_parser() -> argparse.ArgumentParser:
                                    'unsigned, and print wall time, ticks/s and the latency '
                                    'of an auction round. faults: fly the evaluation maps '
                                    'in-process with message loss, duplication, reordering '
-                                   'and kills, checking the market after every delivery.')
-    p.add_argument('target', nargs='?', choices=('train', 'mission', 'faults'), default='train')
+                                   'and kills, checking the market after every delivery. '
+                                   'allocation: economic against ssi-minimax and OR-Tools '
+                                   'on 40x40 maps (3/6/9 UAVs x 15/20/25 POIs), tuning and '
+                                   'held-out seeds: completion time against the best known '
+                                   'and a lower bound, per map.')
+    p.add_argument('target', nargs='?', choices=('train', 'mission', 'faults', 'allocation'),
+                   default='train')
     _common(p, scenario_required=False)
     p.add_argument('--planner', choices=PLANNERS + ('both',), default='both')
     p.add_argument('--seeds', type=_positive, default=2,
                    help='faults: fault seeds per map and setting (default: 2)')
     p.add_argument('--jobs', type=_positive, default=None,
-                   help='faults: worker processes (default: one per core)')
+                   help='faults, allocation: worker processes (default: one per core)')
+    p.add_argument('--split', choices=('tuning', 'held-out', 'both'), default='both',
+                   help='allocation: which maps (default: both)')
+    p.add_argument('--reference-solutions', type=_positive, default=REFERENCE_SOLUTIONS,
+                   help='allocation: improving solutions the OR-Tools reference may go '
+                        f'through (default: {REFERENCE_SOLUTIONS})')
+    p.add_argument('--out', metavar='FILE', default=None,
+                   help='allocation: also write the per-map table (markdown) here')
     return parser
 
 
@@ -371,7 +383,8 @@ MISSION_BENCH = (('config/case_study.yaml', True), ('config/evaluation/uav9_poi2
 
 
 def cmd_bench(args) -> int:
-    commands = {'mission': bench_mission, 'faults': bench_faults, 'train': bench_train}
+    commands = {'mission': bench_mission, 'faults': bench_faults, 'train': bench_train,
+                'allocation': bench_allocation}
     return commands[args.target](args)
 
 
@@ -388,6 +401,22 @@ def bench_faults(args) -> int:
         if record['broken'] or record['gc'] != 100.0 or record['breaches']:
             print(f"FAILED {record['run']}: gc {record['gc']} breaches {record['breaches']} "
                   f"{record['broken']}")
+    return 0
+
+
+def bench_allocation(args) -> int:
+    from . import allocbench
+    settings = _settings(args)
+    splits = ('tuning', 'held-out') if args.split == 'both' else (args.split,)
+    selected = allocbench.maps(splits)
+    records = allocbench.bench(selected, settings, args.jobs or os.cpu_count() or 1,
+                               args.reference_solutions)
+    table = allocbench.rows(records)
+    summary = allocbench.summary(records)
+    print('\n'.join(table + [''] + summary))
+    if args.out:
+        atomic_text(args.out, '\n'.join(table + [''] + [f'- {line}' for line in summary])
+                    + '\n')
     return 0
 
 

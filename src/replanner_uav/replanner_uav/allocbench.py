@@ -1,0 +1,125 @@
+"""``replanner bench allocation``: how good the market's allocations are, per map.
+
+The economic planner (trained tables, the market) flies evaluation-style maps (40x40, 3/6/9
+UAVs x 15/20/25 POIs) against ``ssi-minimax`` and ``ortools-makespan`` (both with exact
+shortest paths) on the same maps. Each map's completion time is compared with the best
+any planner reached there and with a lower bound no allocation can beat (every POI needs
+its k-th nearest UAV to fly to it at least). Maps come in two splits: *tuning* seeds, which
+the market's defaults may be chosen on, and *held-out* seeds, which are never looked at
+while tuning; the report gives both, and the claims are read on the held-out ones.
+"""
+from __future__ import annotations
+
+import statistics
+from dataclasses import dataclass
+
+import numpy as np
+
+from replanner_world.scenario import Scenario
+
+from .baselines import REFERENCE_SOLUTIONS, ExactPaths, fly_baseline
+from .config import Settings
+from .evaluate import Cell, map_jobs, scenario_for
+from .mission import fly
+from .store import DEFAULT_CACHE, cached_tables
+
+TUNING_SEEDS = (200, 201)
+HELD_OUT_SEEDS = (300, 301, 302, 303, 304)
+SWARM_SIZES = (3, 6, 9)
+POI_COUNTS = (15, 20, 25)
+PAPER_SETTING = (3, 20)
+COMPARED = ('economic', 'ssi-minimax', 'ortools-makespan')
+
+
+@dataclass(frozen=True)
+class Map:
+    split: str
+    uavs: int
+    pois: int
+    seed: int
+
+    def scenario(self) -> Scenario:
+        return scenario_for(Cell('economic', self.uavs, self.pois, self.seed))
+
+
+def maps(splits=('tuning', 'held-out')) -> list[Map]:
+    seeds = {'tuning': TUNING_SEEDS, 'held-out': HELD_OUT_SEEDS}
+    return [Map(split, u, p, s) for split in splits for u in SWARM_SIZES for p in POI_COUNTS
+            for s in seeds[split]]
+
+
+def lower_bound(scenario: Scenario) -> int:
+    """No allocation finishes sooner: POI j needs ``redundancy[j]`` distinct UAVs, so the
+    one of them that starts farthest flies at least the k-th smallest start distance."""
+    paths = ExactPaths(scenario)
+    steps = np.sort(paths.to_poi[:, scenario.start_cells], axis=1)    # (pois, uavs)
+    return int(max(steps[j, k - 1] for j, k in enumerate(scenario.redundancy)))
+
+
+def fly_map(item) -> dict:
+    m, settings, cache, solutions = item
+    scenario = m.scenario()
+    tables = [t.values for t in cached_tables(scenario, settings, 'economic', cache, False)]
+    results = {'economic': fly(scenario, tables, 'economic', settings),
+               'ssi-minimax': fly_baseline(scenario, 'ssi-minimax', settings),
+               'ortools-makespan': fly_baseline(scenario, 'ortools-makespan', settings,
+                                                solutions)}
+    return {'map': m, 'lower_bound': lower_bound(scenario),
+            'ttr': {p: r['ttr'] for p, r in results.items()},
+            'gc': {p: r['gc'] for p, r in results.items()},
+            'dt': {p: r['dt'] for p, r in results.items()},
+            'unserved': len(results['economic']['unserved'])}
+
+
+def bench(selected: list[Map], settings: Settings, jobs: int,
+          solutions: int = REFERENCE_SOLUTIONS, cache=DEFAULT_CACHE) -> list[dict]:
+    return list(map_jobs(fly_map, [(m, settings, cache, solutions) for m in selected], jobs))
+
+
+def best_known(record: dict) -> int | None:
+    done = [t for t in record['ttr'].values() if t is not None]
+    return min(done) if done else None
+
+
+def ratio(record: dict, planner: str) -> float:
+    """Completion time over the best any planner reached on the map (inf if incomplete)."""
+    ttr, best = record['ttr'][planner], best_known(record)
+    return ttr / best if ttr is not None and best else float('inf')
+
+
+def rows(records: list[dict]) -> list[str]:
+    """The per-map table (markdown)."""
+    out = ['| split | UAVs | POIs | seed | lower bound | best | economic | ssi-minimax | '
+           'ortools-makespan | economic / best | economic GC |',
+           '|---|---|---|---|---|---|---|---|---|---|---|']
+    for r in sorted(records, key=lambda r: (r['map'].split, r['map'].uavs, r['map'].pois,
+                                            r['map'].seed)):
+        m = r['map']
+        out.append(f"| {m.split} | {m.uavs} | {m.pois} | {m.seed} | {r['lower_bound']} | "
+                   f"{best_known(r)} | " + ' | '.join(str(r['ttr'][p]) for p in COMPARED)
+                   + f" | {ratio(r, 'economic'):.2f} | {r['gc']['economic']:g} |")
+    return out
+
+
+def summary(records: list[dict]) -> list[str]:
+    """Per split: median ratios (paper setting, whole grid), economic at least as fast as
+    ssi-minimax, complete missions."""
+    out = []
+    for split in ('tuning', 'held-out'):
+        group = [r for r in records if r['map'].split == split]
+        if not group:
+            continue
+        paper = [r for r in group if (r['map'].uavs, r['map'].pois) == PAPER_SETTING]
+        med = {p: statistics.median(ratio(r, p) for r in group) for p in COMPARED}
+        faster = sum(ratio(r, 'economic') <= ratio(r, 'ssi-minimax') for r in group)
+        lb = statistics.median(r['ttr']['economic'] / r['lower_bound'] for r in group
+                               if r['ttr']['economic'] is not None and r['lower_bound'])
+        out.append(
+            f"{split}: {len(group)} maps; TTR / best known, median: "
+            + ', '.join(f'{p} {v:.2f}' for p, v in med.items())
+            + (f"; paper setting 3x20 economic {statistics.median(ratio(r, 'economic') for r in paper):.2f}"
+               if paper else '')
+            + f"; economic / lower bound {lb:.2f}; economic at least as fast as ssi-minimax on "
+            f"{faster}/{len(group)}; economic GC 100 on "
+            f"{sum(r['gc']['economic'] == 100.0 for r in group)}/{len(group)}")
+    return out
