@@ -22,10 +22,13 @@ DIR/params.yaml, and given to the training of the tables and to every node (the 
 own settings, such as world.scenario_file, come last and win).
 Arguments after -- go to `replanner tables` (e.g. -- --episodes 5000).
 
-Exit codes: 0 the mission completed (or ended incomplete with --allow-incomplete, or only
-POIs no surviving UAV could serve were left); 1 it did not finish within --timeout (default
-300 s) or the world node failed; 2 bad arguments or parameters; 3 it ended with POIs left
-that a surviving UAV could have served; 4 the contract audit found market breaches.
+The nodes fly copies of the tables, in DIR/tables: what a UAV learns online (--param
+learning:=true) stays there and never changes the cache.
+
+Exit codes: 0 the mission completed (or ended with POIs left, with --allow-incomplete);
+1 it did not finish within --timeout (default 300 s), or a node failed; 2 bad arguments,
+parameters or scenario; 3 it ended with POIs left; 4 the contract audit found market
+breaches.
 USAGE
 }
 scenario='' out='' planner=economic timeout=300 signed=true config='' allow=()
@@ -52,23 +55,32 @@ case "$timeout" in ''|*[!0-9]*) echo "mission.sh: --timeout must be whole second
 export REPLANNER_DEFAULT_DOMAIN=$(( $$ % 90 + 110 ))
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
 
-# Check the parameters before anything is made or started.
+own_settings mission.sh world.scenario_file world.planner world.out_dir world.exit_on_done \
+  world.key_file world.roster_file uav_id planner table scenario_file exit_on_done key_file \
+  roster_file -- "${params[@]}"
+# Check the parameters and the scenario before anything is made or started.
 "$venv_bin/replanner" params ${config:+--config "$config"} "${params[@]}" >/dev/null
+staged="$(mktemp -d)"
+trap 'rm -rf "$staged"' EXIT
+"$venv_bin/replanner" scenario --scenario "$scenario" --out "$staged/scenario.json" >/dev/null
 mkdir -p "$out/logs"
 out="$(realpath "$out")"
+mv "$staged/scenario.json" "$out/scenario.json"
+rm -rf "$staged"
+trap - EXIT
 "$venv_bin/replanner" params ${config:+--config "$config"} "${params[@]}" \
   --out "$out/params.yaml" >/dev/null
-"$venv_bin/replanner" scenario --scenario "$scenario" --out "$out/scenario.json" >/dev/null
-tables="$("$venv_bin/replanner" tables --scenario "$out/scenario.json" --planner "$planner" \
+cache="$("$venv_bin/replanner" tables --scenario "$out/scenario.json" --planner "$planner" \
   --config "$out/params.yaml" "$@")"
+rm -rf "$out/tables"
+cp -r "$cache" "$out/tables"
+tables="$out/tables"
 uavs="$("$venv_bin/python" -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["uav_starts"]))' "$out/scenario.json")"
 rm -f "$out/result.json" "$out/result.png"
 world_keys=()
-uav_keys() { :; }
 if $signed; then
   "$venv_bin/replanner" keys --scenario "$out/scenario.json" --out "$out/keys" >/dev/null
   world_keys=(-p "world.key_file:=$out/keys/world.key" -p "world.roster_file:=$out/keys/roster.json")
-  uav_keys() { echo "-p key_file:=$out/keys/uav_$1.key -p roster_file:=$out/keys/roster.json"; }
 fi
 
 pids=()
@@ -90,21 +102,42 @@ trap 'exit 130' INT TERM
 world=$!
 pids+=("$world")
 for ((u = 0; u < uavs; u++)); do
+  keys=()
+  if $signed; then
+    keys=(-p "key_file:=$out/keys/uav_$u.key" -p "roster_file:=$out/keys/roster.json")
+  fi
   "$venv_bin/uav_node" --ros-args -r "__node:=uav_$u" --params-file "$root/config/replanner.yaml" \
     --params-file "$out/params.yaml" \
     -p "uav_id:=$u" -p "planner:=$planner" -p "table:=$tables/uav_$u.npz" \
-    -p "scenario_file:=$out/scenario.json" -p exit_on_done:=true $(uav_keys "$u") \
+    -p "scenario_file:=$out/scenario.json" -p exit_on_done:=true "${keys[@]}" \
     >"$out/logs/uav_$u.log" 2>&1 &
   pids+=("$!")
 done
 echo "mission.sh: world pid $world, $uavs UAV processes, ROS_DOMAIN_ID=$ROS_DOMAIN_ID" >&2
 
+# A UAV node that failed while the world runs (bad parameters, a crash): the mission
+# cannot be what was asked for. (A UAV ends with 0 once it saw the mission end.)
+uav_failed() {
+  local u code
+  for ((u = 0; u < uavs; u++)); do
+    if ! kill -0 "${pids[u + 1]}" 2>/dev/null; then
+      code=0
+      wait "${pids[u + 1]}" || code=$?
+      if [ "$code" -ne 0 ]; then
+        echo "mission.sh: the node of UAV $u failed (exit $code); see $out/logs/uav_$u.log" >&2
+        return 0
+      fi
+    fi
+  done
+  return 1
+}
 deadline=$(( SECONDS + timeout ))
 while kill -0 "$world" 2>/dev/null; do
   if [ "$SECONDS" -ge "$deadline" ]; then
     echo "mission.sh: the mission did not finish within ${timeout} s (logs in $out/logs)" >&2
     exit 1
   fi
+  if uav_failed; then exit 1; fi
   sleep 0.2
 done
 status=0

@@ -24,3 +24,28 @@ node_parameters() {
   fi
   node_args=(--params-file "$file")
 }
+
+# own_settings SCRIPT NAME... -- NAME:=VALUE...: exit 2 for a --param of a setting the
+# script makes itself (its own -p comes last and would win without a word).
+own_settings() {
+  local script="$1" names=() assignment name
+  shift
+  while [ $# -gt 0 ] && [ "$1" != -- ]; do names+=("$1"); shift; done
+  shift
+  for assignment in "$@"; do
+    for name in "${names[@]}"; do
+      if [ "${assignment%%:=*}" = "$name" ]; then
+        echo "$script: --param $name: set by this script (see its options)" >&2
+        exit 2
+      fi
+    done
+  done
+}
+
+# need_file SCRIPT OPTION PATH: exit 2 unless PATH is a readable file.
+need_file() {
+  if [ ! -f "$3" ] || [ ! -r "$3" ]; then
+    echo "$1: $2: no such file: $3" >&2
+    exit 2
+  fi
+}

@@ -31,6 +31,9 @@ done
 [ -n "$scenario" ] && [ -n "$table" ] || { echo "uav.sh: --scenario and --table are required" >&2; exit 2; }
 case "$id" in ''|*[!0-9]*) echo "uav.sh: --id must be a non-negative integer" >&2; exit 2 ;; esac
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
+need_file uav.sh --scenario "$scenario"
+need_file uav.sh --table "$table"
+own_settings uav.sh uav_id planner table scenario_file exit_on_done -- "${params[@]}"
 node_parameters "$config" "${params[@]}"
 exec "$venv_bin/uav_node" --ros-args -r "__node:=uav_$id" \
   --params-file "$root/config/replanner.yaml" "${node_args[@]}" -p "uav_id:=$id" -p "planner:=$planner" \

@@ -32,6 +32,9 @@ while [ $# -gt 0 ]; do
 done
 [ -n "$scenario" ] || { echo "world.sh: --scenario is required" >&2; exit 2; }
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
+need_file world.sh --scenario "$scenario"
+own_settings world.sh world.scenario_file world.planner world.out_dir world.exit_on_done \
+  -- "${params[@]}"
 node_parameters "$config" "${params[@]}"
 # An empty -p value is not a parameter override rcl accepts: give out_dir only when set.
 out_args=()

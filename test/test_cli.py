@@ -280,7 +280,7 @@ def test_params_merges_checks_and_writes_one_node_file(tmp_path):
     for bad, field in ((('--param', 'world.rat:=5'), 'world.rat'),
                        (('--param', 'world.rate:=-5'), 'world.rate'),
                        (('--param', 'rate=5'), 'param rate=5'),
-                       (('--param', 'learnin:=true'), 'uav.learnin'),
+                       (('--param', 'learnin:=true'), 'learnin: unknown key'),
                        (('--param', 'wrld.rate:=5'), 'wrld')):
         done = run('params', *bad, '--out', tmp_path / 'no.yaml')
         assert done.returncode == 2 and field in done.stderr, done.stderr

@@ -353,6 +353,9 @@ def test_parameters_that_cannot_change_are_refused_and_world_rate_applies_at_onc
         assert not refused.successful and 'read-only' in refused.reason
         refused, = set_parameters(executor, operator, 'world', {'learning.gamma': 0.3})
         assert not refused.successful and 'read-only' in refused.reason
+        for node in ('world', 'uav_1'):      # rclpy's own: a new clock would stop the timers
+            refused, = set_parameters(executor, operator, node, {'use_sim_time': True})
+            assert not refused.successful and 'use_sim_time' in refused.reason
         refused, = set_parameters(executor, operator, 'world', {'world.rate': -1.0})
         assert not refused.successful and 'world.rate' in refused.reason
         assert world.params.rate == 0.2

@@ -141,7 +141,7 @@ def declare_dataclass(node, prefix: str, cls, live=()):
         name = _parameter_name(prefix, f.name)
         values[f.name] = _plain(node.declare_parameter(name, default,
                                                        descriptor(f.name in live)).value)
-    return from_mapping(cls, values, prefix or 'parameter')
+    return from_mapping(cls, values, prefix)
 
 
 def descriptor(live: bool = False):
@@ -154,12 +154,20 @@ def descriptor(live: bool = False):
         'fixed while the node runs: restart the node to change it')
 
 
-def refuse_parameter_changes(node, reason: str) -> None:
-    """Refuse every change through the parameter services (a signed node: they carry no
-    signature, so anyone on the domain could call them)."""
+def refuse_parameter_changes(node, reason: str = '', allowed=()) -> None:
+    """Refuse every change through the parameter services but to the ``allowed`` names
+    (a signed node allows none: the services carry no signature, so anyone on the domain
+    could call them). This covers the parameters rclpy declares itself, such as
+    ``use_sim_time``: switching a running node's clock would stop its timers."""
     from rcl_interfaces.msg import SetParametersResult
-    node.add_on_set_parameters_callback(
-        lambda parameters: SetParametersResult(successful=False, reason=reason))
+
+    def check(parameters) -> SetParametersResult:
+        refused = [p.name for p in parameters if p.name not in allowed]
+        if refused:
+            return SetParametersResult(successful=False, reason=reason or (
+                f'{refused[0]} cannot change while the node runs (restart it to change it)'))
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(check)
 
 
 def refuse_undeclared(node, sections) -> None:
@@ -193,7 +201,7 @@ def watch_dataclass(node, prefix: str, current, apply) -> None:
             return SetParametersResult(successful=True)
         try:
             pending[0] = from_mapping(type(params), {**dataclasses.asdict(params), **changes},
-                                      prefix or 'parameter')
+                                      prefix)
         except InputError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)

@@ -31,10 +31,11 @@ def from_mapping(cls, data, prefix: str, partial: bool = True):
     names = set(hints)
     for key in data:
         if key not in names:
-            raise InputError(f'{prefix}.{key}', f'unknown key (known: {", ".join(sorted(names))})')
+            raise InputError(_dotted(prefix, key),
+                             f'unknown key (known: {", ".join(sorted(names))})')
     values = {}
     for f in fields:
-        name = f'{prefix}.{f.name}'
+        name = _dotted(prefix, f.name)
         if f.name in data:
             values[f.name] = coerce(data[f.name], hints[f.name], name)
         elif not partial or (f.default is dataclasses.MISSING
@@ -46,6 +47,10 @@ def from_mapping(cls, data, prefix: str, partial: bool = True):
         raise
     except (TypeError, ValueError) as error:
         raise InputError(prefix, str(error)) from None
+
+
+def _dotted(prefix: str, key) -> str:
+    return f'{prefix}.{key}' if prefix else str(key)
 
 
 @functools.lru_cache(maxsize=None)

@@ -50,8 +50,8 @@ def _config(parser: argparse.ArgumentParser) -> None:
 
 def _allow_incomplete(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--allow-incomplete', action='store_true',
-                        help='exit 0 even if POIs a surviving UAV could have served are left '
-                             '(market breaches still exit 4)')
+                        help='exit 0 even if the mission ended with POIs left (market '
+                             'breaches still exit 4)')
 
 
 def _non_negative(text: str) -> int:
@@ -164,9 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('outcome', help='say whether a result is a successful mission '
                                        '(exit 0, 3 or 4)',
                        description='Print the summary of a replanner.result/1 JSON and whether '
-                                   'the mission succeeded: exit 3 if it ended with POIs left '
-                                   'that a surviving UAV could have served, 4 if the contract '
-                                   'audit found market breaches, else 0.')
+                                   'the mission succeeded: exit 3 if it ended with POIs left, '
+                                   '4 if the contract audit found market breaches, else 0.')
     p.add_argument('result', metavar='RESULT', help='result JSON')
     _allow_incomplete(p)
 
@@ -236,6 +235,10 @@ def main(argv=None) -> int:
         return COMMANDS[args.command](args)
     except InputError as error:
         print(f'replanner: error: {error}', file=sys.stderr)
+        return 2
+    except OSError as error:    # a path given that cannot be written (or read)
+        where = error.filename or 'file'
+        print(f'replanner: error: {where}: {error.strerror or error}', file=sys.stderr)
         return 2
 
 

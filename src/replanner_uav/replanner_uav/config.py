@@ -192,8 +192,8 @@ def settings_from_mapping(params: dict, prefix: str = '') -> Settings:
     for key in params:
         if key not in known:
             raise InputError(f'{prefix}{key}', f'unknown section (known: {", ".join(known)})')
-    for name, cls in NODE_SECTIONS.items():
-        from_mapping(cls, params.get(name, {}), f'{prefix}{name}')
+    for name, cls in NODE_SECTIONS.items():   # the UAV node's names have no section
+        from_mapping(cls, params.get(name, {}), prefix if name == 'uav' else f'{prefix}{name}')
     parts = {name: from_mapping(cls, params.get(name, {}), f'{prefix}{name}')
              for name, cls in SECTIONS.items()}
     return Settings(**parts)
@@ -225,7 +225,7 @@ def effective_parameters(path=None, overrides=()) -> dict:
             for key, value in body.items()}
     for name, cls in NODE_SECTIONS.items():
         if params.get(name):   # typed as the node declares them (5 -> 5.0 for a float)
-            checked = from_mapping(cls, params[name], name)
+            checked = from_mapping(cls, params[name], '' if name == 'uav' else name)
             flat.update({key if name == 'uav' else f'{name}.{key}': getattr(checked, key)
                          for key in params[name]})
     return {'/**': {'ros__parameters': flat}}

@@ -75,6 +75,8 @@ class SimNetwork:
                 continue
             self.now = next_poll
             self._poll_all()
+            if len(self.dead) == len(self.agents):
+                self.world.abandon(self.now)
             next_poll = round(next_poll + POLL, 9)
             if self.world.steps_done != progress[0]:
                 progress = (self.world.steps_done, self.now)

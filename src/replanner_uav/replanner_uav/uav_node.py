@@ -55,8 +55,7 @@ class UavNode(Node):
         if self.link.roster is None:
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give key_file and roster_file)')
-        else:
-            refuse_parameter_changes(self, SIGNED_PARAMETERS)
+        refuse_parameter_changes(self, SIGNED_PARAMETERS if self.link.roster else '')
         self._ready = False
         self._created = time.monotonic()
         self._saved = 0

@@ -165,6 +165,14 @@ class WorldController:
 
     # -- mission control ---------------------------------------------------------------------
 
+    def abandon(self, now: float) -> None:
+        """End the mission as it stands: every UAV is gone for good and none can rejoin
+        (the in-process network knows; over ROS the world waits for one to come back)."""
+        if self.running and not any(self.alive):
+            self.events.append(('warning', 'every UAV is lost for good: the mission ends at '
+                                           f'step {self.referee.step}'))
+            self._finish(now)
+
     def _maybe_start(self, now: float) -> None:
         n = self.scenario.n_uavs
         present = len(self.last_heard) == n

@@ -59,6 +59,8 @@ def read_result(path) -> dict:
     dropped with a warning."""
     data = read_json(path)
     require(data.get('format') == FORMAT, f'{path}: format', f'must be "{FORMAT}"')
+    for key in ('scenario', 'steps', 'ttr', 'gc', 'dt', 'collisions', 'paths', 'visits'):
+        require(key in data, f'{path}: {key}', 'missing')
     return ignore_unknown(data, RESULT_FIELDS, str(path))
 
 

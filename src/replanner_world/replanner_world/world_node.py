@@ -63,8 +63,9 @@ class WorldNode(Node):
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give world.key_file and '
                                       'world.roster_file)')
-        else:
-            refuse_parameter_changes(self, SIGNED_PARAMETERS)
+        refuse_parameter_changes(self, SIGNED_PARAMETERS if self.link.roster else '',
+                                 () if self.link.roster else
+                                 [f'world.{name}' for name in WorldParams.LIVE])
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', qos.STATIC)
         self.result_pub = self.create_publisher(String, 'world/result', qos.STATIC)
         self.state_pub = self.create_publisher(String, 'world/state', qos.STATE)
