@@ -254,13 +254,14 @@ def test_mission_script_exit_codes_and_parameters(tmp_path):
              '--out', str(tmp_path / out), '--timeout', '120', *extra, '--', '--episodes',
              '300', '--cache', str(tmp_path / 'cache')],
             capture_output=True, text=True, env=env)
-    done = mission('short', '--param', 'world.rate:=2')
+    done = mission('short run', '--param', 'world.rate:=2')    # signed, a space in the path
     assert done.returncode == 3, done.stderr
     assert 'incomplete: 3 of 3 POIs left at step 3' in done.stderr.splitlines()[-1]
-    timing = json.loads((tmp_path / 'short' / 'timing.json').read_text())
+    out = tmp_path / 'short run'
+    timing = json.loads((out / 'timing.json').read_text())
     assert timing['steps'] == 3 and timing['wall_seconds'] >= (3 - 1) / 2
-    params = (tmp_path / 'short' / 'params.yaml').read_text()
-    assert 'rate: 2.0' in params
+    assert 'rate: 2.0' in (out / 'params.yaml').read_text()
+    assert (out / 'keys' / 'roster.json').exists() and (out / 'tables' / 'uav_1.npz').exists()
     config = tmp_path / 'mine.yaml'
     config.write_text('/**:\n  ros__parameters:\n    world:\n      rate: 2.0\n')
     done = mission('allowed', '--config', str(config), '--allow-incomplete')
@@ -271,6 +272,8 @@ def test_mission_script_exit_codes_and_parameters(tmp_path):
     done = mission('bad', '--param', 'world.rat:=2')
     assert done.returncode == 2 and 'world.rat' in done.stderr
     assert not (tmp_path / 'bad').exists()
+    done = mission('bad', '--param', 'planner:=qlearning')
+    assert done.returncode == 2 and 'set by this script' in done.stderr
 
 
 def test_world_script_parameters_beat_the_shared_file_and_the_config(tmp_path, small_scenario):
