@@ -2,7 +2,6 @@
 cells they come from, and a rerun resumes from the cache."""
 import csv
 import json
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np

@@ -6,7 +6,6 @@ below; the defaults here are the paper's values where it gives one.
 """
 from __future__ import annotations
 
-import copy
 import re
 from dataclasses import asdict, dataclass, field
 
@@ -212,14 +211,13 @@ def effective_parameters(path=None, overrides=()) -> dict:
     UAV-node keys given, then each ``NAME:=VALUE`` of ``overrides`` (``world.rate:=5``, or
     a UAV node's ``learning:=true``; values in YAML, as ``ros2 run ... -p`` reads them);
     every key and value is checked. Names are written dotted, one per line."""
-    params = sections(copy.deepcopy(ros_parameters(read_yaml(path), path))) if path else {}
+    params = sections(ros_parameters(read_yaml(path), path)) if path else {}
     for text in overrides:
         name, assign, value = text.partition(':=')
         require(bool(assign and name), f'param {text}', 'expected NAME:=VALUE')
         section, dot, key = name.partition('.')
-        body = params.setdefault(section if dot else 'uav', {})
-        require(isinstance(body, dict), f'param {name}', f'{section} is not a section')
-        body[key if dot else name] = _ros_value(value, name)
+        params.setdefault(section if dot else 'uav', {})[key if dot else name] = \
+            _ros_value(value, name)
     settings = settings_from_mapping(params)
     flat = {f'{section}.{key}': value for section, body in settings.to_json().items()
             for key, value in body.items()}

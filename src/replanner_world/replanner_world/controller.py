@@ -20,7 +20,7 @@ from typing import ClassVar
 from replanner_msgs_py.auth import ReplayGuard
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.messages import (MARKET_TYPES, OPERATOR, ActionReport, Ack, Announce,
-                                        Award, Control, Envelope, Heartbeat, Message, Tick)
+                                        Award, Control, Envelope, Heartbeat, Message)
 from replanner_msgs_py.schema import InputError, require
 
 from .referee import Referee
