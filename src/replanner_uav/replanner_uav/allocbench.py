@@ -4,7 +4,8 @@ The economic planner (trained tables, the market) flies evaluation-style maps (4
 UAVs x 15/20/25 POIs) against ``ssi-minimax`` and ``ortools-makespan`` (both with exact
 shortest paths) on the same maps. Each map's completion time is compared with the best
 any planner reached there and with a lower bound no allocation can beat (every POI needs
-its k-th nearest UAV to fly to it at least). Maps come in two splits: *tuning* seeds, which
+its k-th nearest UAV to fly to it at least), and the tables' routes are compared with
+exact shortest paths. Maps come in two splits: *tuning* seeds, which
 the market's defaults may be chosen on, and *held-out* seeds, which are never looked at
 while tuning; the report gives both, and the claims are read on the held-out ones.
 """
@@ -21,6 +22,7 @@ from .baselines import REFERENCE_SOLUTIONS, ExactPaths, fly_baseline
 from .config import Settings
 from .evaluate import Cell, map_jobs, scenario_for
 from .mission import fly
+from .qtable import greedy_legs
 from .store import DEFAULT_CACHE, cached_tables
 
 TUNING_SEEDS = (200, 201)
@@ -56,6 +58,29 @@ def lower_bound(scenario: Scenario) -> int:
     return int(max(steps[j, k - 1] for j, k in enumerate(scenario.redundancy)))
 
 
+def route_quality(scenario: Scenario, tables) -> dict:
+    """How the tables' greedy routes compare with exact shortest paths, over every leg a
+    tour may fly (each UAV's start to each POI, POI to POI): the median of table steps over
+    exact steps among the legs a table flies, and the share of legs it cannot fly."""
+    paths = ExactPaths(scenario)
+    exact_lead, exact_legs = paths.legs(scenario.start_cells), paths.legs(scenario.poi_cells)
+    ratios, unflown, legs = [], 0, 0
+    for u, values in enumerate(tables):
+        flown_lead = greedy_legs(values, scenario, scenario.start_cells[u:u + 1],
+                                 scenario.max_steps).steps[0]
+        flown_legs = greedy_legs(values, scenario, scenario.poi_cells, scenario.max_steps).steps
+        pairs = [(flown_lead, exact_lead[u])] + [(flown_legs[j], exact_legs[j])
+                                                 for j in range(scenario.n_pois)]
+        for flown, exact in pairs:
+            mask = exact > 0
+            legs += int(mask.sum())
+            unflown += int((~np.isfinite(flown[mask])).sum())
+            done = mask & np.isfinite(flown)
+            ratios += (flown[done] / exact[done]).tolist()
+    return {'route_steps_ratio': float(np.median(ratios)) if ratios else float('inf'),
+            'legs_unflown': unflown / max(legs, 1)}
+
+
 def fly_map(item) -> dict:
     m, settings, cache, solutions = item
     scenario = m.scenario()
@@ -64,7 +89,7 @@ def fly_map(item) -> dict:
                'ssi-minimax': fly_baseline(scenario, 'ssi-minimax', settings),
                'ortools-makespan': fly_baseline(scenario, 'ortools-makespan', settings,
                                                 solutions)}
-    return {'map': m, 'lower_bound': lower_bound(scenario),
+    return {'map': m, 'lower_bound': lower_bound(scenario), **route_quality(scenario, tables),
             'ttr': {p: r['ttr'] for p, r in results.items()},
             'gc': {p: r['gc'] for p, r in results.items()},
             'dt': {p: r['dt'] for p, r in results.items()},
@@ -90,14 +115,16 @@ def ratio(record: dict, planner: str) -> float:
 def rows(records: list[dict]) -> list[str]:
     """The per-map table (markdown)."""
     out = ['| split | UAVs | POIs | seed | lower bound | best | economic | ssi-minimax | '
-           'ortools-makespan | economic / best | economic GC |',
-           '|---|---|---|---|---|---|---|---|---|---|---|']
+           'ortools-makespan | economic / best | economic GC | route steps / exact | '
+           'legs unflown |',
+           '|---|---|---|---|---|---|---|---|---|---|---|---|---|']
     for r in sorted(records, key=lambda r: (r['map'].split, r['map'].uavs, r['map'].pois,
                                             r['map'].seed)):
         m = r['map']
         out.append(f"| {m.split} | {m.uavs} | {m.pois} | {m.seed} | {r['lower_bound']} | "
                    f"{best_known(r)} | " + ' | '.join(str(r['ttr'][p]) for p in COMPARED)
-                   + f" | {ratio(r, 'economic'):.2f} | {r['gc']['economic']:g} |")
+                   + f" | {ratio(r, 'economic'):.2f} | {r['gc']['economic']:g} | "
+                   f"{r['route_steps_ratio']:.2f} | {r['legs_unflown']:.0%} |")
     return out
 
 
@@ -119,7 +146,10 @@ def summary(records: list[dict]) -> list[str]:
             + ', '.join(f'{p} {v:.2f}' for p, v in med.items())
             + (f"; paper setting 3x20 economic {statistics.median(ratio(r, 'economic') for r in paper):.2f}"
                if paper else '')
-            + f"; economic / lower bound {lb:.2f}; economic at least as fast as ssi-minimax on "
+            + f"; economic / lower bound {lb:.2f}; tables' route steps / exact, median "
+            f"{statistics.median(r['route_steps_ratio'] for r in group):.2f}, legs unflown "
+            f"{statistics.mean(r['legs_unflown'] for r in group):.1%}"
+            + f"; economic at least as fast as ssi-minimax on "
             f"{faster}/{len(group)}; economic GC 100 on "
             f"{sum(r['gc']['economic'] == 100.0 for r in group)}/{len(group)}")
     return out
