@@ -372,19 +372,24 @@ def test_parameters_that_cannot_change_are_refused_and_world_rate_applies_at_onc
 
 def test_a_signed_node_takes_no_parameter_change_from_the_services(context, files, tmp_path,
                                                                   small_scenario):
-    """The parameter services carry no signature: in a signed mission even the live
-    world.rate is refused, on the world and on every UAV."""
+    """The parameter services carry no signature: in a signed mission even world.rate is
+    read-only, and every other change is refused, on the world and on every UAV."""
     world, uavs, executor, _ = start_signed_swarm(context, files, tmp_path, small_scenario,
                                                   small_settings(1500))
     stranger = rclpy.create_node('stranger', context=context)
     executor.add_node(stranger)
     try:
-        for node, name in ((world, 'world.lost_after'), (world, 'world.rate'),
-                           (uavs[0], 'use_sim_time')):
+        # The live world parameters are declared read-only in a signed world; whatever is
+        # left (rclpy's own) is refused as signed.
+        for node, name, why in ((world, 'world.lost_after', 'read-only'),
+                                (world, 'world.rate', 'read-only'),
+                                (world, 'use_sim_time', 'signed'),
+                                (uavs[0], 'use_sim_time', 'signed')):
             value = True if name == 'use_sim_time' else 0.01
             refused, = set_parameters(executor, stranger, node.get_name(), {name: value})
-            assert not refused.successful and 'signed' in refused.reason, name
+            assert not refused.successful and why in refused.reason, name
         assert world.controller.params.lost_after == world.params.lost_after != 0.01
+        assert world.describe_parameter('world.rate').read_only
     finally:
         stop_swarm(executor, [world, *uavs, stranger])
 

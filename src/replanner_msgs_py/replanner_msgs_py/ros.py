@@ -170,12 +170,17 @@ def refuse_parameter_changes(node, reason: str = '', allowed=()) -> None:
     node.add_on_set_parameters_callback(check)
 
 
+def overrides(node) -> dict:
+    """The parameter values the node was started with (files, ``-p``), by name."""
+    # rclpy keeps them in this attribute (no public accessor).
+    return {name: p.value for name, p in getattr(node, '_parameter_overrides', {}).items()}
+
+
 def refuse_undeclared(node, sections) -> None:
     """A parameter given to the node (a file, ``-p``) under one of the node's ``sections``
     ('' for names without a dot) that it never declared is a typo: InputError, not a
     setting silently ignored. Other nodes' sections in a shared file are left alone."""
-    # rclpy keeps the overrides it was started with in this attribute (no public accessor).
-    for name in sorted(getattr(node, '_parameter_overrides', {})):
+    for name in sorted(overrides(node)):
         section = name.split('.', 1)[0] if '.' in name else ''
         if section in sections and not node.has_parameter(name):
             raise InputError(name, 'unknown parameter of this node')

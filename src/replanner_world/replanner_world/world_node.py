@@ -22,7 +22,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
-                                   descriptor, load_keys, log_events,
+                                   descriptor, load_keys, log_events, overrides,
                                    refuse_parameter_changes, refuse_undeclared, run_node,
                                    watch_dataclass)
 
@@ -42,7 +42,11 @@ epoch from them)."""
 class WorldNode(Node):
     def __init__(self, **kwargs):
         super().__init__('world', **kwargs)
-        self.params = declare_dataclass(self, 'world', WorldParams, WorldParams.LIVE)
+        # A signed world takes no parameter change (see refuse_parameter_changes below), and
+        # its parameters say so.
+        signed = bool(overrides(self).get('world.key_file'))
+        self.params = declare_dataclass(self, 'world', WorldParams,
+                                        () if signed else WorldParams.LIVE)
         watch_dataclass(self, 'world', lambda: self.params, self._set_params)
         self.scenario = load_scenario(self.params.scenario_file) if self.params.scenario_file \
             else generate(declare_dataclass(self, 'scenario', ScenarioConfig))
