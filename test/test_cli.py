@@ -255,6 +255,15 @@ def test_outcome_exit_codes(tmp_path, small_yaml):
     (tmp_path / 'bad.json').write_text('{"format": "replanner.result/1"}')
     done = run('outcome', tmp_path / 'bad.json')
     assert done.returncode == 2 and 'bad.json' in done.stderr
+    # A reader ignores a field it does not know (with a warning), not another format.
+    (tmp_path / 'extra.json').write_text(json.dumps(dict(complete, provenance={'by': 'x'})))
+    for command in ('outcome', 'check'):
+        done = run(command, tmp_path / 'extra.json')
+        assert done.returncode == 0 and 'provenance' in done.stderr, command
+    (tmp_path / 'later.json').write_text(json.dumps(dict(complete, format='replanner.result/9')))
+    for command in ('outcome', 'check'):
+        done = run(command, tmp_path / 'later.json')
+        assert done.returncode == 2 and 'format' in done.stderr, command
 
 
 def test_params_merges_checks_and_writes_one_node_file(tmp_path):

@@ -500,7 +500,7 @@ def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, fault
 @given(market_cases, fault_cases)
 # A seller gave up on a member stuck re-sending an earlier turn (offer_timeout counted from
 # the announcement, not from the member's silence).
-@example((3, 4, 15, 0, 1), (0.4, 0.1, 0.2, 151))
+@example((4, 11, 106, 4824, 2), (0.4, 0.1, 0.2, 719))
 def test_losses_duplicates_and_reordering_do_not_change_the_outcome(case, faults):
     """Without kills, what a session settles on does not depend on the faults."""
     n_uavs, n_pois, horizon, seed, k = case
@@ -559,3 +559,25 @@ def test_a_contract_no_uav_can_reach_stays_in_trust_and_is_reported():
     assert any(level == 'warning' and 'contract 1 (POI 1)' in text
                for level, text in holder.events)
     assert_holdings_sound([holder, other], 2, 2 * MarketConfig().capital)
+
+
+def test_a_negative_offer_counts_only_in_a_trust_auction():
+    """A sale is paid: an offer below nothing is refused. A contract in trust goes for
+    nothing to whoever values it most, losses included."""
+    poi_xy = np.array([[5, 0], [29, 29]])
+    for trust in (False, True):
+        bus = LocalBus()
+        seller = make_agent(0, 2, (0, 0), poi_xy, {} if trust else {0: 0}, 100, bus, [1, 1])
+        make_agent(1, 2, (29, 0), poi_xy, {}, 100, bus, [1, 1])
+        if trust:       # in trust with a seller that cannot fly there itself
+            seller.trust[0] = 0
+            blind_to(seller, 0)
+        seller.begin(0, [0, 1], 0.0, remaining=(1, 1))
+        assert seller.session.kind == 'sale' and seller.session.trust == trust
+        seller.on_message(Offer('0:0', 1, -5.0), 0.0)
+        refused = seller.dropped['price beyond all the money there is']
+        award = seller.journal.get('0:0')
+        if trust:
+            assert refused == 0 and isinstance(award, Award) and award.winner == 1
+        else:
+            assert refused == 1 and not isinstance(award, Award) and 1 not in seller.session.answers
