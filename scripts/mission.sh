@@ -59,17 +59,16 @@ own_settings mission.sh world.scenario_file world.planner world.out_dir world.ex
   world.key_file world.roster_file uav_id planner table scenario_file exit_on_done key_file \
   roster_file -- "${params[@]}"
 # Check the parameters and the scenario before anything is made or started.
-"$venv_bin/replanner" params ${config:+--config "$config"} "${params[@]}" >/dev/null
 staged="$(mktemp -d)"
 trap 'rm -rf "$staged"' EXIT
+"$venv_bin/replanner" params ${config:+--config "$config"} "${params[@]}" \
+  --out "$staged/params.yaml" >/dev/null
 "$venv_bin/replanner" scenario --scenario "$scenario" --out "$staged/scenario.json" >/dev/null
 mkdir -p "$out/logs"
 out="$(realpath "$out")"
-mv "$staged/scenario.json" "$out/scenario.json"
+mv "$staged/params.yaml" "$staged/scenario.json" "$out/"
 rm -rf "$staged"
 trap - EXIT
-"$venv_bin/replanner" params ${config:+--config "$config"} "${params[@]}" \
-  --out "$out/params.yaml" >/dev/null
 cache="$("$venv_bin/replanner" tables --scenario "$out/scenario.json" --planner "$planner" \
   --config "$out/params.yaml" "$@")"
 rm -rf "$out/tables"

@@ -100,6 +100,13 @@ def stop_swarm(executor, nodes):
     executor.shutdown()
 
 
+def helper_node(executor, context, name: str):
+    """A node of this test's own (a client, a viewer, a rogue) spun with the swarm."""
+    node = rclpy.create_node(name, context=context)
+    executor.add_node(node)
+    return node
+
+
 @pytest.mark.parametrize('planner', ['economic', 'qlearning'])
 def test_world_and_uav_nodes_fly_the_same_mission_as_the_engine(context, files, tmp_path,
                                                                 small_scenario, planner):
@@ -130,8 +137,7 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
     settings = small_settings(1500)
     world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
                                         settings, world_extra={'world.rate': 10.0})
-    spammer = rclpy.create_node('spammer', context=context)
-    executor.add_node(spammer)
+    spammer = helper_node(executor, context, 'spammer')
     topics = ['world/tick', 'world/action', 'market/auction', 'market/offer', 'market/award',
               'market/ack', 'market/heartbeat']
     pubs = {t: spammer.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in topics}
@@ -226,8 +232,7 @@ def test_uavs_keep_learning_online_from_mission_to_mission(context, files, tmp_p
     settings = small_settings(1500)
     world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
                                         settings, tables=tables, learning=True)
-    client_node = rclpy.create_node('resetter', context=context)
-    executor.add_node(client_node)
+    client_node = helper_node(executor, context, 'resetter')
     try:
         assert spin_until(executor, lambda: world.finished, timeout=60.0)
         assert spin_until(executor, lambda: all(u.finished for u in uavs), timeout=10.0)
@@ -344,8 +349,7 @@ def test_parameters_that_cannot_change_are_refused_and_world_rate_applies_at_onc
     settings = small_settings(1500)
     world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
                                         settings, world_extra={'world.rate': 0.2})
-    operator = rclpy.create_node('param_cli', context=context)
-    executor.add_node(operator)
+    operator = helper_node(executor, context, 'param_cli')
     try:
         refused, = set_parameters(executor, operator, 'world', {'world.scenario_file': 'x.json'})
         assert not refused.successful and 'read-only' in refused.reason
@@ -376,8 +380,7 @@ def test_a_signed_node_takes_no_parameter_change_from_the_services(context, file
     read-only, and every other change is refused, on the world and on every UAV."""
     world, uavs, executor, _ = start_signed_swarm(context, files, tmp_path, small_scenario,
                                                   small_settings(1500))
-    stranger = rclpy.create_node('stranger', context=context)
-    executor.add_node(stranger)
+    stranger = helper_node(executor, context, 'stranger')
     try:
         # The live world parameters are declared read-only in a signed world; whatever is
         # left (rclpy's own) is refused as signed.
@@ -403,8 +406,7 @@ def test_stamped_messages_carry_the_node_clock(context, files, small_scenario):
     settings = small_settings(1500)
     world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
                                         settings)
-    viewer = rclpy.create_node('viewer', context=context)
-    executor.add_node(viewer)
+    viewer = helper_node(executor, context, 'viewer')
     seen = {}
     for kind, topic, profile in ((OccupancyGrid, 'map', qos.STATIC),
                                  (MarkerArray, 'world/markers', qos.STATE),
@@ -551,8 +553,7 @@ def test_a_signed_world_takes_its_reset_from_the_operator_only(context, files, t
     settings = small_settings(1500)
     world, uavs, executor, keys = start_signed_swarm(context, files, tmp_path, small_scenario,
                                                      settings)
-    caller = rclpy.create_node('caller', context=context)
-    executor.add_node(caller)
+    caller = helper_node(executor, context, 'caller')
     try:
         assert spin_until(executor, lambda: world.finished, timeout=60.0)
         first = world.controller.epoch

@@ -186,16 +186,22 @@ def sections(params: dict) -> dict:
 
 
 def settings_from_mapping(params: dict, prefix: str = '') -> Settings:
+    return _checked(params, prefix)[0]
+
+
+def _checked(params: dict, prefix: str = '') -> tuple[Settings, dict]:
+    """The settings of a parameter block, and its node sections, each checked once."""
     known = {**SECTIONS, **NODE_SECTIONS}
     params = sections(params)
     for key in params:
         if key not in known:
             raise InputError(f'{prefix}{key}', f'unknown section (known: {", ".join(known)})')
-    for name, cls in NODE_SECTIONS.items():   # the UAV node's names have no section
-        from_mapping(cls, params.get(name, {}), prefix if name == 'uav' else f'{prefix}{name}')
+    nodes = {name: from_mapping(cls, params.get(name, {}),   # the UAV node's have no section
+                                prefix if name == 'uav' else f'{prefix}{name}')
+             for name, cls in NODE_SECTIONS.items()}
     parts = {name: from_mapping(cls, params.get(name, {}), f'{prefix}{name}')
              for name, cls in SECTIONS.items()}
-    return Settings(**parts)
+    return Settings(**parts), nodes
 
 
 def load_settings(path=None) -> Settings:
@@ -218,14 +224,12 @@ def effective_parameters(path=None, overrides=()) -> dict:
         section, dot, key = name.partition('.')
         params.setdefault(section if dot else 'uav', {})[key if dot else name] = \
             _ros_value(value, name)
-    settings = settings_from_mapping(params)
+    settings, nodes = _checked(params)
     flat = {f'{section}.{key}': value for section, body in settings.to_json().items()
             for key, value in body.items()}
-    for name, cls in NODE_SECTIONS.items():
-        if params.get(name):   # typed as the node declares them (5 -> 5.0 for a float)
-            checked = from_mapping(cls, params[name], '' if name == 'uav' else name)
-            flat.update({key if name == 'uav' else f'{name}.{key}': getattr(checked, key)
-                         for key in params[name]})
+    for name, checked in nodes.items():   # the keys given, typed as the node declares them
+        flat.update({key if name == 'uav' else f'{name}.{key}': getattr(checked, key)
+                     for key in params.get(name, {})})
     return {'/**': {'ros__parameters': flat}}
 
 

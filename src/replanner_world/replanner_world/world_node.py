@@ -45,8 +45,8 @@ class WorldNode(Node):
         # A signed world takes no parameter change (see refuse_parameter_changes below), and
         # its parameters say so.
         signed = bool(overrides(self).get('world.key_file'))
-        self.params = declare_dataclass(self, 'world', WorldParams,
-                                        () if signed else WorldParams.LIVE)
+        live = () if signed else WorldParams.LIVE
+        self.params = declare_dataclass(self, 'world', WorldParams, live)
         watch_dataclass(self, 'world', lambda: self.params, self._set_params)
         self.scenario = load_scenario(self.params.scenario_file) if self.params.scenario_file \
             else generate(declare_dataclass(self, 'scenario', ScenarioConfig))
@@ -67,9 +67,8 @@ class WorldNode(Node):
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give world.key_file and '
                                       'world.roster_file)')
-        refuse_parameter_changes(self, SIGNED_PARAMETERS if self.link.roster else '',
-                                 () if self.link.roster else
-                                 [f'world.{name}' for name in WorldParams.LIVE])
+        refuse_parameter_changes(self, SIGNED_PARAMETERS if signed else '',
+                                 [f'world.{name}' for name in live])
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', qos.STATIC)
         self.result_pub = self.create_publisher(String, 'world/result', qos.STATIC)
         self.state_pub = self.create_publisher(String, 'world/state', qos.STATE)
