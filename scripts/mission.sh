@@ -114,20 +114,30 @@ for ((u = 0; u < uavs; u++)); do
 done
 echo "mission.sh: world pid $world, $uavs UAV processes, ROS_DOMAIN_ID=$ROS_DOMAIN_ID" >&2
 
-# A UAV node that failed while the world runs (bad parameters, a crash): the mission
-# cannot be what was asked for. (A UAV ends with 0 once it saw the mission end.)
+# A UAV node that refused its parameters or input (exit 2) means the mission cannot be
+# what was asked for: stop. One that dies otherwise is a UAV lost, which the swarm flies
+# on without (the world re-places its contracts); only when every UAV is gone, stop.
+declare -A ended=()
 uav_failed() {
-  local u code
+  local u code failed=0
   for ((u = 0; u < uavs; u++)); do
-    if ! kill -0 "${pids[u + 1]}" 2>/dev/null; then
+    if [ -z "${ended[$u]:-}" ] && ! kill -0 "${pids[u + 1]}" 2>/dev/null; then
       code=0
       wait "${pids[u + 1]}" || code=$?
-      if [ "$code" -ne 0 ]; then
-        echo "mission.sh: the node of UAV $u failed (exit $code); see $out/logs/uav_$u.log" >&2
+      ended[$u]=$code
+      if [ "$code" -eq 2 ]; then
+        echo "mission.sh: the node of UAV $u refused its input (exit 2); see $out/logs/uav_$u.log" >&2
         return 0
+      elif [ "$code" -ne 0 ]; then
+        echo "mission.sh: the node of UAV $u died (exit $code); the swarm flies on without it" >&2
       fi
     fi
   done
+  for code in "${ended[@]}"; do [ "$code" -ne 0 ] && failed=$((failed + 1)); done
+  if [ "$failed" -eq "$uavs" ]; then
+    echo "mission.sh: every UAV node died; see $out/logs" >&2
+    return 0
+  fi
   return 1
 }
 deadline=$(( SECONDS + timeout ))

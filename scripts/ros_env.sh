@@ -18,10 +18,9 @@ node_parameters() {
   for assignment in "$@"; do checks+=(--param "$assignment"); done
   text="$("$venv_bin/replanner" params ${config:+--config "$config"} "${checks[@]}")" || exit 2
   file="$root/.cache/params/$(printf '%s\n' "$text" | sha256sum | cut -c1-16).yaml"
-  if [ ! -f "$file" ]; then
-    mkdir -p "$(dirname "$file")"
-    printf '%s\n' "$text" > "$file.$$.tmp" && mv "$file.$$.tmp" "$file"
-  fi
+  # Written every time (atomically), never trusted because a file of that name exists.
+  mkdir -p "$(dirname "$file")"
+  printf '%s\n' "$text" > "$file.$$.tmp" && mv "$file.$$.tmp" "$file"
   node_args=(--params-file "$file")
 }
 

@@ -303,3 +303,39 @@ def test_world_script_parameters_beat_the_shared_file_and_the_config(tmp_path, s
         watcher.close()
         stop([world])
     assert values == [0.1, 0.2, 3.0, 0.95]
+
+
+def test_mission_script_flies_on_when_a_uav_process_is_killed(tmp_path, small_scenario):
+    """SIGKILL one UAV process of scripts/mission.sh mid-mission: a UAV lost, not a failed
+    run; the others complete every POI (a node that refuses its input stops the run)."""
+    write_json(tmp_path / 'scenario.json', small_scenario.to_json())
+    out = tmp_path / 'm'
+    mission = subprocess.Popen(
+        ['bash', str(ROOT / 'scripts' / 'mission.sh'), '--scenario', str(tmp_path / 'scenario.json'),
+         '--out', str(out), '--timeout', '120', '--param', 'world.rate:=2', '--param',
+         'world.lost_after:=1.0', '--', '--episodes', '1500', '--cache', str(tmp_path / 'cache')],
+        env=ros_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    watcher = StepWatcher()
+    try:
+        assert watcher.wait_for_step(2, timeout=90.0)
+        victim = next(pid for pid in os.listdir('/proc') if pid.isdigit() and _cmdline(pid)
+                      .count(str(out)) and '__node:=uav_1' in _cmdline(pid))
+        os.kill(int(victim), signal.SIGKILL)
+        stdout, stderr = mission.communicate(timeout=120)
+    finally:
+        watcher.close()
+        if mission.poll() is None:
+            mission.send_signal(signal.SIGINT)
+            mission.wait(timeout=30)
+    assert mission.returncode == 0, stderr
+    assert 'node of UAV 1 died' in stderr and 'flies on' in stderr
+    result = json.loads((out / 'result.json').read_text())
+    assert result['gc'] == 100.0 and result['market_breaches'] == []
+    assert len(result['paths'][1]) - 1 < result['steps']
+
+
+def _cmdline(pid: str) -> str:
+    try:
+        return Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode()
+    except OSError:
+        return ''
