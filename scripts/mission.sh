@@ -26,7 +26,8 @@ The nodes fly copies of the tables, in DIR/tables: what a UAV learns online (--p
 learning:=true) stays there and never changes the cache.
 
 Exit codes: 0 the mission completed (or ended with POIs left, with --allow-incomplete);
-1 it did not finish within --timeout (default 300 s), or a node failed; 2 bad arguments,
+1 it did not finish within --timeout (default 300 s), the world failed, a node refused
+its input or every UAV died (one UAV dying is a UAV lost: the swarm flies on); 2 bad arguments,
 parameters or scenario; 3 it ended with POIs left; 4 the contract audit found market
 breaches.
 USAGE

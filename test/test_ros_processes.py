@@ -286,6 +286,14 @@ def test_world_script_parameters_beat_the_shared_file_and_the_config(tmp_path, s
     config.write_text('world:\n  ros__parameters:\n    reward:\n      alpha: 0.3\n'
                       '      beta: 0.2\n    world:\n      rate: 2.0\n')
     env = ros_env()
+    # Someone plants a file under the name the merged parameters will have: not trusted.
+    import hashlib
+    merged = subprocess.run([str(BIN / 'replanner'), 'params', '--config', str(config),
+                             '--param', 'reward.alpha:=0.1', '--param', 'world.rate:=3'],
+                            capture_output=True, text=True, check=True).stdout
+    planted = ROOT / '.cache' / 'params' / f'{hashlib.sha256(merged.encode()).hexdigest()[:16]}.yaml'
+    planted.parent.mkdir(parents=True, exist_ok=True)
+    planted.write_text(merged.replace('world.rate: 3.0', 'world.rate: 9.0'))
     world = subprocess.Popen(
         ['bash', str(ROOT / 'scripts' / 'world.sh'), '--scenario', str(tmp_path / 'scenario.json'),
          '--config', str(config), '--param', 'reward.alpha:=0.1', '--param', 'world.rate:=3'],
