@@ -547,6 +547,29 @@ def test_a_contract_its_holder_cannot_reach_goes_to_a_uav_that_can_even_at_a_los
     assert_holdings_sound([holder, other], 2, 2 * MarketConfig().capital)
 
 
+def test_two_pois_the_holder_only_flies_between_do_not_vouch_for_each_other():
+    """The holder's table flies from POI 1 to POI 2 and back, but reaches neither from
+    where it is nor from the POI it can reach: it would hover with both. Both go to the
+    UAV that can fly there, even at a loss."""
+    poi_xy = np.array([[5, 0], [29, 29], [27, 29]])
+    bus = LocalBus()
+    holder = make_agent(0, 3, (0, 0), poi_xy, {0: 0, 1: 1, 2: 2}, 100, bus, [1, 1, 1])
+    other = make_agent(1, 3, (29, 0), poi_xy, {}, 100, bus, [1, 1, 1])
+    model = holder.valuer.tour.model
+    lead = Legs(model.lead.steps.copy(), model.lead.distance.copy())
+    legs = Legs(model.legs.steps.copy(), model.legs.distance.copy())
+    lead.steps[[1, 2]] = np.inf
+    legs.steps[0, [1, 2]] = np.inf
+    holder.valuer.tour = Tour(CostModel(lead, legs, model.now, model.horizon, REWARD),
+                              holder.valuer.tour.order)
+    costly(other, RewardConfig(step_cost=5.0))    # it would never buy them
+    assert other.valuer.marginal(1) < 0 and other.valuer.marginal(2) < 0
+    assert run_session([holder, other], 0, remaining=(1, 1, 1))
+    assert holder.wallet.contracts == {0: 0} and holder.trust == {}
+    assert other.wallet.contracts == {1: 1, 2: 2}
+    assert_holdings_sound([holder, other], 3, 2 * MarketConfig().capital)
+
+
 def test_a_contract_no_uav_can_reach_stays_in_trust_and_is_reported():
     poi_xy = np.array([[5, 0], [29, 29]])
     bus = LocalBus()

@@ -25,7 +25,7 @@ from .mission import fly
 from .qtable import greedy_legs
 from .store import DEFAULT_CACHE, cached_tables
 
-TUNING_SEEDS = (200, 201)
+TUNING_SEEDS = (200, 201, 202, 203)
 HELD_OUT_SEEDS = (300, 301, 302, 303, 304)
 SWARM_SIZES = (3, 6, 9)
 POI_COUNTS = (15, 20, 25)

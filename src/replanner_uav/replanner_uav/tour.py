@@ -3,8 +3,9 @@
 Costs come from the UAV's own table (:func:`replanner_uav.qtable.greedy_legs`). The utility
 of a tour is what the reward function would pay for flying it: each visit's time-falling
 POI reward minus the cost of the steps and distance flown to make it, with the market's
-own price of a POI's wait if that is higher than the reward's time decay. Visits the tour
-cannot make within the step limit earn nothing; legs the table cannot fly are skipped.
+own price of a POI's wait if that is higher than the reward's time decay. A tour is flown
+in its order: the visits after a leg the table cannot fly, or past the step limit, earn
+nothing.
 """
 from __future__ import annotations
 
@@ -36,10 +37,25 @@ class CostModel:
         self._legs = (self.legs.steps.tolist(), self.legs.distance.tolist())
 
     def reachable(self, poi: int, via=()) -> bool:
-        """The table flies to ``poi`` in time from here, or at all from a POI of ``via``."""
-        if self.now + self._lead[0][poi] <= self.horizon:
+        """The table flies to ``poi`` in time from here, or at all from a POI of ``via``
+        that it reaches that way itself (a chain of legs that starts here: two POIs the
+        table only flies between do not vouch for each other)."""
+        if self._in_time(poi):
             return True
-        return any(self._legs[0][q][poi] < math.inf for q in via if q != poi)
+        steps = self._legs[0]
+        frontier = [q for q in via if q != poi and self._in_time(q)]
+        seen = set(frontier)
+        while frontier:
+            q = frontier.pop()
+            if steps[q][poi] < math.inf:
+                return True
+            more = [r for r in via if r != poi and r not in seen and steps[q][r] < math.inf]
+            seen.update(more)
+            frontier += more
+        return False
+
+    def _in_time(self, poi: int) -> bool:
+        return self.now + self._lead[0][poi] <= self.horizon
 
     def leg(self, prev: int | None, poi: int) -> tuple[float, float]:
         if prev is None:
@@ -54,7 +70,8 @@ def utility(model: CostModel, order) -> float:
 
 def evaluate(model: CostModel, order) -> tuple[float, float, int]:
     """The tour's utility, the step of its last visit (``now`` for an empty tour) and how
-    many of its visits it makes (legs the table cannot fly, and the step limit, drop some)."""
+    many of its visits it makes (it stops at a leg the table cannot fly, or at the step
+    limit)."""
     reward = model.reward
     # RewardConfig.poi_value(t) written out (t never passes the horizon here): this loop
     # runs for every insertion the market tries, and numpy scalars would slow it tenfold.
@@ -66,10 +83,8 @@ def evaluate(model: CostModel, order) -> tuple[float, float, int]:
     made = 0
     for poi in order:
         steps, distance = model.leg(prev, poi)
-        if steps == math.inf:
-            continue
-        if t + steps > model.horizon:
-            break
+        if t + steps > model.horizon:    # also a leg the table cannot fly: the UAV flies
+            break                        # its tour in order, and would hover there
         t += steps
         value += full - decay * t - reward.step_cost * steps - reward.move_cost * distance
         prev = poi
