@@ -130,9 +130,12 @@ def reference_tours(paths: ExactPaths, scenario: Scenario, makespan: bool,
     search.local_search_metaheuristic = \
         routing_enums_pb2.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
     # A solution count, not a clock, ends the search, so the same scenario always gets the
-    # same routes; the time limit only guards against a pathological case.
+    # same routes; the time limits only guard against a pathological case. (Each large
+    # neighbourhood's completion search has a clock of its own, 100 ms by default, which a
+    # busy machine can hit: the same map once got 41 steps instead of 31.)
     search.solution_limit = solutions
     search.time_limit.FromMilliseconds(int(REFERENCE_SECONDS * 1000))
+    search.lns_time_limit.FromMilliseconds(int(REFERENCE_SECONDS * 1000))
     solution = routing.SolveWithParameters(search)
     if solution is None:
         raise RuntimeError(f'OR-Tools found no routes for {scenario.name}')
