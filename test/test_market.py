@@ -280,15 +280,19 @@ def test_tour_utility_prices_time_like_the_reward():
 
 def test_a_tour_is_valued_as_flown_so_a_poi_unflyable_from_here_goes_last():
     """The UAV flies its tour in order: a POI its table cannot fly to from here (only from
-    another POI) ahead of the others would keep it hovering, so it earns nothing there
-    and the tour puts it after a POI it flies to."""
+    another POI) ahead of the others would keep it hovering, so it earns nothing there,
+    and the tour puts it after a POI it flies to, even though (with time priced this
+    high) the two visits are worth less than nothing to it: a UAV flies what it holds."""
     model = geometry_model(np.array([0, 0]), np.array([[3, 0], [30, 0]]), 200)
     model.lead.steps[1] = np.inf
-    model = CostModel(model.lead, model.legs, 0, 200, REWARD, latency_price=5.0)
-    assert utility(model, [1, 0]) == 0.0
+    model = CostModel(model.lead, model.legs, 0, 200, REWARD, latency_price=6.0)
+    assert utility(model, [1, 0]) == 0.0 and utility(model, [0, 1]) < 0.0
     tour = Tour(model, [1, 0])
     tour.improve()
     assert tour.order == [0, 1] and tour.next_target() == 0
+    tour = Tour(model, [0])
+    tour.insert(1)
+    assert tour.order == [0, 1]
 
 
 @settings(max_examples=40, deadline=None)

@@ -102,6 +102,11 @@ class Tour:
     def value(self) -> float:
         return utility(self.model, self.order)
 
+    def score(self) -> tuple[int, float]:
+        """The visits the tour makes, then its utility: what its order is chosen by."""
+        value, _, made = evaluate(self.model, self.order)
+        return made, value
+
     def finish(self) -> float:
         return evaluate(self.model, self.order)[1]
 
@@ -109,20 +114,23 @@ class Tour:
         return evaluate(self.model, [p for p in self.order if p != poi])[1]
 
     def insertion(self, poi: int, bonus=None) -> tuple[float, int]:
-        """Best gain of inserting ``poi`` and where (the latest position on ties, so that a
-        POI the table cannot reach goes to the end instead of blocking the tour);
-        ``bonus(finish)`` adds to the gain what the new finish step is worth, if the tour
-        still makes every visit (a bonus must not pay for a POI the UAV would never reach)."""
+        """Best gain of inserting ``poi`` and where: the position that makes the most visits,
+        then the highest gain (the latest position on ties, so that a POI the table cannot
+        reach goes to the end instead of blocking the tour). A UAV flies what it holds, so
+        no order may buy utility by never arriving (late visits can be worth less than
+        nothing to it). ``bonus(finish)`` adds to the gain what the new finish step is
+        worth, if the tour still makes every visit (a bonus must not pay for a POI the UAV
+        would never reach)."""
         base = self.value()
-        best_gain, best_at = -math.inf, len(self.order)
+        best, best_at = (-1, -math.inf), len(self.order)
         for at in range(len(self.order), -1, -1):
             value, finish, made = evaluate(self.model,
                                            self.order[:at] + [poi] + self.order[at:])
             complete = made == len(self.order) + 1
             gain = value - base + (bonus(finish) if bonus and complete else 0.0)
-            if gain > best_gain + 1e-9:
-                best_gain, best_at = gain, at
-        return best_gain, best_at
+            if (made, gain) > (best[0], best[1] + 1e-9):
+                best, best_at = (made, gain), at
+        return best[1], best_at
 
     def removal_loss(self, poi: int) -> float:
         """What the tour loses without ``poi`` (negative: the POI is a burden)."""
@@ -136,15 +144,15 @@ class Tour:
         self.order.remove(poi)
 
     def improve(self, max_passes: int = 10) -> None:
-        """Relocate single POIs while that raises the utility (or-opt with segments of 1)."""
+        """Relocate single POIs while that raises the score (or-opt with segments of 1)."""
         for _ in range(max_passes):
             improved = False
             for poi in list(self.order):
-                before = self.value()
+                before = self.score()
                 self.order.remove(poi)
                 gain, at = self.insertion(poi)
                 self.order.insert(at, poi)
-                if utility(self.model, self.order) > before + 1e-9:
+                if self.score() > (before[0], before[1] + 1e-9):
                     improved = True
             if not improved:
                 return
