@@ -64,11 +64,12 @@ class SimNetwork:
         return {k.uav for k in self.killed}
 
     def run(self, stall_after: float = 600.0) -> None:
-        """Until the world's mission is over; :class:`Stalled` if nothing moves for
-        ``stall_after`` simulated seconds."""
+        """Until the world's mission is over; :class:`Stalled` if nothing moves (no step,
+        no turn of any market session) for ``stall_after`` simulated seconds. (A long
+        session is not a stall: at 20% loss a 9-UAV session of 250 turns takes longer.)"""
         self._check_kills()
         next_poll = 0.0
-        progress = (self.world.steps_done, self.now)
+        progress = (self._progress(), self.now)
         while not self.world.finished:
             if self._queue and self._queue[0].time <= next_poll:
                 self._deliver(heapq.heappop(self._queue))
@@ -78,11 +79,17 @@ class SimNetwork:
             if len(self.dead) == len(self.agents):
                 self.world.abandon(self.now)
             next_poll = round(next_poll + POLL, 9)
-            if self.world.steps_done != progress[0]:
-                progress = (self.world.steps_done, self.now)
+            if self._progress() != progress[0]:
+                progress = (self._progress(), self.now)
             elif self.now - progress[1] > stall_after:
-                raise Stalled(f'no step for {stall_after} simulated s at step '
-                              f'{self.world.referee.step}')
+                raise Stalled(f'no step and no market turn for {stall_after} simulated s '
+                              f'at step {self.world.referee.step}')
+
+    def _progress(self) -> tuple:
+        sessions = [(a.market.session.id, a.market.session.turn)
+                    for u, a in sorted(self.agents.items())
+                    if u not in self.dead and a.market is not None and a.market.session]
+        return self.world.steps_done, tuple(sessions)
 
     def _poll_all(self) -> None:
         self._send(WORLD, self.world.poll(self.now))
