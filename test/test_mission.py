@@ -82,3 +82,29 @@ def test_a_uav_killed_anywhere_leaves_every_contract_with_one_live_holder(small_
     for result in runs[1:]:
         assert result['faults']['killed'], 'the kill must land'
         assert result['gc'] == 100.0 and result['market_breaches'] == []
+
+
+def _network(scenario, tables, settings):
+    from replanner_uav.mission import make_agents
+    from replanner_uav.network import SimNetwork
+    from replanner_world.controller import WorldController, WorldParams
+    world = WorldController(scenario, settings.reward, settings.learning.gamma,
+                            WorldParams(planner='economic'))
+    return SimNetwork(world, make_agents(scenario, tables, 'economic', settings,
+                                         scenario.seed))
+
+
+def test_a_market_session_that_keeps_turning_is_not_a_stall(small_scenario, small_tables):
+    """The step-0 session here takes about 0.1 simulated s, a turn at most a poll (0.05 s):
+    a stall limit between the two passes only if the turns count as progress."""
+    from replanner_uav.network import Stalled
+    settings = small_settings(1500)
+    network = _network(small_scenario, small_tables['economic'], settings)
+    network.run(stall_after=0.08)
+    assert network.world.finished and network.world.result['gc'] == 100.0
+    silent = _network(small_scenario, small_tables['economic'], settings)
+    for agent in silent.agents.values():     # UAVs that never say anything
+        agent.receive = lambda envelope, now: []
+        agent.poll = lambda now: []
+    with pytest.raises(Stalled, match='no step and no market turn'):
+        silent.run(stall_after=0.08)
