@@ -187,6 +187,8 @@ def test_fly_with_faults_records_them_and_is_reproducible(tmp_path, small_yaml):
     (['--kill', '9@1'], 'kill'),
     (['--kill', '1'], 'kill'),
     (['--kill', '1@-3'], 'kill'),
+    (['--faults', 'loss=0.1,loss=0.2'], 'faults.loss: given twice'),
+    (['--kill', '1@0', '--kill', '1@5'], 'killed twice'),
 ])
 def test_bad_fault_flags_exit_2_naming_the_field(small_yaml, flags, field, tmp_path):
     out = tmp_path / 'r.json'

@@ -141,6 +141,10 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
     topics = ['world/tick', 'world/action', 'market/auction', 'market/offer', 'market/award',
               'market/ack', 'market/heartbeat']
     pubs = {t: spammer.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in topics}
+    from replanner_msgs_py import qos
+    states = []
+    spammer.create_subscription(String, 'world/state', lambda m: states.append(json.loads(m.data)),
+                                qos.STATE)
     undecodable = ['not json', '[]', '[' * 5000 + ']' * 5000,
                    '{"schema": 3, "type": "action", "uav": ' + '9' * 5000 + '}',
                    '{"schema": 3, "type": "offer", "epoch": 1, "seq": 1, "auction": "x", '
@@ -189,6 +193,10 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                 and all(b >= 5 * 5 for b in bad_uavs) and all(c >= 3 for c in checked_uavs)
         assert spin_until(executor, counted, timeout=20.0), (
             world.link.bad, world.controller.dropped, [u.agent.dropped for u in uavs])
+        # The world says what it dropped, by reason, on world/state.
+        assert spin_until(executor, lambda: states and sum(
+            n for why, n in states[-1]['dropped'].items() if why.startswith('bad ')) >= 4
+            and sum(states[-1]['dropped'].values()) >= 5 * 6 + 4, timeout=10.0), states[-1:]
         assert spin_until(executor, lambda: world.finished, timeout=60.0)
     finally:
         stop_swarm(executor, [world, *uavs, spammer])

@@ -49,6 +49,8 @@ def parse_faults(text: str) -> FaultModel:
         name, sep, number = part.partition('=')
         if not sep or name not in FaultModel.__dataclass_fields__:
             raise InputError('faults', f'expected loss=P, duplicate=P or reorder=P, got {part!r}')
+        if name in values:
+            raise InputError(f'faults.{name}', 'given twice')
         try:
             values[name] = float(number)
         except ValueError:

@@ -279,9 +279,11 @@ def cmd_fly(args) -> int:
 
     scenario, settings = load_scenario(args.scenario), _settings(args)
     faults, kills = parse_faults(args.faults), [parse_kill(k) for k in args.kill]
-    for kill in kills:
+    for k, kill in enumerate(kills):
         if kill.uav >= scenario.n_uavs:
             raise InputError('kill', f'no UAV {kill.uav} in the scenario')
+        if any(other.uav == kill.uav for other in kills[:k]):
+            raise InputError('kill', f'UAV {kill.uav} is killed twice (a kill is for good)')
     if args.planner in BASELINES:
         if faults.active or kills:
             raise InputError('faults', 'baselines fly without messages')

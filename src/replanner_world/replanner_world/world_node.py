@@ -155,7 +155,8 @@ class WorldNode(Node):
         self.state_pub.publish(String(data=json.dumps({
             'epoch': c.epoch, 'running': c.running, 'finished': c.finished,
             'heard': sorted(c.last_heard), 'step': tick.step, 'cells': tick.cells, 'alive': tick.alive,
-            'remaining': tick.remaining, 'rewards': c.referee.rewards.round(3).tolist()})))
+            'remaining': tick.remaining, 'rewards': c.referee.rewards.round(3).tolist(),
+            'dropped': dict(sorted((self.link.rejected + c.dropped).items()))})))
 
     def _finish(self) -> None:
         result, timing = self.controller.result, self.controller.timing()
