@@ -50,19 +50,18 @@ def maps(splits=('tuning', 'held-out')) -> list[Map]:
             for s in seeds[split]]
 
 
-def lower_bound(scenario: Scenario) -> int:
+def lower_bound(scenario: Scenario, paths: ExactPaths | None = None) -> int:
     """No allocation finishes sooner: POI j needs ``redundancy[j]`` distinct UAVs, so the
     one of them that starts farthest flies at least the k-th smallest start distance."""
-    paths = ExactPaths(scenario)
+    paths = paths or ExactPaths(scenario)
     steps = np.sort(paths.to_poi[:, scenario.start_cells], axis=1)    # (pois, uavs)
     return int(max(steps[j, k - 1] for j, k in enumerate(scenario.redundancy)))
 
 
-def route_quality(scenario: Scenario, tables) -> dict:
+def route_quality(scenario: Scenario, tables, paths: ExactPaths) -> dict:
     """How the tables' greedy routes compare with exact shortest paths, over every leg a
     tour may fly (each UAV's start to each POI, POI to POI): the median of table steps over
     exact steps among the legs a table flies, and the share of legs it cannot fly."""
-    paths = ExactPaths(scenario)
     exact_lead, exact_legs = paths.legs(scenario.start_cells), paths.legs(scenario.poi_cells)
     ratios, unflown, legs = [], 0, 0
     for u, values in enumerate(tables):
@@ -85,11 +84,13 @@ def fly_map(item) -> dict:
     m, settings, cache, solutions = item
     scenario = m.scenario()
     tables = [t.values for t in cached_tables(scenario, settings, 'economic', cache, False)]
+    paths = ExactPaths(scenario)
     results = {'economic': fly(scenario, tables, 'economic', settings),
-               'ssi-minimax': fly_baseline(scenario, 'ssi-minimax', settings),
+               'ssi-minimax': fly_baseline(scenario, 'ssi-minimax', settings, paths=paths),
                'ortools-makespan': fly_baseline(scenario, 'ortools-makespan', settings,
-                                                solutions)}
-    return {'map': m, 'lower_bound': lower_bound(scenario), **route_quality(scenario, tables),
+                                                solutions, paths)}
+    return {'map': m, 'lower_bound': lower_bound(scenario, paths),
+            **route_quality(scenario, tables, paths),
             'ttr': {p: r['ttr'] for p, r in results.items()},
             'gc': {p: r['gc'] for p, r in results.items()},
             'dt': {p: r['dt'] for p, r in results.items()},
@@ -134,22 +135,27 @@ def summary(records: list[dict]) -> list[str]:
     out = []
     for split in ('tuning', 'held-out'):
         group = [r for r in records if r['map'].split == split]
-        if not group:
-            continue
-        paper = [r for r in group if (r['map'].uavs, r['map'].pois) == PAPER_SETTING]
-        med = {p: statistics.median(ratio(r, p) for r in group) for p in COMPARED}
-        faster = sum(ratio(r, 'economic') <= ratio(r, 'ssi-minimax') for r in group)
-        lb = statistics.median(r['ttr']['economic'] / r['lower_bound'] for r in group
-                               if r['ttr']['economic'] is not None and r['lower_bound'])
-        out.append(
-            f"{split}: {len(group)} maps; TTR / best known, median: "
-            + ', '.join(f'{p} {v:.2f}' for p, v in med.items())
-            + (f"; paper setting 3x20 economic {statistics.median(ratio(r, 'economic') for r in paper):.2f}"
-               if paper else '')
-            + f"; economic / lower bound {lb:.2f}; tables' route steps / exact, median "
-            f"{statistics.median(r['route_steps_ratio'] for r in group):.2f}, legs unflown "
-            f"{statistics.mean(r['legs_unflown'] for r in group):.1%}"
-            + f"; economic at least as fast as ssi-minimax on "
-            f"{faster}/{len(group)}; economic GC 100 on "
-            f"{sum(r['gc']['economic'] == 100.0 for r in group)}/{len(group)}")
+        if group:
+            out.append(f'{split}: {len(group)} maps; ' + '; '.join(_split_summary(group)))
     return out
+
+
+def _split_summary(group: list[dict]) -> list[str]:
+    n = len(group)
+    med = {p: statistics.median(ratio(r, p) for r in group) for p in COMPARED}
+    parts = ['TTR / best known, median: ' + ', '.join(f'{p} {v:.2f}' for p, v in med.items())]
+    paper = [ratio(r, 'economic') for r in group
+             if (r['map'].uavs, r['map'].pois) == PAPER_SETTING]
+    if paper:
+        parts.append(f'paper setting 3x20 economic {statistics.median(paper):.2f}')
+    lb = statistics.median(r['ttr']['economic'] / r['lower_bound'] for r in group
+                           if r['ttr']['economic'] is not None and r['lower_bound'])
+    faster = sum(ratio(r, 'economic') <= ratio(r, 'ssi-minimax') for r in group)
+    complete = sum(r['gc']['economic'] == 100.0 for r in group)
+    return parts + [
+        f'economic / lower bound {lb:.2f}',
+        "tables' route steps / exact, median "
+        f"{statistics.median(r['route_steps_ratio'] for r in group):.2f}, legs unflown "
+        f"{statistics.mean(r['legs_unflown'] for r in group):.1%}",
+        f'economic at least as fast as ssi-minimax on {faster}/{n}',
+        f'economic GC 100 on {complete}/{n}']

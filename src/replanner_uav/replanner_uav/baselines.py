@@ -150,12 +150,13 @@ def reference_tours(paths: ExactPaths, scenario: Scenario, makespan: bool,
 
 
 def fly_baseline(scenario: Scenario, planner: str, settings: Settings,
-                 solutions: int = REFERENCE_SOLUTIONS) -> dict:
+                 solutions: int = REFERENCE_SOLUTIONS, paths: ExactPaths | None = None) -> dict:
     """Fly one mission with a baseline planner; returns its ``replanner.result/1``
-    (``solutions``: how far the OR-Tools search may go)."""
+    (``solutions``: how far the OR-Tools search may go; ``paths``: the scenario's exact
+    paths, if already computed)."""
     if planner not in BASELINES:
         raise ValueError(f'planner must be one of {BASELINES}')
-    paths = ExactPaths(scenario)
+    paths = paths or ExactPaths(scenario)
     tours = None
     if planner.startswith('ssi'):
         tours = ssi_tours(paths, scenario, planner == 'ssi-minimax')

@@ -279,11 +279,13 @@ def cmd_fly(args) -> int:
 
     scenario, settings = load_scenario(args.scenario), _settings(args)
     faults, kills = parse_faults(args.faults), [parse_kill(k) for k in args.kill]
-    for k, kill in enumerate(kills):
+    killed = set()
+    for kill in kills:
         if kill.uav >= scenario.n_uavs:
             raise InputError('kill', f'no UAV {kill.uav} in the scenario')
-        if any(other.uav == kill.uav for other in kills[:k]):
+        if kill.uav in killed:
             raise InputError('kill', f'UAV {kill.uav} is killed twice (a kill is for good)')
+        killed.add(kill.uav)
     if args.planner in BASELINES:
         if faults.active or kills:
             raise InputError('faults', 'baselines fly without messages')
@@ -478,8 +480,8 @@ def bench_train(args) -> int:
 
 
 COMMANDS = {'scenario': cmd_scenario, 'train': cmd_train, 'fly': cmd_fly, 'tables': cmd_tables,
-            'params': cmd_params,
-            'keys': cmd_keys, 'check': cmd_check, 'outcome': cmd_outcome, 'evaluate': cmd_evaluate, 'bench': cmd_bench}
+            'params': cmd_params, 'keys': cmd_keys, 'check': cmd_check, 'outcome': cmd_outcome,
+            'evaluate': cmd_evaluate, 'bench': cmd_bench}
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -79,8 +79,9 @@ class SimNetwork:
             if len(self.dead) == len(self.agents):
                 self.world.abandon(self.now)
             next_poll = round(next_poll + POLL, 9)
-            if self._progress() != progress[0]:
-                progress = (self._progress(), self.now)
+            moved = self._progress()
+            if moved != progress[0]:
+                progress = (moved, self.now)
             elif self.now - progress[1] > stall_after:
                 raise Stalled(f'no step and no market turn for {stall_after} simulated s '
                               f'at step {self.world.referee.step}')
