@@ -32,3 +32,4 @@
       retry_interval: 1.0
       latency_price: 1.0
       makespan_price: 5.0
+      rebalance_price: 50.0

@@ -1,5 +1,6 @@
 """The market's invariants, on tours costed from random geometry (no tables involved)."""
 import heapq
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -31,10 +32,12 @@ def contract_pois(redundancy):
     return [poi for poi, r in enumerate(redundancy) for _ in range(r)]
 
 
-def make_agent(u, n_uavs, xy, poi_xy, held, horizon, bus, redundancy, config=MarketConfig(),
-               makespan_price=0.0):
-    valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, horizon)),
-                        makespan_price=makespan_price)
+TOUR_ONLY = MarketConfig(makespan_price=0.0, rebalance_price=0.0)
+"""Bids value the tour alone (no price of the finish, no rebalancing stage)."""
+
+
+def make_agent(u, n_uavs, xy, poi_xy, held, horizon, bus, redundancy, config=TOUR_ONLY):
+    valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, horizon)))
     wallet = Wallet(dict(held), config.capital)
     for poi in held.values():
         valuer.gain(poi)
@@ -44,7 +47,7 @@ def make_agent(u, n_uavs, xy, poi_xy, held, horizon, bus, redundancy, config=Mar
     return agent
 
 
-def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=MarketConfig(), bus=None):
+def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=TOUR_ONLY, bus=None):
     rng = np.random.default_rng(seed)
     uav_xy = rng.integers(0, 30, size=(n_uavs, 2))
     poi_xy = rng.integers(0, 30, size=(n_pois, 2))
@@ -136,7 +139,7 @@ def test_same_inputs_same_outcome(case):
     assert outcomes[0] == outcomes[1]
 
 
-def two_uavs(holdings, poi_xy, config=MarketConfig()):
+def two_uavs(holdings, poi_xy, config=TOUR_ONLY):
     """UAV 0 at the origin and UAV 1 at the far corner, holding ``holdings``."""
     bus = LocalBus()
     redundancy = [1] * len(poi_xy)
@@ -263,6 +266,16 @@ def test_an_announcement_with_a_finish_outside_the_mission_gets_no_offer():
     assert 'finish step outside the mission' in bidder.dropped
 
 
+def test_an_announcement_of_a_stage_that_does_not_exist_gets_no_offer():
+    seller, bidder, announce, offer = seller_and_bidder()
+    bidder.begin(1, [0, 1], now=0.0)
+    forged = Announce('1:0', 1, 0, 0, announce.contract, announce.poi, announce.finish,
+                      announce.finish_without, stage=2)
+    bidder.on_message(forged, 0.0)
+    assert not [m for m in bidder.bus.queue if isinstance(m, Offer)]
+    assert bidder.dropped['announcement of a stage that does not exist'] == 1
+
+
 def test_an_offer_above_all_the_money_there_is_is_dropped():
     seller, bidder, announce, offer = seller_and_bidder()
     seller.on_message(Offer(announce.auction, 1, 1e12), 0.0)
@@ -352,12 +365,13 @@ def test_a_roll_call_re_places_what_a_lost_uav_held_with_exactly_one_live_holder
     assert all(len(set(a.wallet.contracts.values())) == len(a.wallet.contracts) for a in live)
 
 
-def chain_market(makespan_price, buyer_xy=(25, 12)):
+def chain_market(makespan_price, buyer_xy=(25, 12), rebalance_price=0.0):
     """UAV 0 at the origin holds a chain of five POIs eastwards; UAV 1, idle, is off its end."""
     poi_xy = np.array([[5, 0], [10, 0], [15, 0], [20, 0], [25, 0]])
     bus = LocalBus()
     return [make_agent(u, 2, xy, poi_xy, held, 100, bus, [1] * 5,
-                       makespan_price=makespan_price)
+                       replace(TOUR_ONLY, makespan_price=makespan_price,
+                               rebalance_price=rebalance_price))
             for u, (xy, held) in enumerate([((0, 0), {c: c for c in range(5)}),
                                             (buyer_xy, {})])]
 
@@ -378,6 +392,22 @@ def test_pricing_the_mission_time_breaks_up_a_chain_the_tour_alone_keeps():
     assert sum(a.wallet.capital for a in timed) == pytest.approx(2000.0)
 
 
+def test_once_trading_converges_a_second_stage_moves_work_off_the_later_finisher():
+    # The trading stage values the tour alone, as above: no trade. The rebalancing stage
+    # offers every contract again with the pair's finish priced, and the chain breaks up.
+    agents = chain_market(0.0, rebalance_price=MarketConfig().rebalance_price)
+    bus = agents[0].bus
+    announced = []
+    publish = bus.publish
+    bus.publish = lambda m: (announced.append(m), publish(m))
+    assert run_session(agents, 0)
+    stages = [m.stage for m in announced if isinstance(m, Announce)]
+    assert stages[0] == 0 and stages[-1] == 1 and stages == sorted(stages)
+    assert sum(a.trades for a in agents) >= 1
+    assert max(a.valuer.tour.finish() for a in agents) < 25
+    assert sum(a.wallet.capital for a in agents) == pytest.approx(2000.0)
+
+
 def test_no_bid_on_what_the_bidder_cannot_reach_however_much_time_it_would_save():
     agents = chain_market(50.0)   # a bonus far above what the seller loses by selling
     agents[1].valuer.tour.model.lead.steps[:] = np.inf   # UAV 1's table reaches no POI
@@ -394,9 +424,7 @@ def test_market_invariants_with_the_mission_time_priced(case):
     redundancy = [min(k, n_uavs)] * n_pois
     runs = []
     for _ in range(2):
-        agents = make_market(n_uavs, n_pois, redundancy, horizon, seed)
-        for a in agents:
-            a.valuer.makespan_price = 5.0
+        agents = make_market(n_uavs, n_pois, redundancy, horizon, seed, MarketConfig())
         assert run_session(agents, 0)
         assert_holdings_sound(agents, sum(redundancy), n_uavs * MarketConfig().capital)
         runs.append([(dict(a.wallet.contracts), a.valuer.tour.order) for a in agents])

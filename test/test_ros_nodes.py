@@ -146,9 +146,10 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
     spammer.create_subscription(String, 'world/state', lambda m: states.append(json.loads(m.data)),
                                 qos.STATE)
     undecodable = ['not json', '[]', '[' * 5000 + ']' * 5000,
-                   '{"schema": 3, "type": "action", "uav": ' + '9' * 5000 + '}',
-                   '{"schema": 3, "type": "offer", "epoch": 1, "seq": 1, "auction": "x", '
-                   '"bidder": 1, "price": 1.0}']
+                   f'{{"schema": {SCHEMA_VERSION}, "type": "action", "uav": ' + '9' * 5000
+                   + '}',
+                   f'{{"schema": {SCHEMA_VERSION}, "type": "offer", "epoch": 1, "seq": 1, '
+                   '"auction": "x", "bidder": 1, "price": 1.0}']
     try:
         assert spin_until(executor, lambda: world.controller.running and all(
             p.get_subscription_count() > 0 for p in pubs.values()), timeout=20.0)

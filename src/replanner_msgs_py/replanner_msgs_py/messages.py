@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -45,6 +45,9 @@ class Announce:
     """The contract belongs to a lost UAV: it goes, for nothing, to whoever values it most."""
     roll: bool = False
     """A roll call: every member answers with a :class:`Claim` of what it holds."""
+    stage: int = 0
+    """The session's stage at this turn: 0 trading, 1 rebalancing (bidders price a step
+    of the pair's later finish at ``market.rebalance_price``)."""
 
     @property
     def sender(self) -> int:

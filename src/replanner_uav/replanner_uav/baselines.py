@@ -22,7 +22,7 @@ from replanner_world.rules import HOVER, shortest_steps
 from replanner_world.scenario import Scenario
 
 from .config import Settings
-from .uav import safe_action
+from .uav import flight_priorities, safe_action
 
 BASELINES = ('greedy', 'ssi-minisum', 'ssi-minimax', 'ortools-makespan', 'ortools-distance')
 REFERENCE_SOLUTIONS = 300
@@ -181,7 +181,7 @@ def fly_baseline(scenario: Scenario, planner: str, settings: Settings,
                 target = min(goals, key=lambda p: (paths.to_poi[p, cells[u]], p)) \
                     if goals else None
             targets.append((target, goals))
-        priorities = [(int(t is None), u) for u, (t, _) in enumerate(targets)]
+        priorities = flight_priorities([t is None for t, _ in targets], tick.step)
         reports = {}
         for u, (target, goals) in enumerate(targets):
             others = [(int(cells[v]), priorities[v]) for v in range(scenario.n_uavs) if v != u]

@@ -94,6 +94,10 @@ class MarketConfig:
     every step by which the move brings the pair's later finish (seller's or bidder's,
     from the seller's announced finish steps) forward, and subtracts it for every step the
     move delays it. 0: bids value the tour alone."""
+    rebalance_price: float = 50.0
+    """The same, in a session's second stage: once its trades have converged, every member
+    offers its contracts again with a step of the pair's later finish worth this much, so
+    that work moves off the UAVs that would finish last (0: no second stage)."""
 
     def __post_init__(self):
         require(self.capital >= 0, 'market.capital', 'must be non-negative')
@@ -103,6 +107,7 @@ class MarketConfig:
         require(self.offer_timeout > 0, 'market.offer_timeout', 'must be positive')
         require(self.latency_price >= 0, 'market.latency_price', 'must be non-negative')
         require(self.makespan_price >= 0, 'market.makespan_price', 'must be non-negative')
+        require(self.rebalance_price >= 0, 'market.rebalance_price', 'must be non-negative')
         require(self.turn_timeout > self.offer_timeout, 'market.turn_timeout',
                 'must exceed market.offer_timeout')
         require(self.retry_interval > 0, 'market.retry_interval', 'must be positive')

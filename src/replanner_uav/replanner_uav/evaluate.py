@@ -142,7 +142,8 @@ def cells(plan: Plan) -> list[Cell]:
 
 def cell_settings(cell: Cell, settings: Settings) -> Settings:
     learning = replace(settings.learning, seed=cell.seed, episodes=cell.episodes)
-    market = replace(settings.market, latency_price=0.0, makespan_price=0.0) \
+    market = replace(settings.market, latency_price=0.0, makespan_price=0.0,
+                     rebalance_price=0.0) \
         if cell.variant == PAPER_VALUATION else settings.market
     return Settings(learning, settings.reward, market)
 

@@ -65,7 +65,8 @@ class Valuer(Protocol):
     """What a UAV's contracts are worth to it; see :class:`replanner_uav.tour.TourValuer`."""
 
     def reservation(self, poi: int) -> float: ...
-    def marginal(self, poi: int, quote: tuple[float, float] | None = None) -> float: ...
+    def marginal(self, poi: int, quote: tuple[float, float] | None = None,
+                 finish_price: float = 0.0) -> float: ...
     def quote(self, poi: int) -> tuple[float, float]: ...
     def can_serve(self, poi: int) -> bool: ...
     def gain(self, poi: int) -> None: ...
@@ -102,7 +103,7 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-MARKET_RULES = 6
+MARKET_RULES = 7
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
@@ -130,6 +131,8 @@ class _Session:
     """Times this UAV saw each contract change hands this session (as seller or third
     party): nobody bids for one that moved once per member, so a session ends even when
     bids price the pair's finish (no potential bounds those trades)."""
+    stage: int = 0
+    """0 while trading, 1 once the trades converged and the tours are being rebalanced."""
     done: bool = False
     converged: bool = False
     # The current turn.
@@ -423,7 +426,7 @@ class MarketAgent:
         quote = None if m.finish is None or m.finish_without is None \
             else (m.finish, m.finish_without)
         price = None if s.moves[m.contract] >= len(s.members) \
-            else self._bid(m.poi, quote, m.trust)
+            else self._bid(m.poi, quote, m.trust, m.stage)
         self._set_phase('bid', now)
         self._send_recorded(Pass(m.auction, self.uav) if price is None
                             else Offer(m.auction, self.uav, price))
@@ -433,6 +436,8 @@ class MarketAgent:
         """Why an announcement cannot be what it says ('' when it can)."""
         if m.session != self.session.id or m.auction != f'{m.session}:{m.turn}':
             return 'announcement that contradicts its auction id'
+        if m.stage not in (0, 1):
+            return 'announcement of a stage that does not exist'
         if m.contract is None:
             return '' if m.poi is None and not m.trust else 'turn pass naming a contract'
         if m.roll or not 0 <= m.contract < len(self.contract_pois) \
@@ -444,12 +449,14 @@ class MarketAgent:
             return 'finish step outside the mission'
         return ''
 
-    def _bid(self, poi: int, quote, trust: bool = False) -> float | None:
-        """This UAV's offer: its marginal value, capped by its capital; for a contract in
-        trust (paid nothing, and someone must serve it) even a loss, which ranks the offers."""
+    def _bid(self, poi: int, quote, trust: bool = False, stage: int = 0) -> float | None:
+        """This UAV's offer: its marginal value (with the finish priced as the seller's
+        stage says), capped by its capital; for a contract in trust (paid nothing, and
+        someone must serve it) even a loss, which ranks the offers."""
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi):
             return None
-        price = min(self.valuer.marginal(poi, quote), self.wallet.capital)
+        finish_price = self.config.rebalance_price if stage else self.config.makespan_price
+        price = min(self.valuer.marginal(poi, quote, finish_price), self.wallet.capital)
         if trust:
             return round(float(max(price, -self.max_price)), 6)
         return round(float(price), 6) if price > 0 else None
@@ -538,7 +545,7 @@ class MarketAgent:
         s.answers = {}
         self._set_phase('collect', now)
         self._send_recorded(Announce(s.auction, s.id, s.turn, self.uav, s.contract, s.poi,
-                                     finish, without, s.trust, s.kind == 'roll'))
+                                     finish, without, s.trust, s.kind == 'roll', s.stage))
         self._maybe_decide(now)
 
     def _pick_for_sale(self) -> int | None:
@@ -682,6 +689,8 @@ class MarketAgent:
     def _start_turn(self, now: float) -> None:
         s = self.session
         while True:
+            if s.quiet >= self.n_uavs and s.stage == 0 and self.config.rebalance_price > 0:
+                self._start_rebalancing()
             if s.quiet >= self.n_uavs or s.turn >= self.config.max_turns:
                 s.done, s.converged = True, s.quiet >= self.n_uavs
                 return
@@ -696,6 +705,15 @@ class MarketAgent:
         self._set_phase('wait', now)
         if s.seller == self.uav:
             self._announce(now)
+
+    def _start_rebalancing(self) -> None:
+        """A full round passed without a trade: every contract may be offered, and move,
+        again, now priced for the pair's finish (the session still ends: each stage
+        bounds the moves of every contract)."""
+        s = self.session
+        s.stage, s.quiet = 1, 0
+        s.tested.clear()
+        s.moves.clear()
 
     def _set_phase(self, phase: str, now: float) -> None:
         s = self.session

@@ -165,17 +165,15 @@ class TourValuer:
     """The market's view of a UAV (see :class:`replanner_uav.market.Valuer`): what a contract's
     POI is worth to its tour, and the tour kept in step with what the wallet holds.
 
-    With a ``makespan_price`` a bid also prices the mission's time: the seller announces
+    With a ``finish_price`` a bid also prices the mission's time: the seller announces
     when it would finish with and without the contract, and the bidder adds what the pair's
-    later finish step gains by the move, ``makespan_price`` per step (see
+    later finish step gains by the move, ``finish_price`` per step (see
     :attr:`replanner_uav.config.MarketConfig.makespan_price`).
     """
 
-    def __init__(self, tour: Tour, can_serve=None, makespan_price: float = 0.0,
-                 needs_route: bool = True):
+    def __init__(self, tour: Tour, can_serve=None, needs_route: bool = True):
         self.tour = tour
         self._can_serve = can_serve
-        self.makespan_price = makespan_price
         self.needs_route = needs_route
         """Serving a POI needs a route of the table to it (False while the tables learn,
         when a UAV keeps what it cannot reach yet: that is what it must learn)."""
@@ -188,16 +186,15 @@ class TourValuer:
         """The seller's finish step with and without ``poi``, announced with its auction."""
         return self.tour.finish(), self.tour.finish_without(poi)
 
-    def marginal(self, poi: int, quote: tuple[float, float] | None = None) -> float:
+    def marginal(self, poi: int, quote: tuple[float, float] | None = None,
+                 finish_price: float = 0.0) -> float:
         bonus = None
-        if quote is not None and self.makespan_price > 0:
+        if quote is not None and finish_price > 0:
             seller_with, seller_without = quote
-            mine = self.tour.finish()
-            before = max(seller_with, mine)
-            price = self.makespan_price
+            before = max(seller_with, self.tour.finish())
 
             def bonus(finish):
-                return price * (before - max(seller_without, finish))
+                return finish_price * (before - max(seller_without, finish))
         gain, at = self.tour.insertion(poi, bonus)
         self._bid_at = (poi, at)
         return gain

@@ -39,7 +39,7 @@ class UavBrain:
         self._legs: Legs | None = None
         self.wallet = Wallet(capital=settings.market.capital)
         self.valuer = TourValuer(Tour(self._model()), self.can_serve,
-                                 settings.market.makespan_price, needs_route=not training)
+                                 needs_route=not training)
         self.market = MarketAgent(uav, scenario.n_uavs, self.wallet, self.valuer,
                                   settings.market, bus, scenario.contract_pois,
                                   scenario.max_steps) \
@@ -139,11 +139,11 @@ class UavBrain:
         return self.market is not None and (step == 0 or (period > 0 and step % period == 0))
 
     def report(self, tick: Tick) -> ActionReport:
-        """This step's move, chosen with the priorities every UAV derives from the tick:
-        busy UAVs before idle ones (as each reported with its last move), then by id."""
+        """This step's move, chosen with the priorities every UAV derives from the tick
+        (:func:`flight_priorities`)."""
         grid = self.scenario.grid
         cells = np.array([grid.index(c) for c in tick.cells])
-        priorities = [(int(idle), j) for j, idle in enumerate(tick.idle)]
+        priorities = flight_priorities(tick.idle, tick.step)
         goal = self.target()
         action = self.act(cells, priorities, np.array(tick.alive))
         trust = self.market.trust if self.market is not None else ()
@@ -166,6 +166,15 @@ class UavBrain:
         others = [(int(cells[j]), priorities[j]) for j in range(len(cells))
                   if j != self.uav and alive[j]]
         return safe_action(self.scenario, self.cell, ranked, mine, others)
+
+
+def flight_priorities(idle, step: int) -> list[tuple[int, int]]:
+    """Every UAV's priority this step (lower goes first): busy UAVs before idle ones, then
+    in an order that turns by one place every step. With a fixed order two UAVs could
+    block each other for good: the lower one waiting beside the path of the higher one,
+    which stepped around it and back again (a tuning map lost 26 steps so)."""
+    n = len(idle)
+    return [(int(bool(is_idle)), (j - step) % n) for j, is_idle in enumerate(idle)]
 
 
 def safe_action(scenario: Scenario, cell: int, ranked, priority, others) -> int:
