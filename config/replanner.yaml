@@ -24,7 +24,7 @@
       beta: 0.5
     market:
       capital: 1000.0
-      min_gain: 0.5
+      min_gain: 2.0
       period: 20
       max_turns: 2000
       offer_timeout: 30.0

@@ -1,5 +1,6 @@
 """The market's invariants, on tours costed from random geometry (no tables involved)."""
 import heapq
+import itertools
 from dataclasses import replace
 
 import numpy as np
@@ -306,6 +307,41 @@ def test_a_tour_is_valued_as_flown_so_a_poi_unflyable_from_here_goes_last():
     tour = Tour(model, [0])
     tour.insert(1)
     assert tour.order == [0, 1]
+
+
+def test_a_tour_shortened_finishes_soonest_and_still_makes_every_visit():
+    # With time priced this high the reward visits the nearest POI first, (0, -5), and
+    # comes back for (7, 3) at step 31; flying out to it first ends at step 25.
+    poi_xy = np.array([[7, 3], [0, -5], [-4, -10], [-9, -10]])
+    model = geometry_model(np.array([0, 0]), poi_xy, 200)
+    model = CostModel(model.lead, model.legs, 0, 200, REWARD, latency_price=6.0)
+    tour = Tour(model, [3, 2, 1, 0])
+    tour.improve()
+    assert tour.order == [1, 2, 3, 0] and tour.finish() == 31
+    tour.shorten()
+    assert tour.finish() == 25 == min(Tour(model, list(p)).finish()
+                                      for p in itertools.permutations(range(4)))
+    model.lead.steps[3] = np.inf        # POI 3 only from another POI now
+    model.__post_init__()
+    tour = Tour(model, [3, 0, 1, 2])
+    assert tour.finish() == 200         # hovering short of POI 3: it never finishes
+    tour.shorten()
+    assert tour.order[0] != 3 and tour.score()[0] == 4 and tour.finish() < 200
+
+
+@settings(max_examples=30, deadline=None)
+@given(market_cases)
+def test_after_a_rebalancing_session_every_uav_flies_its_shortest_order(case):
+    n_uavs, n_pois, horizon, seed, k = case
+    redundancy = [min(k, n_uavs)] * n_pois
+    agents = make_market(n_uavs, n_pois, redundancy, horizon, seed, MarketConfig())
+    assert run_session(agents, 0)
+    for a in agents:
+        tour = a.valuer.tour
+        shortest = Tour(tour.model, tour.order)
+        shortest.shorten()
+        assert shortest.order == tour.order
+        assert sorted(tour.order) == sorted(a.wallet.contracts.values())
 
 
 @settings(max_examples=40, deadline=None)

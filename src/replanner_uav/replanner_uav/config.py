@@ -67,7 +67,7 @@ class MarketConfig:
 
     capital: float = 1000.0
     """Capital every UAV starts a mission with."""
-    min_gain: float = 0.5
+    min_gain: float = 2.0
     """A trade must raise the pair's estimated utility by more than this (ensures convergence)."""
     period: int = 20
     """A market session runs at step 0 and then every ``period`` steps (0: only at step 0)."""

@@ -71,6 +71,8 @@ class Valuer(Protocol):
     def can_serve(self, poi: int) -> bool: ...
     def gain(self, poi: int) -> None: ...
     def give(self, poi: int) -> None: ...
+    def rebalance(self) -> None: ...
+    def settle(self) -> None: ...
 
 
 @dataclass
@@ -103,7 +105,7 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-MARKET_RULES = 7
+MARKET_RULES = 10
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
@@ -693,6 +695,7 @@ class MarketAgent:
                 self._start_rebalancing()
             if s.quiet >= self.n_uavs or s.turn >= self.config.max_turns:
                 s.done, s.converged = True, s.quiet >= self.n_uavs
+                self.valuer.settle()
                 return
             s.seller = s.turn % self.n_uavs
             if s.seller in s.members:
@@ -714,6 +717,7 @@ class MarketAgent:
         s.stage, s.quiet = 1, 0
         s.tested.clear()
         s.moves.clear()
+        self.valuer.rebalance()
 
     def _set_phase(self, phase: str, now: float) -> None:
         s = self.session

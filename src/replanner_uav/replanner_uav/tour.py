@@ -92,6 +92,11 @@ def evaluate(model: CostModel, order) -> tuple[float, float, int]:
     return value, t, made
 
 
+def finish_of(model: CostModel, order) -> float:
+    _, finish, made = evaluate(model, order)
+    return finish if made == len(order) else float(model.horizon)
+
+
 class Tour:
     """An ordered list of POIs with cheapest insertion, removal and relocation."""
 
@@ -108,10 +113,12 @@ class Tour:
         return made, value
 
     def finish(self) -> float:
-        return evaluate(self.model, self.order)[1]
+        """The step of the tour's last visit; the horizon if it does not make them all (a
+        UAV that would hover short of a POI it holds never finishes)."""
+        return finish_of(self.model, self.order)
 
     def finish_without(self, poi: int) -> float:
-        return evaluate(self.model, [p for p in self.order if p != poi])[1]
+        return finish_of(self.model, [p for p in self.order if p != poi])
 
     def insertion(self, poi: int, bonus=None) -> tuple[float, int]:
         """Best gain of inserting ``poi`` and where: the position that makes the most visits,
@@ -157,6 +164,29 @@ class Tour:
             if not improved:
                 return
 
+    def shorten(self, longest_segment: int = 3) -> None:
+        """Reorder the tour to finish soonest, keeping every visit it makes (or-opt: move
+        runs of up to ``longest_segment`` POIs, either way round, while that helps; ties
+        keep the higher utility). The market values contracts by the reward, which favours
+        early visits; the mission ends with the last one."""
+        def key(order):
+            value, finish, made = evaluate(self.model, order)
+            return -made, finish, -value
+
+        best = key(self.order)
+        improved = True
+        while improved:
+            improved = False
+            for length in range(1, longest_segment + 1):
+                for start in range(len(self.order) - length + 1):
+                    run = self.order[start:start + length]
+                    rest = self.order[:start] + self.order[start + length:]
+                    for at in range(len(rest) + 1):
+                        for piece in (run, run[::-1]):
+                            order = rest[:at] + piece + rest[at:]
+                            if key(order) < best:
+                                self.order, best, improved = order, key(order), True
+
     def next_target(self) -> int | None:
         return self.order[0] if self.order else None
 
@@ -178,6 +208,8 @@ class TourValuer:
         """Serving a POI needs a route of the table to it (False while the tables learn,
         when a UAV keeps what it cannot reach yet: that is what it must learn)."""
         self._bid_at: tuple[int, int] | None = None
+        self.shortest = False
+        """The tour is kept in its shortest order (while a session rebalances)."""
 
     def reservation(self, poi: int) -> float:
         return self.tour.removal_loss(poi)
@@ -213,6 +245,23 @@ class TourValuer:
         else:
             self.tour.insert(poi)
         self._bid_at = None
+        self._keep_shortest()
 
     def give(self, poi: int) -> None:
         self.tour.remove(poi)
+        self._keep_shortest()
+
+    def rebalance(self) -> None:
+        """The session's rebalancing stage begins: finish steps are what bids price now,
+        so they are taken from the tour flown in its shortest order."""
+        self.shortest = True
+        self.tour.shorten()
+
+    def settle(self) -> None:
+        """The session is over: the UAV flies its tour as it stands (in its shortest order
+        if the session rebalanced); the next session's trading values it by utility."""
+        self.shortest = False
+
+    def _keep_shortest(self) -> None:
+        if self.shortest:
+            self.tour.shorten()
