@@ -228,6 +228,25 @@ def seller_and_bidder():
     return seller, bidder, announce, offer
 
 
+def test_a_swap_offer_that_does_not_fit_the_auction_is_dropped():
+    seller, bidder, announce, offer = seller_and_bidder()     # a sale of the trading stage
+    forged = [Offer(announce.auction, 1, 5.0, 1, 10.0, 3.0),      # not a rebalancing sale
+              Offer(announce.auction, 1, 5.0, 1, 10.0, None)]     # finish steps missing
+    for m in forged:
+        seller.on_message(m, 0.0)
+    assert seller.dropped['swap that does not fit the auction'] == 2
+    assert seller.session.phase == 'collect' and 1 not in seller.session.answers
+    seller.on_message(offer, 0.0)                                 # the real offer still counts
+    assert seller.session.phase == 'award'
+
+
+def test_an_award_naming_a_swap_the_bidder_never_offered_is_refused():
+    seller, bidder, announce, offer = seller_and_bidder()
+    bidder.on_message(Award(announce.auction, 0, announce.contract, 1, offer.price, 1), 0.0)
+    assert bidder.wallet.contracts == {} and bidder.wallet.capital == 1000.0
+    assert bidder.dropped['award not matching this UAV\'s offer'] == 1
+
+
 def test_an_award_at_another_price_than_offered_is_refused():
     seller, bidder, announce, offer = seller_and_bidder()
     bidder.on_message(Award(announce.auction, 0, announce.contract, 1, offer.price - 50), 0.0)
@@ -444,6 +463,34 @@ def test_once_trading_converges_a_second_stage_moves_work_off_the_later_finisher
     assert sum(a.wallet.capital for a in agents) == pytest.approx(2000.0)
 
 
+def crossed_market(config):
+    """UAV 0 at (26, 13) holds the POI at (8, 7), 18 steps away; UAV 1 at (11, 17) holds
+    the one at (24, 27), 13 steps away: each holds the POI near the other."""
+    poi_xy = np.array([[24, 27], [8, 7]])
+    bus = LocalBus()
+    return [make_agent(u, 2, xy, poi_xy, held, 100, bus, [1, 1], config)
+            for u, (xy, held) in enumerate([((26, 13), {1: 1}), ((11, 17), {0: 0})])]
+
+
+def test_a_swap_brings_both_finishes_forward_where_no_sale_would():
+    # Neither buys the other's contract outright: it would have to fly to both POIs.
+    alone = crossed_market(TOUR_ONLY)
+    assert run_session(alone, 0)
+    assert sum(a.trades for a in alone) == 0
+    agents = crossed_market(MarketConfig())
+    acks = []
+    publish = agents[0].bus.publish
+    agents[0].bus.publish = lambda m: (acks.append(m) if isinstance(m, Ack) else None,
+                                       publish(m))
+    assert run_session(agents, 0)
+    assert [a.wallet.contracts for a in agents] == [{0: 0}, {1: 1}]
+    assert [a.valuer.tour.finish() for a in agents] == [14, 10]
+    # UAV 0 auctions its contract (turn 0); UAV 1 offers its own in exchange.
+    assert [(m.winner, m.contract, m.swap, m.accepted) for m in acks] == [(1, 1, 0, True)]
+    assert sum(a.wallet.capital for a in agents) == pytest.approx(2000.0)
+    assert_holdings_sound(agents, 2, 2000.0)
+
+
 def test_no_bid_on_what_the_bidder_cannot_reach_however_much_time_it_would_save():
     agents = chain_market(50.0)   # a bonus far above what the seller loses by selling
     agents[1].valuer.tour.model.lead.steps[:] = np.inf   # UAV 1's table reaches no POI
@@ -542,15 +589,20 @@ fault_cases = st.tuples(st.sampled_from([0.0, 0.05, 0.2, 0.4]), st.sampled_from(
                         st.sampled_from([0.0, 0.2, 0.5]), st.integers(0, 2**31 - 1))
 
 
-@settings(max_examples=80, deadline=None)
-@given(market_cases, fault_cases, st.integers(0, 400), st.integers(0, 4))
-@example((3, 8, 80, 5, 1), (0.2, 0.1, 0.2, 1), 25, 1)
-@example((3, 2, 15, 0, 1), (0.4, 0.0, 0.0, 0), 0, 0)         # a roll answered after a timeout
-@example((4, 4, 15, 0, 2), (0.2, 0.0, 0.0, 56), 16, 0)       # a lost seller's award unseen
-@example((5, 6, 102, 738, 2), (0.4, 0.1, 0.2, 53594), 292, 0)  # an award to a lost winner
-@example((4, 10, 15, 0, 3), (0.4, 0.0, 0.0, 0), 0, 0)        # slow: 40% loss, 30 contracts
+CONFIGS = {'tour only': TOUR_ONLY, 'default': MarketConfig()}
+"""Markets without and with the finish priced, the rebalancing stage and its swaps."""
+configs = st.sampled_from(sorted(CONFIGS))
+
+
+@settings(max_examples=100, deadline=None)
+@given(market_cases, fault_cases, st.integers(0, 400), st.integers(0, 4), configs)
+@example((3, 8, 80, 5, 1), (0.2, 0.1, 0.2, 1), 25, 1, 'tour only')
+@example((3, 2, 15, 0, 1), (0.4, 0.0, 0.0, 0), 0, 0, 'tour only')  # a roll after a timeout
+@example((4, 4, 15, 0, 2), (0.2, 0.0, 0.0, 56), 16, 0, 'tour only')  # a lost seller's award
+@example((5, 6, 102, 738, 2), (0.4, 0.1, 0.2, 53594), 292, 0, 'tour only')  # to a lost winner
+@example((4, 10, 15, 0, 3), (0.4, 0.0, 0.0, 0), 0, 0, 'tour only')  # slow: 40% loss
 def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, faults, kill_at,
-                                                                     pick):
+                                                                     pick, config):
     """Random markets, random losses, duplicates and reorderings, and a UAV killed at a
     random delivery: after every delivery no contract has two live holders and money is
     conserved; every session ends; a roll call then leaves every contract with exactly one
@@ -559,7 +611,7 @@ def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, fault
     loss, duplicate, reorder, fault_seed = faults
     redundancy = [min(k, max(n_uavs - 1, 1))] * n_pois
     bus = FaultyBus(FaultModel(loss, duplicate, reorder), fault_seed)
-    agents = make_market(n_uavs, n_pois, redundancy, horizon, seed, bus=bus)
+    agents = make_market(n_uavs, n_pois, redundancy, horizon, seed, CONFIGS[config], bus)
     capital = MarketConfig().capital
 
     def check(b):
@@ -577,22 +629,26 @@ def test_invariants_hold_after_every_delivery_under_faults_and_kills(case, fault
         assert sorted(a.valuer.tour.order) == sorted(a.wallet.contracts.values())
 
 
-@settings(max_examples=25, deadline=None)
-@given(market_cases, fault_cases)
+@settings(max_examples=30, deadline=None)
+@given(market_cases, fault_cases, configs)
 # A seller gave up on a member stuck re-sending an earlier turn (offer_timeout counted from
 # the announcement, not from the member's silence).
-@example((4, 11, 106, 4824, 2), (0.4, 0.1, 0.2, 719))
-def test_losses_duplicates_and_reordering_do_not_change_the_outcome(case, faults):
+@example((4, 11, 106, 4824, 2), (0.4, 0.1, 0.2, 719), 'tour only')
+def test_losses_duplicates_and_reordering_do_not_change_the_outcome(case, faults, config):
     """Without kills, what a session settles on does not depend on the faults."""
     n_uavs, n_pois, horizon, seed, k = case
     redundancy = [min(k, n_uavs)] * n_pois
     outcomes = []
     for model in (FaultModel(), FaultModel(*faults[:3])):
         bus = FaultyBus(model, faults[3])
-        agents = make_market(n_uavs, n_pois, redundancy, horizon, seed, bus=bus)
+        agents = make_market(n_uavs, n_pois, redundancy, horizon, seed, CONFIGS[config],
+                             bus)
         bus.run(0, redundancy, lambda b: None)
         outcomes.append([(a.wallet.contracts, round(a.wallet.capital, 6)) for a in agents])
         assert all(a.session.converged for a in agents)
+        owners = holders(agents, with_trust=True)    # none lost on the way, none twice
+        assert sorted(owners) == list(range(sum(redundancy)))
+        assert all(len(h) == 1 for h in owners.values())
     assert outcomes[0] == outcomes[1]
 
 

@@ -56,11 +56,19 @@ class Announce:
 
 @dataclass(frozen=True)
 class Offer:
-    """A bidder's price for an announced contract: its own marginal value, capped by capital."""
+    """A bidder's price for an announced contract: its own marginal value, capped by capital.
+
+    With ``swap`` (a rebalancing stage only) the bidder offers its contract ``swap`` in
+    exchange, and ``price`` is what it pays on top (negative: what it asks to be paid);
+    ``finish`` and ``finish_after`` are the steps its tour ends at now and after the swap,
+    so that the seller can price the pair's finish."""
 
     auction: str
     bidder: int
     price: float
+    swap: int | None = None
+    finish: float | None = None
+    finish_after: float | None = None
 
     @property
     def sender(self) -> int:
@@ -107,13 +115,15 @@ class Nudge:
 
 @dataclass(frozen=True)
 class Award:
-    """The seller's decision: ``winner`` None means no sale."""
+    """The seller's decision: ``winner`` None means no sale; ``swap``: the winner's
+    contract the seller takes in exchange."""
 
     auction: str
     seller: int
     contract: int
     winner: int | None
     price: float
+    swap: int | None = None
 
     @property
     def sender(self) -> int:
@@ -122,7 +132,8 @@ class Award:
 
 @dataclass(frozen=True)
 class Ack:
-    """The winner confirms: it took the contract and paid ``price`` (or refused, if stale)."""
+    """The winner confirms: it took the contract and paid ``price`` (or refused, if stale);
+    ``swap``: the contract it handed the seller in exchange."""
 
     auction: str
     winner: int
@@ -130,6 +141,7 @@ class Ack:
     contract: int
     price: float
     accepted: bool
+    swap: int | None = None
 
     @property
     def sender(self) -> int:

@@ -71,6 +71,8 @@ class Valuer(Protocol):
     def can_serve(self, poi: int) -> bool: ...
     def gain(self, poi: int) -> None: ...
     def give(self, poi: int) -> None: ...
+    def swap_offer(self, poi: int, quote: tuple[float, float], own) -> tuple | None: ...
+    def swap_value(self, out: int, poi: int) -> tuple[float, float]: ...
     def rebalance(self) -> None: ...
     def settle(self) -> None: ...
 
@@ -105,7 +107,7 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-MARKET_RULES = 10
+MARKET_RULES = 12
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
@@ -148,8 +150,12 @@ class _Session:
     trust: bool = False
     reserve: float = 0.0
     answers: dict = field(default_factory=dict)
+    finish: float | None = None
+    """The seller's announced finish step with the contract."""
     winner: int | None = None
     price: float = 0.0
+    swap: int | None = None
+    """The winner's contract that goes to the seller in exchange."""
     started: float = 0.0
     retry_at: float = 0.0
     retry_gap: float = 0.0
@@ -427,11 +433,13 @@ class MarketAgent:
             return 'done'
         quote = None if m.finish is None or m.finish_without is None \
             else (m.finish, m.finish_without)
-        price = None if s.moves[m.contract] >= len(s.members) \
-            else self._bid(m.poi, quote, m.trust, m.stage)
+        offer = None
+        if s.moves[m.contract] < len(s.members):
+            price = self._bid(m.poi, quote, m.trust, m.stage)
+            offer = Offer(m.auction, self.uav, price) if price is not None \
+                else self._swap_offer(m, quote)
         self._set_phase('bid', now)
-        self._send_recorded(Pass(m.auction, self.uav) if price is None
-                            else Offer(m.auction, self.uav, price))
+        self._send_recorded(offer or Pass(m.auction, self.uav))
         return 'done'
 
     def _announce_problem(self, m: Announce) -> str:
@@ -463,13 +471,32 @@ class MarketAgent:
             return round(float(max(price, -self.max_price)), 6)
         return round(float(price), 6) if price > 0 else None
 
+    def _swap_offer(self, m: Announce, quote) -> Offer | None:
+        """In a rebalancing stage, a member that would not buy the contract outright may
+        offer one of its own for it, if the exchange brings the pair's later finish
+        forward (the seller weighs that, knowing both sides)."""
+        s = self.session
+        if m.stage != 1 or m.trust or quote is None or self.wallet.holds_poi(m.poi) \
+                or not self.valuer.can_serve(m.poi):
+            return None
+        own = {poi: c for c, poi in sorted(self.wallet.contracts.items())
+               if s.moves[c] < len(s.members)}
+        found = self.valuer.swap_offer(m.poi, quote, list(own))
+        if found is None:
+            return None
+        out, value, finish, after = found
+        price = round(float(min(value, self.wallet.capital)), 6)
+        return Offer(m.auction, self.uav, price, own[out], round(finish, 6), round(after, 6))
+
     def _on_award(self, m: Award, now: float) -> str:
         s = self.session
         if m.seller != s.seller or s.phase not in MEMBER_PHASES:
             return 'drop'
+        lowest = -self.max_price if m.swap is not None else 0
         if (s.contract is not None and m.contract != s.contract) \
-                or not 0 <= m.price <= self.max_price \
-                or (m.winner is not None and not 0 <= m.winner < self.n_uavs):
+                or not lowest <= m.price <= self.max_price \
+                or (m.winner is not None and not 0 <= m.winner < self.n_uavs) \
+                or (m.swap is not None and not 0 <= m.swap < len(self.contract_pois)):
             self.dropped['award that contradicts the auction'] += 1
             return 'drop'
         if m.winner is None or m.winner not in s.members:
@@ -480,7 +507,7 @@ class MarketAgent:
         elif m.winner == self.uav:
             return self._accept(m, now)
         else:
-            s.winner, s.price, s.contract = m.winner, m.price, m.contract
+            s.winner, s.price, s.contract, s.swap = m.winner, m.price, m.contract, m.swap
             self._set_phase('awarded', now)
         return 'done'
 
@@ -488,20 +515,25 @@ class MarketAgent:
         s = self.session
         mine = self.journal.get(m.auction)
         expected = 0.0 if s.trust else getattr(mine, 'price', None)
-        if s.phase != 'bid' or not isinstance(mine, Offer) or m.price != expected:
+        if s.phase != 'bid' or not isinstance(mine, Offer) or m.price != expected \
+                or m.swap != mine.swap:
             self.dropped['award not matching this UAV\'s offer'] += 1
             return 'drop'
         poi = s.poi
         ok = (not self.wallet.holds_poi(poi) and self.wallet.capital >= m.price
-              and self.valuer.can_serve(poi))
+              and self.valuer.can_serve(poi)
+              and (m.swap is None or m.swap in self.wallet.contracts))
         if ok:
+            if m.swap is not None:
+                self.valuer.give(self.wallet.contracts.pop(m.swap))
             self.wallet.contracts[m.contract] = poi
             self.wallet.capital -= m.price
             self.paid[m.auction] = m.price
             self.valuer.gain(poi)
             if s.trust:
                 self.placed_value += mine.price
-        self._send_recorded(Ack(m.auction, self.uav, m.seller, m.contract, m.price, ok))
+        self._send_recorded(Ack(m.auction, self.uav, m.seller, m.contract, m.price, ok,
+                                m.swap))
         self._end_turn('trade' if ok else 'no_sale', now)
         return 'done'
 
@@ -514,12 +546,14 @@ class MarketAgent:
             return self._settle(m, now)
         if s.phase not in MEMBER_PHASES:
             return 'drop'
-        if s.winner is not None and (m.winner != s.winner
+        if s.winner is not None and (m.winner != s.winner or m.swap != s.swap
                                      or (m.accepted and m.price != s.price)):
             self.dropped['ack that contradicts the award'] += 1
             return 'drop'
         if m.accepted:
             s.moves[m.contract] += 1
+            if m.swap is not None:
+                s.moves[m.swap] += 1
         self._end_turn('trade' if m.accepted else 'no_sale', now)
         return 'done'
 
@@ -542,6 +576,7 @@ class MarketAgent:
                 # own gain.
                 if not s.trust:
                     finish, without = (round(f, 6) for f in self.valuer.quote(s.poi))
+                    s.finish = finish
                 s.tested.add(contract)
                 self.auctions += 1
         s.answers = {}
@@ -567,9 +602,12 @@ class MarketAgent:
         if not isinstance(m, expected):
             self.dropped['answer that does not fit the announcement'] += 1
             return 'drop'
-        if isinstance(m, Offer) and not (-self.max_price if s.trust else 0) <= m.price \
-                <= self.max_price:
+        lowest = -self.max_price if s.trust or getattr(m, 'swap', None) is not None else 0
+        if isinstance(m, Offer) and not lowest <= m.price <= self.max_price:
             self.dropped['price beyond all the money there is'] += 1
+            return 'drop'
+        if isinstance(m, Offer) and self._swap_problem(m):
+            self.dropped['swap that does not fit the auction'] += 1
             return 'drop'
         if isinstance(m, Claim) and not all(0 <= c < len(self.contract_pois)
                                             for c in m.contracts):
@@ -578,6 +616,18 @@ class MarketAgent:
         s.answers[m.sender] = m
         self._maybe_decide(now)
         return 'done'
+
+    def _swap_problem(self, m: Offer) -> bool:
+        """A swap offer outside a rebalancing sale, of a contract that does not exist or
+        of the same POI, or with finish steps outside the mission."""
+        s = self.session
+        fields = (m.swap, m.finish, m.finish_after)
+        if all(f is None for f in fields):
+            return False
+        return (any(f is None for f in fields) or s.stage != 1 or s.trust
+                or not 0 <= m.swap < len(self.contract_pois)
+                or self.contract_pois[m.swap] == s.poi
+                or not all(0 <= f <= self.horizon for f in (m.finish, m.finish_after)))
 
     def _maybe_decide(self, now: float) -> None:
         s = self.session
@@ -593,23 +643,44 @@ class MarketAgent:
             self._take_orphans()
             self._end_turn('roll', now)
             return
-        offers = [(m.price, -bidder) for bidder, m in s.answers.items()
+        offers = [m for bidder, m in s.answers.items()
                   if isinstance(m, Offer) and bidder in s.members]
-        best = max(offers, default=None)
         if s.trust:
+            best = max(((m.price, -m.bidder) for m in offers), default=None)
             self._place_in_trust(best, now)
-        elif best is None or best[0] - s.reserve <= self.config.min_gain:
+            return
+        surplus = {m.bidder: self._surplus(m) for m in offers}
+        best = max(((gain, -bidder) for bidder, gain in surplus.items()
+                    if gain is not None), default=None)
+        if best is None or best[0] <= self.config.min_gain:
             self._close_without_sale(now)
         else:
-            self._award(-best[1], best[0], now)
+            self._award(s.answers[-best[1]], now)
 
-    def _award(self, winner: int, price: float, now: float) -> None:
+    def _surplus(self, m: Offer) -> float | None:
+        """What the pair gains by the offer: a sale, its price over what the contract is
+        worth to this UAV; a swap, its price plus what the exchange changes this UAV's
+        utility by plus the pair's later finish brought forward, at the rebalancing price
+        (None: a swap this UAV cannot take)."""
+        s = self.session
+        if m.swap is None:
+            return m.price - s.reserve
+        poi = self.contract_pois[m.swap]
+        if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi) \
+                or self.wallet.capital < -m.price:
+            return None
+        change, after = self.valuer.swap_value(s.poi, poi)
+        forward = max(s.finish, m.finish) - max(after, m.finish_after)
+        return m.price + change + self.config.rebalance_price * forward
+
+    def _award(self, offer: Offer, now: float) -> None:
         s = self.session
         held = self.trust if s.trust else self.wallet.contracts
         self.escrow[s.contract] = held.pop(s.contract)
-        s.winner, s.price = winner, price
+        s.winner, s.price, s.swap = offer.bidder, offer.price, offer.swap
         self._set_phase('award', now)
-        self._send_recorded(Award(s.auction, self.uav, s.contract, winner, price))
+        self._send_recorded(Award(s.auction, self.uav, s.contract, offer.bidder, offer.price,
+                                  offer.swap))
 
     def _close_without_sale(self, now: float) -> None:
         s = self.session
@@ -631,7 +702,7 @@ class MarketAgent:
             self._send_recorded(Award(s.auction, self.uav, s.contract, self.uav, 0.0))
             self._end_turn('trade', now)
         elif best is not None:
-            self._award(-best[1], 0.0, now)
+            self._award(Offer(s.auction, -best[1], 0.0), now)
         else:
             if not able and s.contract not in self.unplaced:
                 self.unplaced.add(s.contract)
@@ -643,8 +714,8 @@ class MarketAgent:
     def _settle(self, m: Ack, now: float) -> str:
         """The winner's ack, checked against this seller's own award."""
         s = self.session
-        if (m.auction, m.winner, m.contract, m.price) != (s.auction, s.winner, s.contract,
-                                                          s.price):
+        if (m.auction, m.winner, m.contract, m.price, m.swap) != (
+                s.auction, s.winner, s.contract, s.price, s.swap):
             self.dropped['ack that contradicts the award'] += 1
             return 'drop'
         if not m.accepted:
@@ -658,6 +729,10 @@ class MarketAgent:
             self.wallet.capital += m.price
             self.received[m.auction] = m.price
             self.valuer.give(s.poi)
+            if m.swap is not None:
+                self.wallet.contracts[m.swap] = self.contract_pois[m.swap]
+                self.valuer.gain(self.contract_pois[m.swap])
+                s.moves[m.swap] += 1
             self.trades += 1
         s.moves[s.contract] += 1
         self._end_turn('trade', now)
@@ -703,7 +778,7 @@ class MarketAgent:
             s.quiet += 1     # the turn of a UAV that is not in the session passes at once
             s.turn += 1
         s.auction = f'{s.id}:{s.turn}'
-        s.contract = s.poi = s.winner = None
+        s.contract = s.poi = s.winner = s.swap = s.finish = None
         s.trust, s.kind, s.answers = False, '', {}
         self._set_phase('wait', now)
         if s.seller == self.uav:

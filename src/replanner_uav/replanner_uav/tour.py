@@ -143,6 +143,17 @@ class Tour:
         """What the tour loses without ``poi`` (negative: the POI is a burden)."""
         return self.value() - utility(self.model, [p for p in self.order if p != poi])
 
+    def exchanged(self, out: int, poi: int) -> 'Tour':
+        """This tour with ``out`` handed over and ``poi`` put where the tour ends soonest
+        (then at the best utility)."""
+        rest = [p for p in self.order if p != out]
+        orders = [rest[:at] + [poi] + rest[at:] for at in range(len(rest) + 1)]
+
+        def key(order):
+            value, finish, made = evaluate(self.model, order)
+            return -made, finish, -value
+        return Tour(self.model, min(orders, key=key))
+
     def insert(self, poi: int) -> None:
         _, at = self.insertion(poi)
         self.order.insert(at, poi)
@@ -215,8 +226,13 @@ class TourValuer:
         return self.tour.removal_loss(poi)
 
     def quote(self, poi: int) -> tuple[float, float]:
-        """The seller's finish step with and without ``poi``, announced with its auction."""
-        return self.tour.finish(), self.tour.finish_without(poi)
+        """The seller's finish step with and without ``poi``, announced with its auction
+        (without it, in the shortest order of the rest while the session rebalances)."""
+        if not self.shortest:
+            return self.tour.finish(), self.tour.finish_without(poi)
+        rest = Tour(self.tour.model, [p for p in self.tour.order if p != poi])
+        rest.shorten()
+        return self.tour.finish(), rest.finish()
 
     def marginal(self, poi: int, quote: tuple[float, float] | None = None,
                  finish_price: float = 0.0) -> float:
@@ -230,6 +246,31 @@ class TourValuer:
         gain, at = self.tour.insertion(poi, bonus)
         self._bid_at = (poi, at)
         return gain
+
+    def swap_offer(self, poi: int, quote: tuple[float, float], own) -> tuple | None:
+        """The POI of ``own`` (this UAV's own, that it may hand over) to give for ``poi`` so
+        that this UAV ends soonest, with what the exchange is worth to it and the steps its
+        tour ends at now and after: (POI, value, finish, finish after); None if no
+        exchange brings the pair's later finish (seller's, from ``quote``, or this UAV's)
+        forward."""
+        self._bid_at = None
+        now = self.tour.finish()
+        before = max(quote[0], now)
+        best = None
+        for out in own:
+            if out == poi:
+                continue
+            tour = self.tour.exchanged(out, poi)
+            after = tour.finish()
+            if after < before and (best is None or (after, -tour.value()) < best[0]):
+                best = ((after, -tour.value()), out, tour.value() - self.tour.value(), after)
+        return None if best is None else (best[1], best[2], now, best[3])
+
+    def swap_value(self, out: int, poi: int) -> tuple[float, float]:
+        """What handing over ``out`` for ``poi`` changes this UAV's utility by, and the step
+        its tour would end at."""
+        tour = self.tour.exchanged(out, poi)
+        return tour.value() - self.tour.value(), tour.finish()
 
     def can_serve(self, poi: int) -> bool:
         """The POI still needs this UAV, and its table can fly there (in time from here, or
