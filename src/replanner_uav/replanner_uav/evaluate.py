@@ -29,6 +29,7 @@ from replanner_world.scenario import Scenario, ScenarioConfig, generate
 from .baselines import BASELINES, REFERENCE_SOLUTIONS, ExactPaths, exact_finish, fly_baseline
 from .config import Settings
 from .market import MARKET_RULES
+from .uav import FLIGHT_RULES
 from .mission import allocate, fly
 from .paths import EVALUATION_CACHE
 from .trainer import Trainer
@@ -215,6 +216,7 @@ def cell_digest(cell: Cell, settings: Settings, plan: Plan) -> str:
         body['market'] = cell_settings(cell, settings).market
         body['rules'] = MARKET_RULES
         body['records'] = ['allocation_makespan']
+    body['flight'] = FLIGHT_RULES
     if cell.iterations > 1:
         body['bins'] = plan.reward_bins
     text = json.dumps(body, default=asdict, sort_keys=True)

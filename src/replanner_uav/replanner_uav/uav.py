@@ -168,6 +168,11 @@ class UavBrain:
         return safe_action(self.scenario, self.cell, ranked, mine, others)
 
 
+FLIGHT_RULES = 2
+"""Version of how UAVs give way to each other in flight (bumped when a change alters the
+missions of every planner; the evaluation's cached cells key on it)."""
+
+
 def flight_priorities(idle, step: int) -> list[tuple[int, int]]:
     """Every UAV's priority this step (lower goes first): busy UAVs before idle ones, then
     in an order that turns by one place every step. With a fixed order two UAVs could
