@@ -18,15 +18,26 @@ announces one of:
   auction ahead of its own, the contracts that live UAVs hold fewer of than their POIs
   still need (those of UAVs lost, and whatever they were buying when they died).
 
+Once a full round of turns passes without a trade, the session's second stage
+*rebalances* (with ``market.rebalance_price`` > 0): every contract may be offered again,
+tours are kept in their shortest order, a step of the pair's later finish is priced at
+``rebalance_price``, and a member that would not buy outright may offer a *swap*: one of
+its own contracts in exchange, a price on top (negative: it asks to be paid) and its
+finish steps now and after. The seller takes the offer that raises the pair's estimated
+utility (plus, for a swap, the pair's finish brought forward at that price) the most.
+Each announcement carries its stage, and bidders price by it.
+
 A trade is a handshake with escrow: on the award the seller moves the contract out of its
 wallet; the winner checks the award against its own offer, takes the contract, pays and
 acknowledges; the seller, checking the ack against its own award, is paid. Money is
 conserved (capital plus payments in flight, ``paid`` minus ``received``), a contract
 never has two live holders, and a contract in escrow goes back to the seller only if the
-winner is lost. Every trade raises the pair's estimated utility by more than
-``min_gain``; each UAV offers each contract at most once between trades, and a bidder
-buys a contract at most once per member in a session, so sessions end: when a full
-round of N turns has passed.
+winner is lost; in a swap the winner hands its own contract over with its ack (if the
+seller dies before it takes it, the roll call re-places it). Every trade raises the
+pair's estimated utility by more than ``min_gain``; each UAV offers each contract at
+most once between trades, and a contract changes hands at most once per member in each
+stage of a session, so sessions end: when a full round of N turns has passed in the last
+stage.
 
 Robustness: every message is idempotent. The side that waits re-sends (the seller its
 announcement until every member answered, then its award until the winner acknowledged;
@@ -602,13 +613,14 @@ class MarketAgent:
         if not isinstance(m, expected):
             self.dropped['answer that does not fit the announcement'] += 1
             return 'drop'
-        lowest = -self.max_price if s.trust or getattr(m, 'swap', None) is not None else 0
-        if isinstance(m, Offer) and not lowest <= m.price <= self.max_price:
-            self.dropped['price beyond all the money there is'] += 1
-            return 'drop'
-        if isinstance(m, Offer) and self._swap_problem(m):
-            self.dropped['swap that does not fit the auction'] += 1
-            return 'drop'
+        if isinstance(m, Offer):
+            lowest = -self.max_price if s.trust or m.swap is not None else 0
+            if not lowest <= m.price <= self.max_price:
+                self.dropped['price beyond all the money there is'] += 1
+                return 'drop'
+            if self._swap_problem(m):
+                self.dropped['swap that does not fit the auction'] += 1
+                return 'drop'
         if isinstance(m, Claim) and not all(0 <= c < len(self.contract_pois)
                                             for c in m.contracts):
             self.dropped['claim of a contract that does not exist'] += 1
