@@ -192,6 +192,50 @@ def test_a_silent_live_seller_turn_times_out_and_the_session_goes_on():
     assert all(a.session.turn >= 1 and a.timeouts == 1 for a in agents[1:])
 
 
+def silenced(agent, kind):
+    """The agent stays alive and keeps talking, but never sends messages of ``kind``
+    (for awards: never hears them either, so that it takes nothing it does not ack)."""
+    publish, hear = agent._publish, agent.on_message
+    agent._publish = lambda m: None if isinstance(m, kind) else publish(m)
+    if kind is Ack:
+        agent.on_message = lambda m, now: None if isinstance(m, Award) else hear(m, now)
+
+
+def run_until_done(agents, until, step=1.0):
+    bus, now = agents[0].bus, 0.0
+    for a in sorted(agents, key=lambda a: a.uav):
+        a.begin(0, [b.uav for b in agents], now)
+    bus.drain(now)
+    while now < until and any(a.active for a in agents):
+        now += step
+        for a in agents:
+            a.tick(now)
+        bus.drain(now)
+    return now
+
+
+@pytest.mark.parametrize('kind', [Ack, Award])
+def test_a_live_peer_that_never_finishes_its_part_of_a_turn_does_not_stall_the_session(kind):
+    # A winner that never acknowledges, or a seller that never awards: each turn it holds
+    # up ends without a sale after a few turn timeouts, and the session still ends with
+    # every contract held once and the money where it was.
+    config = replace(MarketConfig(), turn_timeout=10.0, offer_timeout=5.0)
+    agents = make_market(3, 6, [1] * 6, 80, 2, config)
+    silenced(agents[1], kind)
+    ended = run_until_done(agents, until=5_000.0, step=2.0)
+    assert not any(a.active for a in agents) and ended < 5_000.0
+    assert sum(a.timeouts for a in agents) >= 1
+    assert_holdings_sound(agents, 6, 3 * config.capital)
+
+
+def test_an_award_that_does_not_match_the_offer_is_refused_at_once():
+    seller, bidder, announce, offer = seller_and_bidder()
+    bidder.on_message(Award(announce.auction, 0, announce.contract, 1, offer.price + 1), 0.0)
+    refusal, = [m for m in bidder.bus.queue if isinstance(m, Ack)]
+    assert not refusal.accepted and refusal.price == offer.price + 1
+    assert bidder.wallet.contracts == {} and bidder.session.turn == 1
+
+
 def test_a_seller_the_world_reports_lost_leaves_the_session_at_once():
     agents = make_market(3, 4, [1] * 4, 80, 1)
     for a in agents[1:]:

@@ -122,6 +122,11 @@ MARKET_RULES = 12
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
+STUCK_AFTER = {'bid': 2, 'awarded': 2, 'award': 4}
+"""Turn timeouts after which a turn a live peer never finished ends without a sale: a
+member waiting for the award or the winner's ack, a seller waiting for the winner's ack
+(longest: taking the contract back is safe only once the winner's ack cannot be on its
+way)."""
 RETRY_CAP = 4
 """The re-send interval doubles up to this many times ``market.retry_interval``."""
 
@@ -295,16 +300,37 @@ class MarketAgent:
         s = self.session
         if not self.active:
             return
-        if s.phase == 'collect' and s.kind == 'sale' and now >= self._offer_deadline():
+        if s.phase == 'collect' and s.kind in ('sale', 'pass') \
+                and now >= self._offer_deadline():
             self.timeouts += 1
             self._decide(now)
         elif s.phase == 'wait' and now - s.started >= self.config.turn_timeout:
             self.timeouts += 1
             self.events.append(('warning', f'turn {s.auction} of UAV {s.seller} was silent'))
             self._end_turn('pass', now)
+        elif s.phase in STUCK_AFTER and \
+                now - s.started >= STUCK_AFTER[s.phase] * self.config.turn_timeout:
+            self.timeouts += 1
+            self._give_up(now)
         elif now >= s.retry_at:
             self._resend(now)
         self._drain(now)
+
+    def _give_up(self, now: float) -> None:
+        """A live peer started a turn with this UAV and never finished it (an award that
+        never came, an ack that never came): the turn ends without a sale. A member
+        refuses whatever award may still come; a seller takes its contract back (an
+        honest winner's ack cannot stay lost that long while the seller re-sends)."""
+        s = self.session
+        waited_for = s.winner if s.phase in ('award', 'awarded') else s.seller
+        self.events.append(('warning', f'turn {s.auction}: UAV {waited_for} never finished '
+                                       'it; ending it without a sale'))
+        if s.phase == 'bid':
+            self.journal[s.auction] = Ack(s.auction, self.uav, s.seller, s.contract, 0.0,
+                                          False)
+        elif s.phase == 'award':
+            self._take_back()
+        self._end_turn('no_sale', now)
 
     def _offer_deadline(self) -> float:
         """When the seller decides without the members still to answer: once one of them
@@ -517,7 +543,7 @@ class MarketAgent:
             self._end_turn('trade', now)
         elif m.winner == self.uav:
             return self._accept(m, now)
-        else:
+        elif s.phase != 'awarded':      # a copy of the award must not restart the clock
             s.winner, s.price, s.contract, s.swap = m.winner, m.price, m.contract, m.swap
             self._set_phase('awarded', now)
         return 'done'
@@ -529,6 +555,11 @@ class MarketAgent:
         if s.phase != 'bid' or not isinstance(mine, Offer) or m.price != expected \
                 or m.swap != mine.swap:
             self.dropped['award not matching this UAV\'s offer'] += 1
+            if s.phase == 'bid':      # refused at once: the seller need not wait for an ack
+                self._send_recorded(Ack(m.auction, self.uav, m.seller, m.contract, m.price,
+                                        False, m.swap))
+                self._end_turn('no_sale', now)
+                return 'done'
             return 'drop'
         poi = s.poi
         ok = (not self.wallet.holds_poi(poi) and self.wallet.capital >= m.price
