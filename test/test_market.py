@@ -228,6 +228,20 @@ def test_a_live_peer_that_never_finishes_its_part_of_a_turn_does_not_stall_the_s
     assert_holdings_sound(agents, 6, 3 * config.capital)
 
 
+def test_a_turn_pass_a_live_member_never_acknowledges_ends_at_the_offer_deadline():
+    config = MarketConfig()
+    agents = make_market(3, 2, [1, 1], 80, 1, config)
+    seller = agents[0]
+    seller.wallet.contracts.clear()
+    seller.valuer.tour.order.clear()
+    seller.begin(0, [0, 1, 2], now=0.0)        # nothing to offer: it passes the turn
+    assert seller.session.kind == 'pass' and seller.session.phase == 'collect'
+    seller.tick(config.offer_timeout - 0.1)
+    assert seller.session.turn == 0
+    seller.tick(config.offer_timeout + 0.1)    # UAVs 1 and 2 alive, never answering
+    assert seller.session.turn >= 1 and seller.timeouts == 1
+
+
 def test_an_award_that_does_not_match_the_offer_is_refused_at_once():
     seller, bidder, announce, offer = seller_and_bidder()
     bidder.on_message(Award(announce.auction, 0, announce.contract, 1, offer.price + 1), 0.0)
