@@ -5,9 +5,9 @@ UAVs x 15/20/25 POIs) against ``ssi-minimax`` and ``ortools-makespan`` (both wit
 shortest paths) on the same maps. Each map's completion time is compared with the best
 any planner reached there and with a lower bound no allocation can beat (every POI needs
 its k-th nearest UAV to fly to it at least), and the tables' routes are compared with
-exact shortest paths. Maps come in two splits: *tuning* seeds, which
-the market's defaults may be chosen on, and *held-out* seeds, which are never looked at
-while tuning; the report gives both, and the claims are read on the held-out ones.
+exact shortest paths. Maps come in splits: *tuning* seeds, which the market's defaults
+may be chosen on, and *held-out* and *unseen* seeds, which are never looked at while
+tuning; the report gives each, and the claims are read on the held-out ones.
 """
 from __future__ import annotations
 
@@ -27,6 +27,10 @@ from .store import DEFAULT_CACHE, cached_tables
 
 TUNING_SEEDS = (200, 201, 202, 203)
 HELD_OUT_SEEDS = (300, 301, 302, 303, 304)
+UNSEEN_SEEDS = (400, 401, 402, 403, 404)
+"""A second held-out set, first flown with market rules 12 after every choice was made
+(the held-out seeds had been reported on for earlier rules)."""
+SEEDS = {'tuning': TUNING_SEEDS, 'held-out': HELD_OUT_SEEDS, 'unseen': UNSEEN_SEEDS}
 SWARM_SIZES = (3, 6, 9)
 POI_COUNTS = (15, 20, 25)
 PAPER_SETTING = (3, 20)
@@ -45,9 +49,8 @@ class Map:
 
 
 def maps(splits=('tuning', 'held-out')) -> list[Map]:
-    seeds = {'tuning': TUNING_SEEDS, 'held-out': HELD_OUT_SEEDS}
     return [Map(split, u, p, s) for split in splits for u in SWARM_SIZES for p in POI_COUNTS
-            for s in seeds[split]]
+            for s in SEEDS[split]]
 
 
 def lower_bound(scenario: Scenario, paths: ExactPaths | None = None) -> int:
@@ -133,7 +136,7 @@ def summary(records: list[dict]) -> list[str]:
     """Per split: median ratios (paper setting, whole grid), economic at least as fast as
     ssi-minimax, complete missions."""
     out = []
-    for split in ('tuning', 'held-out'):
+    for split in SEEDS:
         group = [r for r in records if r['map'].split == split]
         if group:
             out.append(f'{split}: {len(group)} maps; ' + '; '.join(_split_summary(group)))

@@ -208,8 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='faults: fault seeds per map and setting (default: 2)')
     p.add_argument('--jobs', type=_positive, default=None,
                    help='faults, allocation: worker processes (default: one per core)')
-    p.add_argument('--split', choices=('tuning', 'held-out', 'both'), default='both',
-                   help='allocation: which maps (default: both)')
+    p.add_argument('--split', choices=('tuning', 'held-out', 'unseen', 'both'),
+                   default='both',
+                   help='allocation: which maps (both: tuning and held-out; default)')
     p.add_argument('--reference-solutions', type=_positive, default=REFERENCE_SOLUTIONS,
                    help='allocation: improving solutions the OR-Tools reference may go '
                         f'through (default: {REFERENCE_SOLUTIONS})')

@@ -501,8 +501,9 @@ def _markdown(plan, command, seconds, rows, times, finals, distances, reward, ca
         '- All planners fly under the same rules and safety filter: the collision column '
         'counts what the world measured.',
         '- `economic` values contracts with the market prices of `config/replanner.yaml` '
-        '(`market.latency_price`, `market.makespan_price`, chosen on the seed-7 presets, '
-        'not on these seeds); `economic (paper-valuation)` sets both to 0.',
+        '(`market.latency_price`, `market.makespan_price` and `market.rebalance_price`, '
+        'chosen on other seeds, never on these); `economic (paper-valuation)` sets all '
+        'three to 0 (no pricing of time, no rebalancing stage).',
         '',
     ]
     return '\n'.join(parts)
