@@ -175,7 +175,8 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                   contracts=[10**6], trust=[], idle=True)],
             'market/heartbeat': [wire('heartbeat', 99, uav=99, step=0, contracts=[],
                                       capital=1.0, trading=False)],
-            'market/offer': [wire('offer', 77, auction='0:0', bidder=77, price=1.0)],
+            'market/offer': [wire('offer', 77, auction='0:0', bidder=77, price=1.0,
+                                  swap=None, finish=None, finish_after=None)],
         }
         for topic, pub in pubs.items():
             for text in undecodable:
