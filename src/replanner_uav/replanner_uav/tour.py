@@ -97,6 +97,13 @@ def finish_of(model: CostModel, order) -> float:
     return finish if made == len(order) else float(model.horizon)
 
 
+def shortness(model: CostModel, order) -> tuple[int, float, float]:
+    """What the shortest order minimizes: the visits missed first, then the step of the
+    last visit, then the utility given up."""
+    value, finish, made = evaluate(model, order)
+    return -made, finish, -value
+
+
 class Tour:
     """An ordered list of POIs with cheapest insertion, removal and relocation."""
 
@@ -148,11 +155,7 @@ class Tour:
         (then at the best utility)."""
         rest = [p for p in self.order if p != out]
         orders = [rest[:at] + [poi] + rest[at:] for at in range(len(rest) + 1)]
-
-        def key(order):
-            value, finish, made = evaluate(self.model, order)
-            return -made, finish, -value
-        return Tour(self.model, min(orders, key=key))
+        return Tour(self.model, min(orders, key=lambda order: shortness(self.model, order)))
 
     def insert(self, poi: int) -> None:
         _, at = self.insertion(poi)
@@ -180,11 +183,7 @@ class Tour:
         runs of up to ``longest_segment`` POIs, either way round, while that helps; ties
         keep the higher utility). The market values contracts by the reward, which favours
         early visits; the mission ends with the last one."""
-        def key(order):
-            value, finish, made = evaluate(self.model, order)
-            return -made, finish, -value
-
-        best = key(self.order)
+        best = shortness(self.model, self.order)
         improved = True
         while improved:
             improved = False
@@ -195,8 +194,9 @@ class Tour:
                     for at in range(len(rest) + 1):
                         for piece in (run, run[::-1]):
                             order = rest[:at] + piece + rest[at:]
-                            if key(order) < best:
-                                self.order, best, improved = order, key(order), True
+                            score = shortness(self.model, order)
+                            if score < best:
+                                self.order, best, improved = order, score, True
 
     def next_target(self) -> int | None:
         return self.order[0] if self.order else None
