@@ -34,6 +34,20 @@ def test_counts_sessions_and_trades_once_whatever_is_resent():
     assert summary['auctions'] == 1 and summary['turn_passes'] == 2
     assert summary['trades'] == 1 and summary['offers'] == 1 and summary['passes'] == 2
     assert summary['sessions'] == 1 and summary['converged_sessions'] == 1
+    assert summary['swaps'] == 0
+
+
+def test_a_swap_is_a_trade_and_counted_as_a_swap_once():
+    audit = MarketAudit()
+    messages = (Announce('0:0', 0, 0, 0, 1, 0, 9.0, 9.0, stage=1),
+                Offer('0:0', 1, -2.0, 3, 8.0, 4.0), Award('0:0', 0, 1, 1, -2.0, 3),
+                Ack('0:0', 1, 0, 1, -2.0, True, 3), Announce('0:1', 0, 1, 1, 2, 1, 6.0, 5.0,
+                                                        stage=1),
+                Pass('0:1', 0), Award('0:1', 1, 2, None, 0.0))
+    for message in messages + messages[3:4]:
+        audit.hear(message)
+    summary = audit.summary()
+    assert summary['trades'] == 1 and summary['swaps'] == 1 and summary['acks'] == 1
 
 
 def test_a_roll_call_is_not_a_turn_pass():

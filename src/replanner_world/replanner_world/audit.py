@@ -15,7 +15,7 @@ from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Offer, Pass
 
 COUNTED = {Offer: 'offers', Pass: 'passes', Award: 'awards', Claim: 'claims'}
 KEYS = ('auctions', 'offers', 'passes', 'claims', 'awards', 'acks', 'turn_passes',
-        'roll_calls', 'trades')
+        'roll_calls', 'trades', 'swaps')
 
 
 class MarketAudit:
@@ -42,6 +42,7 @@ class MarketAudit:
         elif kind is Ack:
             self.counts['acks'] += 1
             self.counts['trades'] += message.accepted
+            self.counts['swaps'] += message.accepted and message.swap is not None
         else:
             self.counts[COUNTED[kind]] += 1
 
