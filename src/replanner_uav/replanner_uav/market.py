@@ -471,7 +471,8 @@ class MarketAgent:
         quote = None if m.finish is None or m.finish_without is None \
             else (m.finish, m.finish_without)
         offer = None
-        if s.moves[m.contract] < len(s.members):
+        if s.moves[m.contract] < len(s.members) and not self.wallet.holds_poi(m.poi) \
+                and self.valuer.can_serve(m.poi):
             price = self._bid(m.poi, quote, m.trust, m.stage)
             offer = Offer(m.auction, self.uav, price) if price is not None \
                 else self._swap_offer(m, quote)
@@ -497,11 +498,10 @@ class MarketAgent:
         return ''
 
     def _bid(self, poi: int, quote, trust: bool = False, stage: int = 0) -> float | None:
-        """This UAV's offer: its marginal value (with the finish priced as the seller's
-        stage says), capped by its capital; for a contract in trust (paid nothing, and
-        someone must serve it) even a loss, which ranks the offers."""
-        if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi):
-            return None
+        """This UAV's offer for a POI it can serve and does not hold: its marginal value
+        (with the finish priced as the seller's stage says), capped by its capital; for a
+        contract in trust (paid nothing, and someone must serve it) even a loss, which
+        ranks the offers."""
         finish_price = self.config.rebalance_price if stage else self.config.makespan_price
         price = min(self.valuer.marginal(poi, quote, finish_price), self.wallet.capital)
         if trust:
@@ -513,8 +513,7 @@ class MarketAgent:
         offer one of its own for it, if the exchange brings the pair's later finish
         forward (the seller weighs that, knowing both sides)."""
         s = self.session
-        if m.stage != 1 or m.trust or quote is None or self.wallet.holds_poi(m.poi) \
-                or not self.valuer.can_serve(m.poi):
+        if m.stage != 1 or m.trust or quote is None:
             return None
         own = {poi: c for c, poi in sorted(self.wallet.contracts.items())
                if s.moves[c] < len(s.members)}
@@ -529,9 +528,8 @@ class MarketAgent:
         s = self.session
         if m.seller != s.seller or s.phase not in MEMBER_PHASES:
             return 'drop'
-        lowest = -self.max_price if m.swap is not None else 0
         if (s.contract is not None and m.contract != s.contract) \
-                or not lowest <= m.price <= self.max_price \
+                or not self._price_possible(m.price, m.swap is not None) \
                 or (m.winner is not None and not 0 <= m.winner < self.n_uavs) \
                 or (m.swap is not None and not 0 <= m.swap < len(self.contract_pois)):
             self.dropped['award that contradicts the auction'] += 1
@@ -645,8 +643,7 @@ class MarketAgent:
             self.dropped['answer that does not fit the announcement'] += 1
             return 'drop'
         if isinstance(m, Offer):
-            lowest = -self.max_price if s.trust or m.swap is not None else 0
-            if not lowest <= m.price <= self.max_price:
+            if not self._price_possible(m.price, s.trust or m.swap is not None):
                 self.dropped['price beyond all the money there is'] += 1
                 return 'drop'
             if self._swap_problem(m):
@@ -659,6 +656,11 @@ class MarketAgent:
         s.answers[m.sender] = m
         self._maybe_decide(now)
         return 'done'
+
+    def _price_possible(self, price: float, signed: bool) -> bool:
+        """No price beyond all the money there is; below zero only where a price may be
+        negative (a contract in trust, a swap)."""
+        return (-self.max_price if signed else 0) <= price <= self.max_price
 
     def _swap_problem(self, m: Offer) -> bool:
         """A swap offer outside a rebalancing sale, of a contract that does not exist or

@@ -254,17 +254,17 @@ class TourValuer:
         exchange brings the pair's later finish (seller's, from ``quote``, or this UAV's)
         forward."""
         self._bid_at = None
-        now = self.tour.finish()
+        now, held = self.tour.finish(), self.tour.value()
         before = max(quote[0], now)
         best = None
         for out in own:
             if out == poi:
                 continue
             tour = self.tour.exchanged(out, poi)
-            after = tour.finish()
-            if after < before and (best is None or (after, -tour.value()) < best[0]):
-                best = ((after, -tour.value()), out, tour.value() - self.tour.value(), after)
-        return None if best is None else (best[1], best[2], now, best[3])
+            after, value = tour.finish(), tour.value()
+            if after < before and (best is None or (after, -value) < best[0]):
+                best = ((after, -value), out, value - held)
+        return None if best is None else (best[1], best[2], now, best[0][0])
 
     def swap_value(self, out: int, poi: int) -> tuple[float, float]:
         """What handing over ``out`` for ``poi`` changes this UAV's utility by, and the step
