@@ -545,6 +545,8 @@ def test_a_swap_brings_both_finishes_forward_where_no_sale_would():
     assert [a.valuer.tour.finish() for a in agents] == [14, 10]
     # UAV 0 auctions its contract (turn 0); UAV 1 offers its own in exchange.
     assert [(m.winner, m.contract, m.swap, m.accepted) for m in acks] == [(1, 1, 0, True)]
+    # The seller counts both contracts as moved once (what bounds the session's trades).
+    assert (agents[0].session.moves[0], agents[0].session.moves[1]) == (1, 1)
     assert sum(a.wallet.capital for a in agents) == pytest.approx(2000.0)
     assert_holdings_sound(agents, 2, 2000.0)
 
