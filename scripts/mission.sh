@@ -5,15 +5,21 @@ usage() {
   cat <<'USAGE'
 Usage: scripts/mission.sh --scenario FILE --out DIR [--planner economic|qlearning]
                           [--config FILE] [--param NAME:=VALUE]... [--timeout SECONDS]
-                          [--unsigned] [--allow-incomplete] [-- REPLANNER_ARGS...]
+                          [--unsigned] [--allow-incomplete] [--uavs-per-process K]
+                          [-- REPLANNER_ARGS...]
 
 Makes sure the UAV tables are trained (the same cache as `replanner fly`), starts the world
-node and one process per UAV on a DDS domain of its own (kept on this machine), waits for
+node and the UAV nodes on a DDS domain of its own (kept on this machine), waits for
 the mission to end, and writes DIR/result.json, DIR/result.png, DIR/scenario.json and the
 nodes' logs under DIR/logs. Every message is signed: the keys of the world, the operator
 and each UAV go to DIR/keys (replanner keys), each node gets its own private key and the
 roster; --unsigned runs without (anyone on the domain could then forge messages). It
 stops every process it started, by PID.
+
+--uavs-per-process K hosts K UAV nodes in each UAV process, on one executor (as ROS 2
+composition does; default 1): each is still a node of its own, with its own table, wallet
+and key, and talks to the others only over the topics. The per-node parameters go to
+DIR/uav_nodes.yaml, one block per node (uav_0, uav_1, ...).
 
 --config FILE is a ROS 2 parameter file over config/replanner.yaml (learning, reward,
 market and world blocks, the file `replanner --config` takes); --param NAME:=VALUE sets one
@@ -27,12 +33,12 @@ learning:=true) stays there and never changes the cache.
 
 Exit codes: 0 the mission completed (or ended with POIs left, with --allow-incomplete);
 1 it did not finish within --timeout (default 300 s), the world failed, a node refused
-its input or every UAV died (one UAV dying is a UAV lost: the swarm flies on); 2 bad arguments,
+its input or every UAV process died (one dying loses its UAVs: the swarm flies on); 2 bad arguments,
 parameters or scenario; 3 it ended with POIs left; 4 the contract audit found market
 breaches.
 USAGE
 }
-scenario='' out='' planner=economic timeout=300 signed=true config='' allow=()
+scenario='' out='' planner=economic timeout=300 signed=true config='' allow=() per_process=1
 params=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -43,6 +49,7 @@ while [ $# -gt 0 ]; do
     --timeout) timeout="${2:?--timeout needs seconds}"; shift 2 ;;
     --unsigned) signed=false; shift ;;
     --allow-incomplete) allow=(--allow-incomplete); shift ;;
+    --uavs-per-process) per_process="${2:?--uavs-per-process needs a number}"; shift 2 ;;
     --config) config="${2:?--config needs a file}"; shift 2 ;;
     --param) params+=(--param "${2:?--param needs NAME:=VALUE}"); shift 2 ;;
     --) shift; break ;;
@@ -52,6 +59,7 @@ done
 [ -n "$scenario" ] && [ -n "$out" ] || { echo "mission.sh: --scenario and --out are required" >&2; exit 2; }
 case "$planner" in economic|qlearning) ;; *) echo "mission.sh: --planner must be economic or qlearning" >&2; exit 2 ;; esac
 case "$timeout" in ''|*[!0-9]*) echo "mission.sh: --timeout must be whole seconds" >&2; exit 2 ;; esac
+case "$per_process" in ''|*[!0-9]*|0) echo "mission.sh: --uavs-per-process must be a positive whole number" >&2; exit 2 ;; esac
 # A domain of this run's own, so that parallel missions never hear each other.
 export REPLANNER_DEFAULT_DOMAIN=$(( $$ % 90 + 110 ))
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
@@ -101,42 +109,56 @@ trap 'exit 130' INT TERM
   >"$out/logs/world.log" 2>&1 &
 world=$!
 pids+=("$world")
+# One parameter block per UAV node (the script's own settings: they come last and win).
+nodes_yaml="$out/uav_nodes.yaml"
 for ((u = 0; u < uavs; u++)); do
-  keys=()
+  printf 'uav_%d:\n  ros__parameters:\n    uav_id: %d\n    planner: %s\n' "$u" "$u" "$planner"
+  printf '    table: "%s"\n    scenario_file: "%s"\n    exit_on_done: true\n' \
+    "$tables/uav_$u.npz" "$out/scenario.json"
   if $signed; then
-    keys=(-p "key_file:=$out/keys/uav_$u.key" -p "roster_file:=$out/keys/roster.json")
+    printf '    key_file: "%s"\n    roster_file: "%s"\n' "$out/keys/uav_$u.key" \
+      "$out/keys/roster.json"
   fi
-  "$venv_bin/uav_node" --ros-args -r "__node:=uav_$u" --params-file "$root/config/replanner.yaml" \
-    --params-file "$out/params.yaml" \
-    -p "uav_id:=$u" -p "planner:=$planner" -p "table:=$tables/uav_$u.npz" \
-    -p "scenario_file:=$out/scenario.json" -p exit_on_done:=true "${keys[@]}" \
-    >"$out/logs/uav_$u.log" 2>&1 &
+done > "$nodes_yaml.tmp"
+mv "$nodes_yaml.tmp" "$nodes_yaml"
+hosts=()    # per UAV process: the first and last UAV it hosts
+for ((first = 0; first < uavs; first += per_process)); do
+  last=$(( first + per_process - 1 < uavs - 1 ? first + per_process - 1 : uavs - 1 ))
+  names="uav_$first" log="uav_$first"
+  for ((u = first + 1; u <= last; u++)); do names+=",uav_$u"; done
+  [ "$last" -gt "$first" ] && log="uav_$first-$last"
+  "$venv_bin/uav_node" --nodes "$names" --ros-args --params-file "$root/config/replanner.yaml" \
+    --params-file "$out/params.yaml" --params-file "$nodes_yaml" >"$out/logs/$log.log" 2>&1 &
   pids+=("$!")
+  hosts+=("$first:$last:$log")
 done
-echo "mission.sh: world pid $world, $uavs UAV processes, ROS_DOMAIN_ID=$ROS_DOMAIN_ID" >&2
+echo "mission.sh: world pid $world, $uavs UAVs in ${#hosts[@]} processes, ROS_DOMAIN_ID=$ROS_DOMAIN_ID" >&2
 
-# A UAV node that refused its parameters or input (exit 2) means the mission cannot be
-# what was asked for: stop. One that dies otherwise is a UAV lost, which the swarm flies
-# on without (the world re-places its contracts); only when every UAV is gone, stop.
+# A UAV process that refused its parameters or input (exit 2) means the mission cannot be
+# what was asked for: stop. One that dies otherwise loses its UAVs, which the swarm flies
+# on without (the world re-places their contracts); only when every one is gone, stop.
 declare -A ended=()
 uav_failed() {
-  local u code failed=0
-  for ((u = 0; u < uavs; u++)); do
-    if [ -z "${ended[$u]:-}" ] && ! kill -0 "${pids[u + 1]}" 2>/dev/null; then
+  local h code failed=0 first last log who
+  for ((h = 0; h < ${#hosts[@]}; h++)); do
+    IFS=: read -r first last log <<<"${hosts[h]}"
+    who="UAVs $first-$last"
+    [ "$first" -eq "$last" ] && who="UAV $first"
+    if [ -z "${ended[$h]:-}" ] && ! kill -0 "${pids[h + 1]}" 2>/dev/null; then
       code=0
-      wait "${pids[u + 1]}" || code=$?
-      ended[$u]=$code
+      wait "${pids[h + 1]}" || code=$?
+      ended[$h]=$code
       if [ "$code" -eq 2 ]; then
-        echo "mission.sh: the node of UAV $u refused its input (exit 2); see $out/logs/uav_$u.log" >&2
+        echo "mission.sh: the process of $who refused its input (exit 2); see $out/logs/$log.log" >&2
         return 0
       elif [ "$code" -ne 0 ]; then
-        echo "mission.sh: the node of UAV $u died (exit $code); the swarm flies on without it" >&2
+        echo "mission.sh: the process of $who died (exit $code); the swarm flies on without it" >&2
       fi
     fi
   done
   for code in "${ended[@]}"; do [ "$code" -ne 0 ] && failed=$((failed + 1)); done
-  if [ "$failed" -eq "$uavs" ]; then
-    echo "mission.sh: every UAV node died; see $out/logs" >&2
+  if [ "$failed" -eq "${#hosts[@]}" ]; then
+    echo "mission.sh: every UAV process died; see $out/logs" >&2
     return 0
   fi
   return 1

@@ -288,8 +288,8 @@ def seller_and_bidder():
 
 def test_a_swap_offer_that_does_not_fit_the_auction_is_dropped():
     seller, bidder, announce, offer = seller_and_bidder()     # a sale of the trading stage
-    forged = [Offer(announce.auction, 1, 5.0, 1, 10.0, 3.0),      # not a rebalancing sale
-              Offer(announce.auction, 1, 5.0, 1, 10.0, None)]     # finish steps missing
+    forged = [Offer(announce.auction, 1, 0, 5.0, 1, 10.0, 3.0),      # not a rebalancing sale
+              Offer(announce.auction, 1, 0, 5.0, 1, 10.0, None)]     # finish steps missing
     for m in forged:
         seller.on_message(m, 0.0)
     assert seller.dropped['swap that does not fit the auction'] == 2
@@ -356,7 +356,7 @@ def test_an_announcement_of_a_stage_that_does_not_exist_gets_no_offer():
 
 def test_an_offer_above_all_the_money_there_is_is_dropped():
     seller, bidder, announce, offer = seller_and_bidder()
-    seller.on_message(Offer(announce.auction, 1, 1e12), 0.0)
+    seller.on_message(Offer(announce.auction, 1, 0, 1e12), 0.0)
     assert not seller.escrow and seller.session.answers == {}
 
 
@@ -794,10 +794,18 @@ def test_a_negative_offer_counts_only_in_a_trust_auction():
             blind_to(seller, 0)
         seller.begin(0, [0, 1], 0.0, remaining=(1, 1))
         assert seller.session.kind == 'sale' and seller.session.trust == trust
-        seller.on_message(Offer('0:0', 1, -5.0), 0.0)
+        seller.on_message(Offer('0:0', 1, 0, -5.0), 0.0)
         refused = seller.dropped['price beyond all the money there is']
         award = seller.journal.get('0:0')
         if trust:
             assert refused == 0 and isinstance(award, Award) and award.winner == 1
         else:
             assert refused == 1 and not isinstance(award, Award) and 1 not in seller.session.answers
+
+
+def test_an_answer_addressed_to_another_uav_than_the_seller_is_dropped():
+    seller, bidder, announce, offer = seller_and_bidder()
+    seller.session.answers.clear()
+    seller.on_message(Offer(announce.auction, 1, 1, offer.price), 0.0)  # "to UAV 1"
+    assert seller.dropped['answer addressed to a UAV that is not the seller'] == 1
+    assert seller.session.answers == {} and not seller.escrow

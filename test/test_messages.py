@@ -15,10 +15,10 @@ EXAMPLES = [
     Announce('3:9', 3, 9, 1, 5, 2, trust=True),
     Announce('3:0', 3, 0, 0, None, None, roll=True),
     Announce('3:12', 3, 12, 0, 11, 4, 40.0, 33.0, stage=1),
-    Offer('3:7', 1, 42.25),
-    Offer('3:12', 1, -7.5, 6, 31.0, 24.0),
-    Pass('3:7', 0),
-    Claim('3:0', 2, (1, 4)),
+    Offer('3:7', 1, 2, 42.25),
+    Offer('3:12', 1, 0, -7.5, 6, 31.0, 24.0),
+    Pass('3:7', 0, 2),
+    Claim('3:0', 2, 0, (1, 4)),
     Award('3:7', 2, 11, 1, 42.25),
     Award('3:7', 2, 11, None, 0.0),
     Ack('3:7', 1, 2, 11, 42.25, True),
@@ -55,9 +55,11 @@ HEAD = f'"schema": {SCHEMA_VERSION}, "epoch": 1, "seq": 1'
     ('{' + HEAD + ', "type": "bid", "auction": "a"}', 'message.type'),
     ('{' + HEAD + ', "type": "pass", "auction": "a"}', 'message(pass).bidder'),
     ('{' + HEAD + ', "type": "pass", "auction": "a", "bidder": true}', 'message(pass).bidder'),
-    ('{' + HEAD + ', "type": "offer", "auction": "a", "bidder": 1, "price": "9"}',
+    ('{' + HEAD + ', "type": "offer", "auction": "a", "bidder": 1, "auctioneer": 0, '
+     '"price": "9"}',
      'message(offer).price'),
-    ('{' + HEAD + ', "type": "offer", "auction": "a", "bidder": 1, "price": 1, "x": 0}',
+    ('{' + HEAD + ', "type": "offer", "auction": "a", "bidder": 1, "auctioneer": 0, '
+     '"price": 1, "x": 0}',
      'message(offer).x'),
     ('{' + HEAD + ', "type": "heartbeat", "uav": 1, "step": 2, "contracts": [1, "a"], '
      '"capital": 3, "trading": false}', 'message(heartbeat).contracts[1]'),
@@ -76,8 +78,8 @@ def test_malformed_messages_name_the_field(text, field):
     '[' * 5000 + ']' * 5000,                                      # RecursionError in json
     '{"a": ' * 3000 + '1' + '}' * 3000,
     '{' + HEAD + ', "type": "action", "uav": ' + '9' * 5000 + '}',  # int parse limit
-    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "price": NaN}',
-    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "price": Infinity}',
+    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "auctioneer": 0, "price": NaN}',
+    '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "auctioneer": 0, "price": Infinity}',
     '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "price": 1e999}',
     '{' + HEAD + ', "type": "offer", "auction": "0:0", "bidder": 1, "price": 1e308, '
     '"pad": [[[[[[[[[[1]]]]]]]]]]}',
@@ -100,7 +102,8 @@ json_values = st.recursive(
 
 @settings(max_examples=300, deadline=None)
 @given(body=st.dictionaries(st.sampled_from(['schema', 'type', 'auction', 'bidder', 'price',
-                                             'uav', 'contracts', 'seller', 'winner', 'epoch',
+                                             'uav', 'contracts', 'seller', 'auctioneer', 'winner',
+                                             'epoch',
                                              'seq', 'cells', 'step', 'sig']),
                             json_values, max_size=8),
        kind=st.sampled_from(sorted(TYPES)))
@@ -115,3 +118,19 @@ def test_random_payloads_decode_or_raise_input_error(body, kind):
     except InputError:
         return
     assert decode(encode(envelope)) == envelope
+
+
+def test_the_seller_of_every_answer_is_within_what_dds_filters_on():
+    """Fast DDS content filters see the first 255 characters of a string: the field that
+    routes an answer must be there, whatever the numbers (the signature comes after)."""
+    from replanner_msgs_py.messages import ADDRESSED, Claim, Nudge, encode
+    big = 10 ** 17
+    auction = '9' * 11 + ':' + '9' * 12
+    worst = [Offer(auction, big, big, -1.234567890123e300, big, 1.234567890123e300,
+                   -1.234567890123e300), Pass(auction, big, big), Claim(auction, big, big, tuple(range(1000))),
+             Nudge(auction, big, big)]
+    assert {type(m) for m in worst} == set(ADDRESSED)
+    for message in worst:
+        text = encode(Envelope(big, big, message), lambda data: 'A' * 88)
+        end = text.index(f'"auctioneer":{big},') + len(f'"auctioneer":{big},')
+        assert end <= 255, (type(message).__name__, end)

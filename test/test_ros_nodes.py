@@ -11,7 +11,7 @@ from rclpy.parameter import Parameter
 rclpy = pytest.importorskip('rclpy')
 
 from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from replanner_msgs_py.ros import make_executor  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from replanner_uav.mission import fly  # noqa: E402
@@ -87,7 +87,7 @@ def start_swarm(context, root, planner, n_uavs, settings, out_dir='', world_extr
         **{f'reward.{k}': v for k, v in settings.to_json()['reward'].items()},
         **(world_extra or {})}))
     uavs = [make_uav(context, root, planner, u, settings, **uav_extra) for u in range(n_uavs)]
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context=context)
     for node in [world, *uavs]:
         executor.add_node(node)
     return world, uavs, executor
@@ -175,8 +175,10 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                   contracts=[10**6], trust=[], idle=True)],
             'market/heartbeat': [wire('heartbeat', 99, uav=99, step=0, contracts=[],
                                       capital=1.0, trading=False)],
-            'market/offer': [wire('offer', 77, auction='0:0', bidder=77, price=1.0,
-                                  swap=None, finish=None, finish_after=None)],
+            # An answer reaches only its seller: one to each UAV.
+            'market/offer': [wire('offer', 77, auction=f'0:{u}', bidder=77, auctioneer=u,
+                                  price=1.0, swap=None, finish=None, finish_after=None)
+                             for u in range(len(uavs))],
         }
         for topic, pub in pubs.items():
             for text in undecodable:
@@ -191,8 +193,9 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                 if why.startswith('bad '))
             bad_uavs = [sum(u.link.bad.values()) for u in uavs]
             checked_uavs = [sum(u.agent.dropped.values()) for u in uavs]
+            # Undecodable text is nobody's answer: the UAVs see it on their 4 other topics.
             return bad_world >= 5 * 6 and checked_world >= 4 \
-                and all(b >= 5 * 5 for b in bad_uavs) and all(c >= 3 for c in checked_uavs)
+                and all(b >= 5 * 4 for b in bad_uavs) and all(c >= 3 for c in checked_uavs)
         assert spin_until(executor, counted, timeout=20.0), (
             world.link.bad, world.controller.dropped, [u.agent.dropped for u in uavs])
         # The world says what it dropped, by reason, on world/state.
@@ -589,3 +592,50 @@ def test_a_signed_world_takes_its_reset_from_the_operator_only(context, files, t
         assert world.result['gc'] == 100.0
     finally:
         stop_swarm(executor, [world, *uavs, caller])
+
+
+def test_answers_reach_only_their_seller_filtered_by_dds(context):
+    """A subscription filtered for seller 1 never sees the answers to seller 0 (DDS drops
+    them before Python); an unfiltered one, as the world's, sees both."""
+    from replanner_msgs_py.messages import Envelope, Offer, Pass, encode, to_dict
+    from replanner_msgs_py.ros import QOS_OF_TOPIC, filter_addressed
+    executor = make_executor(context=context)
+    node = helper_node(executor, context, 'answers')
+    heard = {'seller_1': [], 'world': []}
+    topic = 'market/offer'
+    subscriptions = {name: node.create_subscription(
+        String, topic, lambda m, name=name: heard[name].append(m.data), QOS_OF_TOPIC[topic])
+        for name in heard}
+    assert filter_addressed(subscriptions['seller_1'], 1)
+    publisher = node.create_publisher(String, topic, QOS_OF_TOPIC[topic])
+    answers = [Pass('0:0', 2, 0), Offer('0:1', 2, 1, 3.5), Pass('0:10', 3, 0),
+               Pass('0:11', 3, 1), Offer('0:10', 4, 0, 1.0), Offer('0:11', 4, 11, 1.0)]
+    texts = [encode(Envelope(1, seq, m)) for seq, m in enumerate(answers)]
+    texts.append(json.dumps(to_dict(Envelope(1, 9, Pass('0:1', 3, 1)))))   # with spaces
+    try:
+        assert spin_until(executor, lambda: publisher.get_subscription_count() == 2, 10.0)
+        for text in texts:
+            publisher.publish(String(data=text))
+        assert spin_until(executor, lambda: len(heard['world']) == len(texts), 10.0)
+        spin_until(executor, lambda: False, 0.3)      # anything late would show now
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        executor.shutdown()
+    assert heard['seller_1'] == [texts[1], texts[3], texts[-1]]
+
+
+@pytest.mark.parametrize('argv, names', [([], ['uav']), (['--nodes', 'uav_3'], ['uav_3']),
+                                         (['--nodes', 'uav_3,uav_4'], ['uav_3', 'uav_4'])])
+def test_a_uav_process_hosts_the_nodes_it_is_given(argv, names):
+    from replanner_uav.uav_node import node_names
+    assert node_names(argv) == names
+
+
+@pytest.mark.parametrize('argv', [['--nodes'], ['--nodes', 'uav_1,uav_1'], ['--nodes', '3x'],
+                                  ['--nodes', 'uav_1', 'extra'], ['--bogus', 'x']])
+def test_a_bad_list_of_nodes_is_refused(argv):
+    from replanner_msgs_py.schema import InputError
+    from replanner_uav.uav_node import node_names
+    with pytest.raises(InputError):
+        node_names(argv)

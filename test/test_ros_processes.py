@@ -182,16 +182,22 @@ def test_a_uav_killed_mid_mission_leaves_gc_at_100(mission_files, small_scenario
     assert 'auctioning contracts' in logs
 
 
-def test_mission_script_gives_the_same_result_as_the_engine(tmp_path):
-    """scripts/mission.sh (separate processes) against `replanner fly` (in-process)."""
+@pytest.mark.parametrize('per_process', [1, 2])
+def test_mission_script_gives_the_same_result_as_the_engine(tmp_path, per_process):
+    """scripts/mission.sh (separate processes; with 2 UAV nodes per process, UAVs 0 and 1
+    share one) against `replanner fly` (in-process)."""
     scenario = ROOT / 'config' / 'evaluation' / 'uav3_poi15.yaml'
     cache = tmp_path / 'cache'
     env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
     done = subprocess.run(['bash', str(ROOT / 'scripts' / 'mission.sh'), '--scenario',
                            str(scenario), '--out', str(tmp_path / 'm'), '--timeout', '120',
+                           '--uavs-per-process', str(per_process),
                            '--', '--episodes', '3000', '--cache', str(cache)],
                           capture_output=True, text=True, env=env)
     assert done.returncode == 0, done.stderr
+    logs = sorted(p.name for p in (tmp_path / 'm' / 'logs').iterdir())
+    assert logs == (['uav_0.log', 'uav_1.log', 'uav_2.log'] if per_process == 1
+                    else ['uav_0-1.log', 'uav_2.log']) + ['world.log']
     fly = subprocess.run([str(BIN / 'replanner'), 'fly', '--scenario', str(scenario),
                           '--planner', 'economic', '--episodes', '3000', '--cache', str(cache),
                           '--out', str(tmp_path / 'fly.json')], capture_output=True, text=True)
@@ -327,7 +333,7 @@ def test_mission_script_flies_on_when_a_uav_process_is_killed(tmp_path, small_sc
     try:
         assert watcher.wait_for_step(2, timeout=90.0)
         victim = next(pid for pid in os.listdir('/proc') if pid.isdigit() and _cmdline(pid)
-                      .count(str(out)) and '__node:=uav_1' in _cmdline(pid))
+                      .count(str(out)) and '--nodes uav_1 ' in _cmdline(pid))
         os.kill(int(victim), signal.SIGKILL)
         stdout, stderr = mission.communicate(timeout=120)
     finally:
@@ -336,7 +342,7 @@ def test_mission_script_flies_on_when_a_uav_process_is_killed(tmp_path, small_sc
             mission.send_signal(signal.SIGINT)
             mission.wait(timeout=30)
     assert mission.returncode == 0, stderr
-    assert 'node of UAV 1 died' in stderr and 'flies on' in stderr
+    assert 'process of UAV 1 died' in stderr and 'flies on' in stderr
     result = json.loads((out / 'result.json').read_text())
     assert result['gc'] == 100.0 and result['market_breaches'] == []
     assert len(result['paths'][1]) - 1 < result['steps']

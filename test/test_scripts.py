@@ -19,6 +19,8 @@ def test_every_script_has_help(name):
     ('mission', ['--scenario', 'a.yaml', '--out', 'o', '--planner', 'random'], '--planner'),
     ('mission', ['--out', 'o'], '--scenario'),
     ('mission', ['--scenario', 'a', '--out', 'o', '--timeout', 'soon'], '--timeout'),
+    ('mission', ['--scenario', 'a', '--out', 'o', '--uavs-per-process', '0'],
+     '--uavs-per-process'),
     ('uav', ['--scenario', 'a', '--table', 't', '--id', 'one'], '--id'),
     ('world', ['--bogus'], 'unknown argument'),
     ('setup', ['--bogus'], 'unknown argument'),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+import hashlib
 import json
 import os
 import tempfile
@@ -85,6 +86,8 @@ class Roster:
     def __init__(self, public: dict[str, str], scenario: str = ''):
         from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
         self.scenario = scenario
+        self.fingerprint = hashlib.sha256(json.dumps(public, sort_keys=True).encode()).digest()
+        """Names the set of keys: rosters with the same keys verify alike."""
         self._keys = {}
         for name, text in public.items():
             try:

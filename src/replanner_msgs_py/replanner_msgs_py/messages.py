@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -65,6 +65,9 @@ class Offer:
 
     auction: str
     bidder: int
+    auctioneer: int
+    """To whom the answer goes: the auction's seller. DDS filters on it, so it sorts right
+    after ``auction`` on the wire (Fast DDS looks at the first 255 characters)."""
     price: float
     swap: int | None = None
     finish: float | None = None
@@ -81,6 +84,7 @@ class Pass:
 
     auction: str
     bidder: int
+    auctioneer: int
 
     @property
     def sender(self) -> int:
@@ -93,6 +97,7 @@ class Claim:
 
     auction: str
     uav: int
+    auctioneer: int
     contracts: tuple[int, ...]
 
     @property
@@ -107,6 +112,7 @@ class Nudge:
 
     auction: str
     uav: int
+    auctioneer: int
 
     @property
     def sender(self) -> int:
@@ -231,6 +237,9 @@ OPERATOR = -2
 Message = (Announce | Offer | Pass | Claim | Nudge | Award | Ack | Heartbeat | Tick
            | ActionReport | Control)
 MARKET_TYPES = (Announce, Offer, Pass, Claim, Nudge, Award, Ack)
+ADDRESSED = (Offer, Pass, Claim, Nudge)
+"""Messages to one UAV, the seller of their auction (field ``auctioneer``): only it, and
+the world that counts them, receive them."""
 
 TYPES: dict[str, type] = {
     'announce': Announce, 'offer': Offer, 'pass': Pass, 'claim': Claim, 'nudge': Nudge,
@@ -246,6 +255,8 @@ TOPICS: dict[type, str] = {
     Heartbeat: 'market/heartbeat', Tick: 'world/tick', ActionReport: 'world/action',
     Control: 'world/control',
 }
+ADDRESSED_TOPICS = {TOPICS[cls] for cls in ADDRESSED}
+assert all(cls in ADDRESSED for cls, topic in TOPICS.items() if topic in ADDRESSED_TOPICS)
 
 
 @dataclass(frozen=True)

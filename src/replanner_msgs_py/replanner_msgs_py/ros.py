@@ -1,16 +1,17 @@
 """Carrying the JSON messages over ROS 2 as std_msgs/String, robust to bad input."""
 from __future__ import annotations
 
+import ctypes
 import logging
 import sys
 import time
-from collections import Counter
+from collections import Counter, OrderedDict
 
 from std_msgs.msg import String
 
 from . import qos
 from .faults import FaultInjector, FaultModel
-from .messages import TOPICS, Envelope, Heartbeat, Message, decode, encode
+from .messages import ADDRESSED_TOPICS, TOPICS, Envelope, Heartbeat, Message, decode, encode
 from .schema import InputError
 
 QOS_OF_TOPIC = {topic: (qos.HEARTBEAT if cls is Heartbeat else
@@ -31,10 +32,15 @@ class MessageLink:
     logged (throttled), counted in ``bad`` per topic, and dropped. With a fault model the
     link loses, duplicates and holds back incoming messages, as the in-process network
     does (held copies are released by :meth:`release`).
+
+    With ``address`` (a UAV id) the subscriptions on the topics of answers to a seller
+    take only those addressed to this UAV, filtered by DDS before Python sees them
+    (:func:`filter_addressed`); ``filtered`` tells whether the middleware could.
     """
 
     def __init__(self, node, publish: set[str], subscribe: set[str], on_envelope,
-                 faults: FaultModel = FaultModel(), fault_seed: int = 0, keys=None):
+                 faults: FaultModel = FaultModel(), fault_seed: int = 0, keys=None,
+                 address: int | None = None):
         self.node = node
         self.bad: Counter = Counter()
         self.rejected: Counter = Counter()
@@ -46,9 +52,12 @@ class MessageLink:
         self.injector = FaultInjector(faults, fault_seed)
         self._held: list[tuple[float, str, Envelope]] = []
         self._publishers = {t: node.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in publish}
-        self._subscriptions = [
-            node.create_subscription(String, t, self._callback(t), QOS_OF_TOPIC[t])
-            for t in subscribe]
+        self._subscriptions = {
+            t: node.create_subscription(String, t, self._callback(t), QOS_OF_TOPIC[t])
+            for t in subscribe}
+        self.filtered = address is not None and all(
+            filter_addressed(self._subscriptions[t], address)
+            for t in sorted(ADDRESSED_TOPICS & set(subscribe)))
 
     def publish(self, message: Message) -> None:
         self._seq += 1
@@ -70,7 +79,7 @@ class MessageLink:
     def _callback(self, topic: str):
         def receive(msg: String) -> None:
             try:
-                envelope = decode(msg.data, self.roster.verify if self.roster else None)
+                envelope = decoded(msg.data, self.roster)
                 if TOPICS[type(envelope.message)] != topic:
                     raise InputError('message.type',
                                      f'{type(envelope.message).__name__} on {topic}')
@@ -97,6 +106,74 @@ class MessageLink:
                       else type(error).__name__] += 1
         self.node.get_logger().warning(f'dropped a bad message on {topic}: {error}',
                                        throttle_duration_sec=5.0)
+
+
+DECODED_KEPT = 4096
+"""Transmissions whose decoding a process remembers (see :func:`decoded`)."""
+_decoded: OrderedDict = OrderedDict()
+
+
+def decoded(text: str, roster) -> Envelope:
+    """:func:`~replanner_msgs_py.messages.decode` (and verify with ``roster``), once per
+    process for each distinct text: the nodes a process hosts all hear the same broadcast,
+    and the same bytes under the same keys decode and verify alike (replays are the
+    receivers' :class:`~replanner_msgs_py.auth.ReplayGuard`'s business)."""
+    key = (roster.fingerprint if roster is not None else None, text)
+    outcome = _decoded.get(key)
+    if outcome is None:
+        try:
+            outcome = decode(text, roster.verify if roster is not None else None)
+        except InputError as error:
+            outcome = error
+        _decoded[key] = outcome
+        if len(_decoded) > DECODED_KEPT:
+            _decoded.popitem(last=False)
+    if isinstance(outcome, InputError):
+        raise outcome
+    return outcome
+
+
+def filter_addressed(subscription, uav: int) -> bool:
+    """Have DDS deliver to ``subscription`` only the messages whose JSON names ``uav`` as
+    their ``auctioneer`` (answers to that seller's announcements), as a content-filtered
+    topic.
+    rclpy 7 (Jazzy) has no content-filter API, so this calls rcl's; False if the
+    middleware cannot filter (every message then arrives, and the market ignores the
+    answers to other sellers). Fast DDS filters on the first 255 characters of a string:
+    the field is there in the canonical encoding (sorted keys: right after ``auction``).
+    Text that names no seller there, on one line, is filtered out: to this receiver it
+    is lost."""
+    lib = _rcl()
+    if lib is None:
+        return False
+    handle = ctypes.c_void_p(subscription.handle.pointer)
+    options = ctypes.create_string_buffer(256)   # rcl_subscription_content_filter_options_t
+    space = '[[:space:]]*'
+    pattern = f"'.*\"auctioneer\"{space}:{space}{int(uav)}{space}[,}}].*'".encode()
+    argv = (ctypes.c_char_p * 1)(pattern)
+    if lib.rcl_subscription_content_filter_options_init(handle, b'data MATCH %0',
+                                                         ctypes.c_size_t(1), argv, options):
+        return False
+    try:
+        if lib.rcl_subscription_set_content_filter(handle, options):
+            _rcutils().rcutils_reset_error()
+            return False
+        return lib.rcl_subscription_is_cft_enabled(handle)
+    finally:
+        lib.rcl_subscription_content_filter_options_fini(handle, options)
+
+
+def _rcl():
+    try:
+        lib = ctypes.CDLL('librcl.so')
+    except OSError:
+        return None
+    lib.rcl_subscription_is_cft_enabled.restype = ctypes.c_bool
+    return lib
+
+
+def _rcutils():
+    return ctypes.CDLL('librcutils.so')
 
 
 def load_keys(key_file: str, roster_file: str, field: str):
@@ -242,26 +319,52 @@ class RosLogHandler(logging.Handler):
             logger.warning(record.getMessage())
 
 
+def make_executor(context=None):
+    """The executor of every replanner process: rclpy's events executor (callbacks
+    dispatched from C++, about four times less CPU per message than the single-threaded
+    executor, which rebuilds its wait set in Python for every wake), unless
+    ``REPLANNER_EXECUTOR=single`` asks for the classic one."""
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+    choice = os.environ.get('REPLANNER_EXECUTOR', 'events')
+    if choice == 'single':
+        return SingleThreadedExecutor(context=context)
+    if choice != 'events':
+        raise InputError('REPLANNER_EXECUTOR', f"expected 'events' or 'single', got {choice!r}")
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
 def run_node(make_node, program: str, args=None) -> None:
-    """``main()`` of a replanner node: spin until shutdown, or until the node is
-    ``finished`` when its ``params.exit_on_done`` says so; bad parameters exit with 2."""
+    """``main()`` of a replanner node process; see :func:`run_nodes`."""
+    run_nodes(lambda: [make_node()], program, args)
+
+
+def run_nodes(make_nodes, program: str, args=None) -> None:
+    """``main()`` of a process hosting replanner nodes on one executor (as ROS 2
+    composition does): spin until shutdown, or until every node is ``finished`` when
+    their ``params.exit_on_done`` says so; bad parameters exit with 2."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
     library = logging.getLogger('replanner')
     library.addHandler(RosLogHandler(logging.WARNING))
     rclpy.init(args=args)
-    node = None
+    nodes = []
     try:
-        node = make_node()
-        while rclpy.ok() and not (node.finished and node.params.exit_on_done):
-            rclpy.spin_once(node, timeout_sec=0.1)
+        executor = make_executor()
+        nodes = make_nodes()
+        for node in nodes:
+            executor.add_node(node)
+        while rclpy.ok() and not all(n.finished and n.params.exit_on_done for n in nodes):
+            executor.spin_once(timeout_sec=0.1)
     except InputError as error:
         print(f'{program}: error: {error}', file=sys.stderr)
         raise SystemExit(2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()

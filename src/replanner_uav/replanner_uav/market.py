@@ -62,8 +62,8 @@ from typing import Protocol
 
 import numpy as np
 
-from replanner_msgs_py.messages import (Ack, Announce, Award, Claim, Message, Nudge, Offer,
-                                        Pass, parse_auction)
+from replanner_msgs_py.messages import (ADDRESSED, Ack, Announce, Award, Claim, Message,
+                                        Nudge, Offer, Pass, parse_auction)
 
 from .config import MarketConfig
 
@@ -346,7 +346,7 @@ class MarketAgent:
 
     def _resend(self, now: float) -> None:
         s = self.session
-        mine = Nudge(s.auction, self.uav) if s.phase == 'wait' else self.journal.get(s.auction)
+        mine = Nudge(s.auction, self.uav, s.seller) if s.phase == 'wait' else self.journal.get(s.auction)
         if mine is not None:
             self.resent += 1
             self._publish(mine)
@@ -365,6 +365,9 @@ class MarketAgent:
         where = parse_auction(message.auction)
         if where is None:
             self.dropped['malformed auction id'] += 1
+            return
+        if isinstance(message, ADDRESSED) and message.auctioneer != where[1] % self.n_uavs:
+            self.dropped['answer addressed to a UAV that is not the seller'] += 1
             return
         if self.session is not None and where[0] == self.session.id:
             self.session.heard[message.sender] = now
@@ -426,8 +429,9 @@ class MarketAgent:
         if mine is None:
             if isinstance(message, Announce):
                 held = self.unanswered.get(message.auction, self.holdings())
-                self._send_recorded(Claim(message.auction, self.uav, held) if message.roll
-                                    else Pass(message.auction, self.uav))
+                self._send_recorded(
+                    Claim(message.auction, self.uav, message.seller, held) if message.roll
+                    else Pass(message.auction, self.uav, message.seller))
             return
         waiting_for_answer = isinstance(message, Announce) and \
             isinstance(mine, (Offer, Pass, Claim, Ack))
@@ -461,11 +465,11 @@ class MarketAgent:
         s.contract, s.poi, s.trust = m.contract, m.poi, m.trust
         if m.roll:
             s.roll = False
-            self._send_recorded(Claim(m.auction, self.uav, self.holdings()))
+            self._send_recorded(Claim(m.auction, self.uav, m.seller, self.holdings()))
             self._end_turn('roll', now)
             return 'done'
         if m.contract is None:
-            self._send_recorded(Pass(m.auction, self.uav))
+            self._send_recorded(Pass(m.auction, self.uav, m.seller))
             self._end_turn('pass', now)
             return 'done'
         quote = None if m.finish is None or m.finish_without is None \
@@ -474,10 +478,10 @@ class MarketAgent:
         if s.moves[m.contract] < len(s.members) and not self.wallet.holds_poi(m.poi) \
                 and self.valuer.can_serve(m.poi):
             price = self._bid(m.poi, quote, m.trust, m.stage)
-            offer = Offer(m.auction, self.uav, price) if price is not None \
+            offer = Offer(m.auction, self.uav, m.seller, price) if price is not None \
                 else self._swap_offer(m, quote)
         self._set_phase('bid', now)
-        self._send_recorded(offer or Pass(m.auction, self.uav))
+        self._send_recorded(offer or Pass(m.auction, self.uav, m.seller))
         return 'done'
 
     def _announce_problem(self, m: Announce) -> str:
@@ -522,7 +526,7 @@ class MarketAgent:
             return None
         out, value, finish, after = found
         price = round(float(min(value, self.wallet.capital)), 6)
-        return Offer(m.auction, self.uav, price, own[out], round(finish, 6), round(after, 6))
+        return Offer(m.auction, self.uav, m.seller, price, own[out], round(finish, 6), round(after, 6))
 
     def _on_award(self, m: Award, now: float) -> str:
         s = self.session
@@ -747,7 +751,7 @@ class MarketAgent:
             self._send_recorded(Award(s.auction, self.uav, s.contract, self.uav, 0.0))
             self._end_turn('trade', now)
         elif best is not None:
-            self._award(Offer(s.auction, -best[1], 0.0), now)
+            self._award(Offer(s.auction, -best[1], self.uav, 0.0), now)
         else:
             if not able and s.contract not in self.unplaced:
                 self.unplaced.add(s.contract)
@@ -865,8 +869,9 @@ class MarketAgent:
 
 
 class LocalBus:
-    """In-process broadcast without faults: every message reaches every other agent, in
-    publish order (the trainer's allocations use it; missions use the network)."""
+    """In-process broadcast without faults: every message reaches every other agent (an
+    answer only its seller), in publish order (the trainer's allocations use it; missions
+    use the network)."""
 
     def __init__(self):
         self.agents: list[MarketAgent] = []
@@ -883,7 +888,8 @@ class LocalBus:
         while self.queue:
             message = self.queue.popleft()
             for agent in self.agents:
-                if agent.uav != message.sender:
+                if agent.uav != message.sender and (not isinstance(message, ADDRESSED)
+                                                    or agent.uav == message.auctioneer):
                     agent.on_message(message, now)
                     self.delivered += 1
 

@@ -13,8 +13,8 @@ from collections import Counter
 from dataclasses import dataclass
 
 from replanner_msgs_py.faults import FaultInjector, FaultModel, Kill
-from replanner_msgs_py.messages import (MARKET_TYPES, WORLD, ActionReport, Envelope,
-                                        Heartbeat, Message, Tick)
+from replanner_msgs_py.messages import (ADDRESSED, MARKET_TYPES, WORLD, ActionReport,
+                                        Envelope, Heartbeat, Message, Tick)
 
 LATENCY = 0.001
 """Simulated seconds a message takes to arrive."""
@@ -130,7 +130,9 @@ class SimNetwork:
 
     def _receivers(self, sender: int, message: Message) -> list[int]:
         out = [WORLD] if sender != WORLD and isinstance(message, TO_WORLD) else []
-        if isinstance(message, TO_UAVS):
+        if isinstance(message, ADDRESSED):
+            out += [message.auctioneer] if message.auctioneer in self.agents else []
+        elif isinstance(message, TO_UAVS):
             out += [u for u in sorted(self.agents) if u != sender]
         return out
 

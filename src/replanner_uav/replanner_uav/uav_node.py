@@ -7,6 +7,8 @@ saves the table after a mission flown with online learning.
 """
 from __future__ import annotations
 
+import re
+import sys
 import time
 
 from rclpy.node import Node
@@ -14,8 +16,8 @@ from rclpy.node import Node
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
                                    load_keys, log_events, refuse_parameter_changes,
-                                   refuse_undeclared, run_node)
-from replanner_msgs_py.schema import require
+                                   refuse_undeclared, run_nodes)
+from replanner_msgs_py.schema import InputError, require
 from replanner_world.reward import RewardConfig
 from replanner_world.scenario import ScenarioConfig, generate, load_scenario
 
@@ -51,7 +53,11 @@ class UavNode(Node):
         self.link = MessageLink(self, MARKET_TOPICS | {'world/action', 'market/heartbeat'},
                                 MARKET_TOPICS | {'world/tick'}, self._on_envelope,
                                 parse_faults(p.faults), p.fault_seed,
-                                load_keys(p.key_file, p.roster_file, 'key_file'))
+                                load_keys(p.key_file, p.roster_file, 'key_file'),
+                                address=p.uav_id)
+        if not self.link.filtered:
+            self.get_logger().warning('the middleware cannot filter market/offer: this UAV '
+                                      'hears (and ignores) the answers to every seller')
         if self.link.roster is None:
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give key_file and roster_file)')
@@ -108,5 +114,33 @@ class UavNode(Node):
         return self._ready
 
 
+NODE_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]{0,254}')
+
+
+def node_names(argv: list[str]) -> list[str]:
+    """The nodes a ``uav_node`` process hosts, from its arguments other than the ROS
+    ones: none, one node named ``uav`` (``-r __node:=uav_3`` renames it); ``--nodes
+    uav_3,uav_4``, those nodes, each configured by its own block of the parameter files
+    (``uav_3: {ros__parameters: {uav_id: 3, ...}}``), as in ROS 2 composition."""
+    if not argv:
+        return ['uav']
+    if len(argv) != 2 or argv[0] != '--nodes':
+        raise InputError('arguments', f'expected --nodes NAME[,NAME...], got {" ".join(argv)}')
+    names = argv[1].split(',')
+    for name in names:
+        require(NODE_NAME.fullmatch(name) is not None, '--nodes',
+                f'{name!r} is not a ROS node name')
+    require(len(set(names)) == len(names), '--nodes', 'a node named twice')
+    return names
+
+
 def main(args=None) -> None:
-    run_node(UavNode, 'uav_node', args)
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv if args is None else args
+    try:
+        names = node_names(remove_ros_args(argv)[1:])
+    except InputError as error:
+        print(f'uav_node: error: {error}', file=sys.stderr)
+        raise SystemExit(2)
+    run_nodes(lambda: [UavNode(name) for name in names], 'uav_node', argv)
