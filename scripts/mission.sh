@@ -10,11 +10,13 @@ Usage: scripts/mission.sh --scenario FILE --out DIR [--planner economic|qlearnin
 
 Makes sure the UAV tables are trained (the same cache as `replanner fly`), starts the world
 node and the UAV nodes on a DDS domain of its own (kept on this machine), waits for
-the mission to end, and writes DIR/result.json, DIR/result.png, DIR/scenario.json and the
-nodes' logs under DIR/logs. Every message is signed: the keys of the world, the operator
-and each UAV go to DIR/keys (replanner keys), each node gets its own private key and the
-roster; --unsigned runs without (anyone on the domain could then forge messages). It
-stops every process it started, by PID.
+the mission to end, and writes DIR/result.json, DIR/result.png, DIR/scenario.json, the
+timing (DIR/timing.json: wall, ticks/s, auction rounds; DIR/stats: what each UAV node
+received and sent, by topic, and its process's CPU) and the nodes' logs under DIR/logs.
+Every message is signed: the keys of the world, the operator and each UAV go to DIR/keys
+(replanner keys), each node gets its own private key and the roster; --unsigned runs
+without (anyone on the domain could then forge messages). It stops every process it
+started, by PID.
 
 --uavs-per-process K hosts K UAV nodes in each UAV process, on one executor (as ROS 2
 composition does; default 1): each is still a node of its own, with its own table, wallet
@@ -66,7 +68,7 @@ source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
 
 own_settings mission.sh world.scenario_file world.planner world.out_dir world.exit_on_done \
   world.key_file world.roster_file uav_id planner table scenario_file exit_on_done key_file \
-  roster_file -- "${params[@]}"
+  roster_file stats_file -- "${params[@]}"
 # Check the parameters and the scenario before anything is made or started.
 staged="$(mktemp -d)"
 trap 'rm -rf "$staged"' EXIT
@@ -85,6 +87,7 @@ cp -r "$cache" "$out/tables"
 tables="$out/tables"
 uavs="$("$venv_bin/python" -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["uav_starts"]))' "$out/scenario.json")"
 rm -f "$out/result.json" "$out/result.png"
+rm -rf "$out/stats"
 world_keys=()
 if $signed; then
   "$venv_bin/replanner" keys --scenario "$out/scenario.json" --out "$out/keys" >/dev/null
@@ -115,6 +118,7 @@ for ((u = 0; u < uavs; u++)); do
   printf 'uav_%d:\n  ros__parameters:\n    uav_id: %d\n    planner: %s\n' "$u" "$u" "$planner"
   printf '    table: "%s"\n    scenario_file: "%s"\n    exit_on_done: true\n' \
     "$tables/uav_$u.npz" "$out/scenario.json"
+  printf '    stats_file: "%s"\n' "$out/stats/uav_$u.json"
   if $signed; then
     printf '    key_file: "%s"\n    roster_file: "%s"\n' "$out/keys/uav_$u.key" \
       "$out/keys/roster.json"

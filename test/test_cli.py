@@ -315,3 +315,24 @@ def test_the_tools_work_the_same_from_any_directory(tmp_path, small_yaml):
     printed = Path(done.stdout.strip())
     assert printed.is_absolute() and printed.is_relative_to(elsewhere / 'cache')
     assert (printed / 'uav_0.npz').is_file()
+
+
+@pytest.mark.parametrize('sizes', ['7', '3,x', ''])
+def test_bench_mission_refuses_sizes_it_has_no_run_for(sizes):
+    done = run('bench', 'mission', '--sizes', sizes)
+    assert done.returncode == 2 and '--sizes' in done.stderr
+
+
+def test_the_mission_benchmark_counts_a_process_clock_once_per_process():
+    from replanner_uav.missionbench import Run, record, rows
+    timing = {'uavs': 4, 'steps': 10, 'wall_seconds': 2.0, 'ticks_per_second': 5.0,
+              'auction_rounds': 7, 'auction_round_ms_median': 3.0,
+              'auction_round_ms_p95': 9.0}
+    stats = [{'pid': 11, 'process_cpu_seconds': 0.5, 'received': {'a': 30, 'b': 10}},
+             {'pid': 11, 'process_cpu_seconds': 0.6, 'received': {'a': 20}},
+             {'pid': 12, 'process_cpu_seconds': 0.2, 'received': {'a': 20}},
+             {'pid': 12, 'process_cpu_seconds': 0.2, 'received': {'a': 40}}]
+    r = record(Run('x.yaml', 2), timing, {'gc': 100.0}, stats, True)
+    assert r['received_per_uav_step'] == 3.0           # (40 + 20 + 20 + 40) / 4 / 10
+    assert r['cpu_ms_per_uav_step'] == 20.0            # (0.6 + 0.2) s / (4 x 10)
+    assert rows([r])[-1].endswith('| 3.0 | 20.0 | yes |')

@@ -42,6 +42,9 @@ class MessageLink:
                  faults: FaultModel = FaultModel(), fault_seed: int = 0, keys=None,
                  address: int | None = None):
         self.node = node
+        self.received: Counter = Counter()
+        """Transmissions delivered to this node, by topic (after any DDS filter)."""
+        self.published: Counter = Counter()
         self.bad: Counter = Counter()
         self.rejected: Counter = Counter()
         """Messages dropped by the link, by reason."""
@@ -63,7 +66,9 @@ class MessageLink:
         self._seq += 1
         text = encode(Envelope(self.epoch, self._seq, message),
                       self.signer.sign if self.signer is not None else None)
-        self._publishers[TOPICS[type(message)]].publish(String(data=text))
+        topic = TOPICS[type(message)]
+        self.published[topic] += 1
+        self._publishers[topic].publish(String(data=text))
 
     def matched(self, topic: str) -> int:
         """Subscriptions (in any process) that the publisher on ``topic`` has discovered."""
@@ -78,6 +83,7 @@ class MessageLink:
 
     def _callback(self, topic: str):
         def receive(msg: String) -> None:
+            self.received[topic] += 1
             try:
                 envelope = decoded(msg.data, self.roster)
                 if TOPICS[type(envelope.message)] != topic:

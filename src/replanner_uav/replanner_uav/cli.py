@@ -71,6 +71,19 @@ def _positive(text: str) -> int:
     return value
 
 
+def _sizes(text: str) -> set[int]:
+    from .missionbench import RUNS
+    known = {load_scenario(ROOT / run.config).n_uavs for run in RUNS}
+    try:
+        sizes = {int(part) for part in text.split(',')}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected numbers of UAVs, got {text!r}') from None
+    if not sizes <= known:
+        raise argparse.ArgumentTypeError(f'no run with {sorted(sizes - known)} UAVs '
+                                         f'(there are {sorted(known)})')
+    return sizes
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='replanner',
@@ -190,10 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('bench', help='print training throughput, or mission speed over ROS',
                        description='train (default): train fresh tables for a while and print '
                                    'agent-steps/s, episodes/s and the time of one paper '
-                                   'iteration. mission: fly missions with 3, 9 and 20 UAV '
-                                   'processes (scripts/mission.sh), signed and (3, 9) '
-                                   'unsigned, and print wall time, ticks/s and the latency '
-                                   'of an auction round. faults: fly the evaluation maps '
+                                   'iteration. mission: fly missions over ROS '
+                                   '(scripts/mission.sh) with 3, 9 and 20 UAV processes, '
+                                   'signed and (3, 9) unsigned, 50 UAVs ten to a process and '
+                                   '100 UAV nodes in one process, and print wall time, '
+                                   'ticks/s, the latency of an auction round, messages '
+                                   'received and CPU per UAV per step, and whether the '
+                                   'result is that of replanner fly. faults: fly the evaluation maps '
                                    'in-process with message loss, duplication, reordering '
                                    'and kills, checking the market after every delivery. '
                                    'allocation: economic against ssi-minimax and OR-Tools '
@@ -215,7 +231,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help='allocation: improving solutions the OR-Tools reference may go '
                         f'through (default: {REFERENCE_SOLUTIONS})')
     p.add_argument('--out', metavar='FILE', default=None,
-                   help='allocation: also write the per-map table (markdown) here')
+                   help='allocation, mission: also write the table (markdown) here '
+                        '(mission: and the curve beside it, as FILE with .png)')
+    p.add_argument('--sizes', type=_sizes, default=None, metavar='N,N,...',
+                   help='mission: only the runs with these numbers of UAVs '
+                        '(of 3, 9, 20, 50, 100; default: all)')
     return parser
 
 
@@ -385,11 +405,6 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-MISSION_BENCH = (('config/case_study.yaml', True), ('config/evaluation/uav9_poi20.yaml', True),
-                 ('config/bench/uav20_poi20.yaml', False))
-"""Maps of the mission benchmark, and whether to fly them unsigned too."""
-
-
 def cmd_bench(args) -> int:
     commands = {'mission': bench_mission, 'faults': bench_faults, 'train': bench_train,
                 'allocation': bench_allocation}
@@ -429,30 +444,28 @@ def bench_allocation(args) -> int:
 
 
 def bench_mission(args) -> int:
-    import subprocess
-    import tempfile
+    from . import missionbench
 
     planner = 'economic' if args.planner == 'both' else args.planner
-    print(f'{"UAV processes":>13} {"signed":>6} {"wall s":>7} {"ticks/s":>8} {"steps":>5} '
-          f'{"GC %":>5} {"auction rounds":>14} {"round ms (median / p95)":>24}')
-    for config, both in MISSION_BENCH:
-        for signed in (True, False) if both else (True,):
-            with tempfile.TemporaryDirectory() as out:
-                command = ['bash', str(ROOT / 'scripts' / 'mission.sh'), '--scenario',
-                           str(ROOT / config), '--planner', planner, '--out', out]
-                done = subprocess.run(command + ([] if signed else ['--unsigned']),
-                                      capture_output=True, text=True)
-                if done.returncode != 0:
-                    print(done.stderr, file=sys.stderr)
-                    return 1
-                timing = read_json(Path(out) / 'timing.json')
-                result = read_json(Path(out) / 'result.json')
-            print(f"{timing['uavs']:>13} {'yes' if signed else 'no':>6} "
-                  f"{timing['wall_seconds']:>7.2f} {timing['ticks_per_second']:>8.1f} "
-                  f"{timing['steps']:>5} {result['gc']:>5.0f} {timing['auction_rounds']:>14} "
-                  f"{timing['auction_round_ms_median']!s:>11} / "
-                  f"{timing['auction_round_ms_p95']!s:<10}")
+    runs = [r for r in missionbench.RUNS
+            if args.sizes is None or _uav_count(r.config) in args.sizes]
+    records = []
+    print('\n'.join(missionbench.rows([])))
+    for run in runs:
+        try:
+            records.append(missionbench.fly_mission(run, planner))
+        except RuntimeError as error:
+            print(error, file=sys.stderr)
+            return 1
+        print(missionbench.rows(records)[-1], flush=True)
+    if args.out:
+        atomic_text(args.out, '\n'.join(missionbench.rows(records)) + '\n')
+        missionbench.plot(records, Path(args.out).with_suffix('.png'))
     return 0
+
+
+def _uav_count(config: str) -> int:
+    return load_scenario(ROOT / config).n_uavs
 
 
 def bench_train(args) -> int:

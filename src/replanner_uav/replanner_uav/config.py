@@ -143,6 +143,9 @@ class UavParams:
     roster_file: str = ''
     """The public keys of the world, the operator and every UAV."""
     exit_on_done: bool = False
+    stats_file: str = ''
+    """Where the node writes, when its mission is over, what it received and sent (by
+    topic) and its process's CPU seconds since the mission started (benchmarks)."""
 
     def __post_init__(self):
         require(self.uav_id >= 0, 'uav_id', 'must be non-negative')

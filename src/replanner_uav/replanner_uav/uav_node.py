@@ -7,6 +7,7 @@ saves the table after a mission flown with online learning.
 """
 from __future__ import annotations
 
+import os
 import re
 import sys
 import time
@@ -18,6 +19,7 @@ from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_datac
                                    load_keys, log_events, refuse_parameter_changes,
                                    refuse_undeclared, run_nodes)
 from replanner_msgs_py.schema import InputError, require
+from replanner_world.fields import write_json
 from replanner_world.reward import RewardConfig
 from replanner_world.scenario import ScenarioConfig, generate, load_scenario
 
@@ -65,6 +67,8 @@ class UavNode(Node):
         self._ready = False
         self._created = time.monotonic()
         self._saved = 0
+        self._cpu_start: float | None = None
+        self._stats_written = False
         self.create_timer(POLL_PERIOD, self._poll)
 
     @property
@@ -87,6 +91,20 @@ class UavNode(Node):
         log_events(self.get_logger(), self.agent.events)
         if self.agent.learner is not None and self.agent.missions_ended > self._saved:
             self._save_table()
+        self._account()
+
+    def _account(self) -> None:
+        """Note the process's CPU clock at the first tick; write the stats at the end."""
+        if self._cpu_start is None and self.agent.tick is not None:
+            self._cpu_start = time.process_time()
+        if self.agent.finished and self.params.stats_file and not self._stats_written:
+            self._stats_written = True
+            write_json(self.params.stats_file, {
+                'uav': self.params.uav_id, 'pid': os.getpid(),
+                'steps': self.agent.tick.step if self.agent.tick else 0,
+                'received': dict(sorted(self.link.received.items())),
+                'sent': dict(sorted(self.link.published.items())),
+                'process_cpu_seconds': round(time.process_time() - (self._cpu_start or 0.0), 3)})
 
     def _save_table(self) -> None:
         self._saved = self.agent.missions_ended

@@ -79,6 +79,8 @@ class WorldNode(Node):
         self.create_service(Trigger, 'world/reset', self._reset_service)
         self._shown = 0
         self._written = 0
+        self._cpu_epoch, self._cpu_start = None, time.process_time()
+        """The CPU clock when this epoch's mission started (timing.json)."""
         self._stamped_epoch, self._step_stamps = None, []
         self.map_pub.publish(self._occupancy())
         self.create_timer(LOOP_PERIOD, self._loop)
@@ -110,6 +112,8 @@ class WorldNode(Node):
     def _send(self, messages) -> None:
         c = self.controller
         self.link.epoch = c.epoch
+        if c.running and self._cpu_epoch != c.epoch:
+            self._cpu_epoch, self._cpu_start = c.epoch, time.process_time()
         if c.steps_done > self._shown:
             self._shown = c.steps_done
             self._publish_views()
@@ -160,6 +164,8 @@ class WorldNode(Node):
 
     def _finish(self) -> None:
         result, timing = self.controller.result, self.controller.timing()
+        timing['world_cpu_seconds'] = round(time.process_time() - self._cpu_start, 3)
+        timing['world_received'] = sum(self.link.received.values())
         self.timing = timing
         if self.params.out_dir:
             from .plot import plot_result
