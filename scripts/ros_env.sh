@@ -2,7 +2,14 @@
 # ROS_DOMAIN_ID: kept if set, else REPLANNER_DEFAULT_DOMAIN (a script of its own may pick one).
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/setup.sh"
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# DDS stays on this machine unless REPLANNER_DISCOVERY_RANGE says otherwise (SUBNET: the
+# hosts of the LAN; with ROS_STATIC_PEERS, the hosts named there too). See the README,
+# "Across hosts".
+case "${REPLANNER_DISCOVERY_RANGE:-LOCALHOST}" in
+  LOCALHOST|SUBNET|OFF|SYSTEM_DEFAULT) ;;
+  *) echo "REPLANNER_DISCOVERY_RANGE must be LOCALHOST, SUBNET, OFF or SYSTEM_DEFAULT" >&2; exit 2 ;;
+esac
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${REPLANNER_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-${REPLANNER_DEFAULT_DOMAIN:-42}}"
 export AMENT_PREFIX_PATH="$root/.venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
 venv_bin="$root/.venv/bin"

@@ -182,13 +182,17 @@ def test_a_uav_killed_mid_mission_leaves_gc_at_100(mission_files, small_scenario
     assert 'auctioning contracts' in logs
 
 
-@pytest.mark.parametrize('per_process', [1, 2])
-def test_mission_script_gives_the_same_result_as_the_engine(tmp_path, per_process):
+@pytest.mark.parametrize('per_process, transports', [(1, ''), (2, ''), (1, 'UDPv4')])
+def test_mission_script_gives_the_same_result_as_the_engine(tmp_path, per_process,
+                                                            transports):
     """scripts/mission.sh (separate processes; with 2 UAV nodes per process, UAVs 0 and 1
-    share one) against `replanner fly` (in-process)."""
+    share one; over UDP only, as between hosts, no shared memory) against `replanner fly`
+    (in-process)."""
     scenario = ROOT / 'config' / 'evaluation' / 'uav3_poi15.yaml'
     cache = tmp_path / 'cache'
     env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    if transports:
+        env['FASTDDS_BUILTIN_TRANSPORTS'] = transports
     done = subprocess.run(['bash', str(ROOT / 'scripts' / 'mission.sh'), '--scenario',
                            str(scenario), '--out', str(tmp_path / 'm'), '--timeout', '120',
                            '--uavs-per-process', str(per_process),

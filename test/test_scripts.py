@@ -46,3 +46,11 @@ def test_setup_prints_one_line_per_stage():
     assert all(line.startswith(('WARNING: ', 'ERROR: ')) for line in warnings), lines
     assert len(warnings) <= 3
     assert 'Editable installation' in (ROOT / '.venv' / 'setup.log').read_text()
+
+
+def test_a_discovery_range_that_does_not_exist_is_refused():
+    import os
+    env = {**os.environ, 'REPLANNER_DISCOVERY_RANGE': 'PLANET'}
+    done = subprocess.run(['bash', str(ROOT / 'scripts' / 'world.sh'), '--scenario', 'x.yaml'],
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert done.returncode == 2 and 'REPLANNER_DISCOVERY_RANGE' in done.stderr

@@ -10,6 +10,10 @@ MARKET = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 """Market messages: none may be lost, and a burst of offers must fit the queue."""
 
+AUDIT_DEPTH = 50_000
+"""History the world keeps of each market topic it listens to: it hears every answer of a
+round (the square of the swarm at once), and counts them all (the result's messages)."""
+
 CONTROL = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 """Ticks and action reports of the lock-step mission."""

@@ -35,12 +35,13 @@ class MessageLink:
 
     With ``address`` (a UAV id) the subscriptions on the topics of answers to a seller
     take only those addressed to this UAV, filtered by DDS before Python sees them
-    (:func:`filter_addressed`); ``filtered`` tells whether the middleware could.
+    (:func:`filter_addressed`); ``filtered`` tells whether the middleware could. ``depth``
+    deepens the history of every subscription (a listener that hears everything).
     """
 
     def __init__(self, node, publish: set[str], subscribe: set[str], on_envelope,
                  faults: FaultModel = FaultModel(), fault_seed: int = 0, keys=None,
-                 address: int | None = None):
+                 address: int | None = None, depth: int | None = None):
         self.node = node
         self.received: Counter = Counter()
         """Transmissions delivered to this node, by topic (after any DDS filter)."""
@@ -56,7 +57,8 @@ class MessageLink:
         self._held: list[tuple[float, str, Envelope]] = []
         self._publishers = {t: node.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in publish}
         self._subscriptions = {
-            t: node.create_subscription(String, t, self._callback(t), QOS_OF_TOPIC[t])
+            t: node.create_subscription(String, t, self._callback(t),
+                                        _deeper(QOS_OF_TOPIC[t], depth))
             for t in subscribe}
         self.filtered = address is not None and all(
             filter_addressed(self._subscriptions[t], address)
@@ -112,6 +114,16 @@ class MessageLink:
                       else type(error).__name__] += 1
         self.node.get_logger().warning(f'dropped a bad message on {topic}: {error}',
                                        throttle_duration_sec=5.0)
+
+
+def _deeper(profile, depth: int | None):
+    """``profile`` with a history of ``depth`` (None: as it is)."""
+    if depth is None:
+        return profile
+    import copy
+    deeper = copy.copy(profile)
+    deeper.depth = depth
+    return deeper
 
 
 DECODED_KEPT = 4096

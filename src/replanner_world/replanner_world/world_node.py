@@ -62,7 +62,7 @@ class WorldNode(Node):
                                 self._on_envelope, parse_faults(self.params.faults),
                                 self.params.fault_seed,
                                 load_keys(self.params.key_file, self.params.roster_file,
-                                          'world.key_file'))
+                                          'world.key_file'), depth=qos.AUDIT_DEPTH)
         if self.link.roster is None:
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give world.key_file and '
