@@ -11,6 +11,7 @@ import json
 import zipfile
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from replanner_msgs_py.schema import InputError
@@ -30,9 +31,14 @@ class QTable:
 
     @classmethod
     def fresh(cls, scenario: Scenario, uav: int, q_init: float,
-              rng: np.random.Generator) -> 'QTable':
+              rng: np.random.Generator, out: np.ndarray | None = None) -> 'QTable':
+        """A table of random values in [-q_init, q_init]; written into ``out`` (a float32
+        (cells, goals, actions) array or view) when given."""
         shape = (scenario.grid.n_cells, scenario.n_pois, N_ACTIONS)
-        values = rng.uniform(-q_init, q_init, size=shape).astype(np.float32)
+        values = np.empty(shape, dtype=np.float32) if out is None else out
+        if values.shape != shape or values.dtype != np.float32:
+            raise ValueError(f'a table is float32 {shape}, not {values.dtype} {values.shape}')
+        values[...] = rng.uniform(-q_init, q_init, size=shape)
         meta = {'format': FORMAT, 'scenario': scenario.digest, 'uav': uav, 'episodes': 0}
         return cls(values, meta)
 
@@ -110,27 +116,40 @@ def greedy_legs(values: np.ndarray, scenario: Scenario, sources: np.ndarray,
     ``values`` is one UAV's (cells, goals, actions) table; the result is (sources, goals).
     """
     grid = scenario.grid
-    sources = np.asarray(sources, dtype=np.int64)
-    n_goals = scenario.n_pois
-    goal_cells = scenario.poi_cells[None, :]
-    pos = np.repeat(sources[:, None], n_goals, axis=1)
-    goal_idx = np.broadcast_to(np.arange(n_goals)[None, :], pos.shape)
-    steps = np.where(pos == goal_cells, 0.0, np.inf)
-    distance = np.where(pos == goal_cells, 0.0, np.inf)
-    flown = np.zeros(pos.shape)
-    open_ = pos != goal_cells
-    for t in range(1, horizon + 1):
-        if not open_.any():
-            break
-        rows, cols = np.nonzero(open_)
-        cells = pos[rows, cols]
-        actions = np.argmax(values[cells, goal_idx[rows, cols]], axis=1)
-        nxt = grid.next_cell[cells, actions]
-        flown[rows, cols] += grid.travel[cells, actions]
-        stuck = nxt == cells  # a greedy policy that hovers or is refused never moves again
-        pos[rows, cols] = nxt
-        arrived = nxt == goal_cells[0, cols]
-        steps[rows[arrived], cols[arrived]] = t
-        distance[rows[arrived], cols[arrived]] = flown[rows[arrived], cols[arrived]]
-        open_[rows[arrived | stuck], cols[arrived | stuck]] = False
+    sources = np.asarray(sources, dtype=np.int64).reshape(-1)
+    shape = (len(sources), scenario.n_pois)
+    steps, distance = np.full(shape, np.inf), np.full(shape, np.inf)
+    _fly_legs(values, grid.next_cell, grid.travel, scenario.poi_cells, sources, int(horizon),
+              steps, distance)
     return Legs(steps, distance)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fly_legs(values, next_cell, travel, goal_cells, sources, horizon, steps, distance):
+    # A greedy policy is deterministic: once a walk comes back to a cell it has flown
+    # through (hovering or a refused move included), it circles for good. Stopping there
+    # gives the same legs as walking out the horizon, and most unreachable legs circle.
+    seen = np.zeros(next_cell.shape[0], dtype=np.int64)   # walk number that last saw a cell
+    walk = 0
+    for r in range(sources.shape[0]):
+        for g in range(goal_cells.shape[0]):
+            cell, flown = sources[r], 0.0
+            if cell == goal_cells[g]:
+                steps[r, g] = distance[r, g] = 0.0
+                continue
+            walk += 1
+            seen[cell] = walk
+            for t in range(1, horizon + 1):
+                row = values[cell, g]
+                action = 0
+                for a in range(1, row.shape[0]):
+                    if row[a] > row[action]:
+                        action = a
+                flown += travel[cell, action]
+                cell = next_cell[cell, action]
+                if cell == goal_cells[g]:
+                    steps[r, g], distance[r, g] = t, flown
+                    break
+                if seen[cell] == walk:
+                    break
+                seen[cell] = walk

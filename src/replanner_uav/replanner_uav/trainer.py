@@ -2,7 +2,8 @@
 
 Each step of a batch moves every UAV of every episode (:class:`BatchWorld`), and every
 transition updates the UAV's table for *all* goals at once
-(:class:`replanner_uav.learning.GoalUpdate`). The behaviour is each planner's own:
+(:class:`replanner_uav.learning.GoalUpdate`, on the layout :mod:`replanner_uav.kernels`
+describes). The behaviour is each planner's own:
 ``qlearning`` heads for the open POI its table values most, ``economic`` follows its tour
 over the contracts the market gave it at the start of the batch. Exploration is
 epsilon-greedy, epsilon decayed per episode.
@@ -14,16 +15,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from replanner_world.reward import step_reward
 from replanner_world.rules import HOVER, N_ACTIONS, shortest_steps
 from replanner_world.scenario import Scenario
 from replanner_world.world import BatchWorld
 
 from .config import Settings
 from .mission import allocate
-from .kernels import best_goals, greedy_actions, tour_targets
+from .kernels import (add_step_rewards, best_goals, cell_values, close_goals, greedy_actions,
+                      open_goals, tour_targets)
 from .learning import GoalUpdate
-from .qtable import QTable, action_max
+from .qtable import QTable
 from .uav import PLANNERS
 
 
@@ -50,19 +51,32 @@ class Trainer:
         self.planner = planner
         cfg = settings.learning
         self.rng = np.random.default_rng([cfg.seed, scenario.seed, PLANNERS.index(planner)])
+        # Every UAV's table in one (uavs, cells, actions, goals) array; each QTable views its
+        # part (its values stay (cells, goals, actions)).
+        self.q_by_action = np.empty(
+            (scenario.n_uavs, scenario.grid.n_cells, N_ACTIONS, scenario.n_pois), np.float32)
         if tables is None:
-            tables = [QTable.fresh(scenario, u, cfg.q_init, self.rng)
+            tables = [QTable.fresh(scenario, u, cfg.q_init, self.rng, out=self._view(u))
                       for u in range(scenario.n_uavs)]
+        else:
+            for u, table in enumerate(tables):
+                view = self._view(u)
+                if table.values.shape != view.shape or table.values.dtype != view.dtype:
+                    raise ValueError(f'table of UAV {u}: expected {view.dtype} {view.shape}, '
+                                     f'got {table.values.dtype} {table.values.shape}')
+                view[...] = table.values
+                table.values = view
         self.tables = tables
-        self.q = np.stack([t.values for t in tables])   # (uavs, cells, goals, actions)
-        for u, table in enumerate(tables):
-            table.values = self.q[u]                    # the tables view the trainer's array
         self.episodes_done = int(tables[0].meta.get('episodes', 0))
         self.update = GoalUpdate(scenario, settings)
         self.dist = self.update.dist
         region = shortest_steps(scenario.grid, int(scenario.start_cells[0])) >= 0
         region[scenario.poi_cells] = False
         self.start_region = np.flatnonzero(region)
+
+    def _view(self, uav: int) -> np.ndarray:
+        """UAV ``uav``'s table as (cells, goals, actions), a view of :attr:`q_by_action`."""
+        return self.q_by_action[uav].transpose(0, 2, 1)
 
     def train(self, episodes: int, progress=None) -> TrainStats:
         stats = TrainStats()
@@ -101,29 +115,60 @@ class Trainer:
         remaining = np.zeros((n, s.n_pois), dtype=np.int64)
         live = np.arange(n)                     # batch rows still simulated -> episode ids
         agent_steps = 0
-        v_here = action_max(self.q[np.arange(s.n_uavs)[None, :], world.cells])
-        for t in range(1, min(cfg.episode_steps, s.max_steps) + 1):
+        goals = open_goals(behaviour.held, world.remaining, world.visited)
+        targets = behaviour.first_targets(self.q_by_action, world, goals)
+        greedy = greedy_actions(self.q_by_action, world.cells, targets, HOVER)
+        steps = min(cfg.episode_steps, s.max_steps)
+        for t in range(1, steps + 1):
             moving = world.alive & world.running[:, None]
-            targets, goals = behaviour.targets(world, v_here)
-            actions = self._explore(world.cells, targets, epsilon[live])
+            actions = self._explore(greedy, epsilon[live])
             old = world.cells
             out = world.step(actions)
-            rewarded = (out.visited >= 0) & behaviour.rewards(out.visited)
-            total[live] += step_reward(self.settings.reward, cfg.gamma, s.max_steps, t,
-                                       self.dist, old, out, targets, goals, rewarded, moving)
-            v_here = self._update(old, actions, out, moving)
+            self._add_rewards(total, live, t, old, out, targets, goals, behaviour, moving)
+            close_goals(goals, out.visited, world.remaining)        # the goals of step t + 1
             agent_steps += int(moving.sum())
+            kept = slice(None)
             if 2 * world.running.sum() < world.n:  # shed finished episodes: less work per step
                 remaining[live] = world.remaining
-                keep = np.flatnonzero(world.running)
-                world.select(keep)
-                behaviour.select(keep)
-                v_here, live = v_here[keep], live[keep]
+                kept = np.flatnonzero(world.running)
+                world.select(kept)
+                behaviour.select(kept)
+                live = live[kept]
+            targets, greedy = self._learn(behaviour, world, kept, t < steps, goals, old,
+                                          actions, out, moving)
+            goals = goals[kept]
             if not world.running.any():
                 break
         remaining[live] = world.remaining
         gc = 100.0 * (1.0 - remaining.sum(axis=1) / s.total_visits)
         return total.mean(axis=1), gc, exploring, agent_steps
+
+    def _learn(self, behaviour, world, kept, more, goals, old, actions, out, moving):
+        """The update of this step's transitions. It also picks the next step's greedy
+        moves (and for qlearning its targets) while the rows are in the cache: returns
+        targets and moves for the ``kept`` episodes. The economic targets come from the
+        tours, which may draw practice POIs at random: they are drawn here, where the next
+        step would draw them, and not at all after the last step (``more`` false)."""
+        if behaviour.by_value:
+            targets = None
+        else:
+            targets = np.full(old.shape, -1, dtype=np.int64)
+            if more:
+                targets[kept] = behaviour.targets(world)
+        targets, greedy = self.update(self.q_by_action, old, actions, out.cells, moving,
+                                      out.travel, out.violations, out.collisions,
+                                      goals if behaviour.by_value else None, targets)
+        return targets[kept], greedy[kept]
+
+    def _add_rewards(self, total, live, t, old, out, targets, goals, behaviour, moving):
+        """Each UAV's reward for step ``t`` (:func:`replanner_world.reward.step_reward`) into
+        its episode's ``total``."""
+        reward, gamma = self.settings.reward, self.settings.learning.gamma
+        rewarded = (out.visited >= 0) & behaviour.rewards(out.visited)
+        add_step_rewards(total, live, reward.base(out.travel, out.violations, out.collisions),
+                         reward.poi_value(t, self.scenario.max_steps), rewarded, self.dist,
+                         old, out.cells, targets, goals, moving, np.float32(reward.alpha),
+                         np.float32(gamma), reward.beta)
 
     def _starts(self, exploring: np.ndarray) -> np.ndarray:
         """The scenario's starts, or for exploring episodes distinct random free cells of
@@ -134,21 +179,11 @@ class Trainer:
             starts[e] = self.rng.choice(self.start_region, size=s.n_uavs, replace=False)
         return starts
 
-    def _explore(self, cells, targets, epsilon) -> np.ndarray:
-        n, uavs = targets.shape
-        greedy = greedy_actions(self.q, cells, targets, HOVER)
+    def _explore(self, greedy, epsilon) -> np.ndarray:
+        n, uavs = greedy.shape
         explore = self.rng.random((n, uavs)) < epsilon[:, None]
         random = self.rng.integers(0, N_ACTIONS, size=(n, uavs))
         return np.where(explore, random, greedy)
-
-    def _update(self, old, actions, out, moving) -> np.ndarray:
-        """One Q-learning update per transition, for every goal; returns V at the new cells
-        (the next step's behaviour reads it)."""
-        n, uavs = old.shape
-        v_next = self.update(self.q, np.tile(np.arange(uavs), n), old.ravel(), actions.ravel(),
-                             out.cells.ravel(), moving.ravel(), out.travel.ravel(),
-                             out.violations.ravel(), out.collisions.ravel())
-        return v_next.reshape(n, uavs, self.scenario.n_pois)
 
     def _behaviour(self, n: int):
         if self.planner == 'qlearning':
@@ -159,14 +194,19 @@ class Trainer:
 
 
 class _Greedy:
-    """qlearning: head for the open POI the UAV's table values most; rewarded for any visit."""
+    """qlearning: head for the open POI the UAV's table values most; rewarded for any visit.
+
+    The update, which has V at the UAVs' new cells at hand, picks the next targets.
+    """
+
+    by_value = True     # the targets are picked by value, in the update
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
+        self.held = np.ones((scenario.n_uavs, scenario.n_pois), dtype=bool)
 
-    def targets(self, world: BatchWorld, v_here):
-        goals = (world.remaining[:, None, :] > 0) & ~world.visited
-        return best_goals(v_here, goals), goals
+    def first_targets(self, q, world: BatchWorld, goals):
+        return best_goals(cell_values(q, world.cells), goals)
 
     def rewards(self, visited) -> np.ndarray:
         return np.ones(visited.shape, dtype=bool)
@@ -196,14 +236,17 @@ class _Tours:
         self.poi_cells = scenario.poi_cells
         self.practice = rng.integers(0, scenario.n_pois, size=(n, scenario.n_uavs))
 
-    def targets(self, world: BatchWorld, v_here):
+    by_value = False
+
+    def first_targets(self, q, world: BatchWorld, goals):
+        return self.targets(world)
+
+    def targets(self, world: BatchWorld):
         there = self.poi_cells[self.practice] == world.cells
         if there.any():
             self.practice[there] = self.rng.integers(0, len(self.poi_cells), size=int(there.sum()))
-        targets = tour_targets(self.tour, self.pointer, world.remaining, world.visited,
-                               self.practice)
-        goals = self.held[None] & (world.remaining[:, None, :] > 0) & ~world.visited
-        return targets, goals
+        return tour_targets(self.tour, self.pointer, world.remaining, world.visited,
+                            self.practice)
 
     def rewards(self, visited) -> np.ndarray:
         return self.held[self.uavs, np.maximum(visited, 0)]

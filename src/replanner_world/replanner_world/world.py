@@ -8,9 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
-from .rules import HOVER, collisions_of
+from .rules import HOVER
 from .scenario import Scenario
 
 
@@ -57,31 +61,95 @@ class BatchWorld:
     def step(self, actions: np.ndarray) -> BatchStep:
         """Move every live UAV of every running world; finished worlds stay frozen."""
         grid = self.scenario.grid
-        moving = self.alive & self.running[:, None]
-        actions = np.where(moving, actions, HOVER)
-        old = self.cells
-        new = grid.next_cell[old, actions]
-        violations = grid.refused[old, actions].astype(np.int64)
-        travel = grid.travel[old, actions]
-        collisions, _ = collisions_of(old, new, moving)
-        self.cells = new
+        shape = self.cells.shape
+        out = BatchStep(np.empty(shape, dtype=np.int64), np.empty(shape, dtype=np.int64),
+                        np.empty(shape), np.empty(shape, dtype=np.int64),
+                        np.empty(shape, dtype=np.int64))
+        _step_worlds(grid.next_cell, grid.refused, grid.travel, self._poi_of_cell,
+                     np.asarray(actions, dtype=np.int64), self.cells, self.alive, self.running,
+                     self.remaining, self.visited, out.cells, out.violations, out.travel,
+                     out.collisions, out.visited)
+        self.cells = out.cells
         self.step_count += 1
-        visited = self._complete(moving)
-        self.running &= self.remaining.any(axis=1)
-        return BatchStep(new, violations, travel, collisions, visited)
+        return out
 
-    def _complete(self, moving: np.ndarray) -> np.ndarray:
-        rows = np.arange(self.n)
-        made = np.full(self.cells.shape, -1, dtype=np.int64)
-        for uav in range(self.scenario.n_uavs):  # in id order, as the rules settle ties
-            poi = self._poi_of_cell[self.cells[:, uav]]
-            at = np.maximum(poi, 0)
-            ok = (moving[:, uav] & (poi >= 0) & (self.remaining[rows, at] > 0)
-                  & ~self.visited[rows, uav, at])
-            self.visited[rows[ok], uav, at[ok]] = True
-            self.remaining[rows[ok], at[ok]] -= 1
-            made[ok, uav] = poi[ok]
-        return made
+
+@intrinsic
+def prefetch(typingctx, array, index):
+    """In numba code: ask the CPU to start loading the cache line of ``array[index]``
+    (``index`` a tuple), for a loop that knows its next random reads early. A hint: it
+    returns at once and never faults."""
+    def codegen(context, builder, signature, args):
+        array_type, index_type = signature.args
+        data = context.make_array(array_type)(context, builder, args[0])
+        indices = cgutils.unpack_tuple(builder, args[1], len(index_type))
+        pointer = cgutils.get_item_pointer(context, builder, array_type, data, indices,
+                                           wraparound=False)
+        byte_pointer, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        llvm_prefetch = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [byte_pointer, i32, i32, i32]),
+            'llvm.prefetch.p0i8')
+        # read, keep in every cache level, data cache
+        builder.call(llvm_prefetch,
+                     [builder.bitcast(pointer, byte_pointer), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+    return types.void(array, index), codegen
+
+
+@numba.njit(cache=True, nogil=True)
+def _prefetch_moves(next_cell, refused, travel, cells):
+    """Prefetch the move tables' rows of ``cells`` (a world's UAVs)."""
+    last = next_cell.shape[1] - 1
+    for c in cells:
+        prefetch(next_cell, (c, 0))
+        prefetch(next_cell, (c, last))
+        prefetch(travel, (c, 0))
+        prefetch(travel, (c, last))
+        prefetch(refused, (c, 0))
+        prefetch(refused, (c, last))
+
+
+@numba.njit(cache=True, nogil=True)
+def _step_worlds(next_cell, refused, travel, poi_of_cell, actions, cells, alive, running,
+                 remaining, visited, new, violations, flown, collisions, made):
+    """:meth:`BatchWorld.step` world by world: moves, collisions (as
+    :func:`~replanner_world.rules.collisions_of` counts them), then the visits in UAV id
+    order, as the rules settle ties. Fills ``new`` .. ``made``; updates the world state."""
+    n, uavs = cells.shape
+    moving = np.empty(uavs, dtype=np.bool_)
+    for w in range(n):
+        if w + 2 < n:    # a trainer's update between two steps evicts the move tables
+            _prefetch_moves(next_cell, refused, travel, cells[w + 2])
+        for u in range(uavs):
+            moving[u] = alive[w, u] and running[w]
+            action = actions[w, u] if moving[u] else HOVER
+            new[w, u] = next_cell[cells[w, u], action]
+            violations[w, u] = refused[cells[w, u], action]
+            flown[w, u] = travel[cells[w, u], action]
+        _collide(cells[w], new[w], moving, collisions[w])
+        for u in range(uavs):
+            poi = poi_of_cell[new[w, u]]
+            made[w, u] = -1
+            if moving[u] and poi >= 0 and remaining[w, poi] > 0 and not visited[w, u, poi]:
+                visited[w, u, poi] = True
+                remaining[w, poi] -= 1
+                made[w, u] = poi
+        running[w] = running[w] and (remaining[w] > 0).any()
+
+
+@numba.njit(cache=True, nogil=True)
+def _collide(old, new, moving, collisions):
+    """One world's collision count per UAV: a pair of moving UAVs collides when both end in
+    one cell, or when they swap cells."""
+    collisions[:] = 0
+    for i in range(old.shape[0]):
+        for j in range(i + 1, old.shape[0]):
+            if not (moving[i] and moving[j]):
+                continue
+            swap = new[i] == old[j] and new[j] == old[i] and old[i] != old[j]
+            if new[i] == new[j] or swap:
+                collisions[i] += 1
+                collisions[j] += 1
 
 
 @dataclass(frozen=True)
