@@ -1,7 +1,9 @@
 """Carrying the JSON messages over ROS 2 as std_msgs/String, robust to bad input."""
 from __future__ import annotations
 
+import copy
 import ctypes
+import functools
 import logging
 import sys
 import time
@@ -120,7 +122,6 @@ def _deeper(profile, depth: int | None):
     """``profile`` with a history of ``depth`` (None: as it is)."""
     if depth is None:
         return profile
-    import copy
     deeper = copy.copy(profile)
     deeper.depth = depth
     return deeper
@@ -181,6 +182,7 @@ def filter_addressed(subscription, uav: int) -> bool:
         lib.rcl_subscription_content_filter_options_fini(handle, options)
 
 
+@functools.cache
 def _rcl():
     try:
         lib = ctypes.CDLL('librcl.so')
@@ -190,6 +192,7 @@ def _rcl():
     return lib
 
 
+@functools.cache
 def _rcutils():
     return ctypes.CDLL('librcutils.so')
 
