@@ -26,7 +26,7 @@
       capital: 1000.0
       min_gain: 2.0
       period: 20
-      max_turns: 2000
+      max_rounds: 500
       offer_timeout: 30.0
       turn_timeout: 60.0
       retry_interval: 1.0

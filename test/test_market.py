@@ -8,7 +8,7 @@ import pytest
 from hypothesis import example, given, settings, strategies as st
 
 from replanner_msgs_py.faults import FaultInjector, FaultModel
-from replanner_msgs_py.messages import Ack, Announce, Award, Offer
+from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Nudge, Offer
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import double_holdings, money_problems
 from replanner_uav.market import LocalBus, MarketAgent, Wallet, initial_deal, run_session
@@ -118,12 +118,13 @@ def test_market_invariants(case):
     gain = total_utility(agents) - before
     assert converged
     assert gain >= trades * MarketConfig().min_gain + placed - 1e-6
-    turns = agents[0].session.turn
+    # Between two rounds with a trade, every member offers another of its contracts each
+    # round (or passes): the rounds are bounded by the trades.
+    rounds = agents[0].session.round.index + 1
     placements = sum(a.placements for a in agents)
-    bound = (trades + placements + 1) * (contracts + n_uavs) + n_uavs
-    assert turns <= bound
+    assert rounds <= (trades + placements + 1) * (contracts + 1)
     # Every agent saw the same session.
-    assert len({a.session.turn for a in agents}) == 1
+    assert len({a.session.round.index for a in agents}) == 1
 
 
 @settings(max_examples=20, deadline=None)
@@ -177,19 +178,23 @@ def test_initial_deal_is_even_and_respects_redundancy():
     assert held == initial_deal([2, 1, 3, 1, 2], range(3), seed=4)
 
 
-def test_a_silent_live_seller_turn_times_out_and_the_session_goes_on():
+def test_a_silent_live_member_is_waited_for_until_the_deadline_then_the_round_goes_on():
     config = MarketConfig()
     agents = make_market(3, 4, [1] * 4, 80, 1, config)
     bus = agents[0].bus
+    bus.agents = agents[1:]
     for a in agents[1:]:                      # UAV 0 is alive but never speaks
         a.begin(0, [0, 1, 2], now=0.0)
-    bus.queue.clear()
+    bus.drain(0.0)
+    assert all(a._waiting_for() == {0} for a in agents[1:])
     for a in agents[1:]:
-        a.tick(config.turn_timeout - 0.1)
-    assert all(a.session.turn == 0 for a in agents[1:])
+        a.tick(config.offer_timeout - 0.1)
+    assert all(a.progress == (0, False, 0, 'announce', True) for a in agents[1:])
+    assert any(isinstance(m, Nudge) and m.auctioneer == 0 for m in bus.queue)
     for a in agents[1:]:
-        a.tick(config.turn_timeout + 0.1)
-    assert all(a.session.turn >= 1 and a.timeouts == 1 for a in agents[1:])
+        a.tick(config.offer_timeout + 0.1)
+    assert all(a.progress != (0, False, 0, 'announce', True) and a.timeouts == 1
+               for a in agents[1:])
 
 
 def silenced(agent, kind):
@@ -228,99 +233,106 @@ def test_a_live_peer_that_never_finishes_its_part_of_a_turn_does_not_stall_the_s
     assert_holdings_sound(agents, 6, 3 * config.capital)
 
 
-def test_a_turn_pass_a_live_member_never_acknowledges_ends_at_the_offer_deadline():
+def test_a_seller_whose_bidders_never_send_their_sheets_decides_at_the_deadline():
     config = MarketConfig()
-    agents = make_market(3, 2, [1, 1], 80, 1, config)
-    seller = agents[0]
-    seller.wallet.contracts.clear()
-    seller.valuer.tour.order.clear()
-    seller.begin(0, [0, 1, 2], now=0.0)        # nothing to offer: it passes the turn
-    assert seller.session.kind == 'pass' and seller.session.phase == 'collect'
+    seller, bidder, sale, sheet = seller_and_bidder(config)
+    assert seller.session.round.phase == 'collect'
     seller.tick(config.offer_timeout - 0.1)
-    assert seller.session.turn == 0
-    seller.tick(config.offer_timeout + 0.1)    # UAVs 1 and 2 alive, never answering
-    assert seller.session.turn >= 1 and seller.timeouts == 1
+    assert seller.session.round.phase == 'collect'
+    seller.tick(config.offer_timeout + 0.1)     # UAV 1 alive, its sheet never coming
+    award, = [m for m in seller.bus.queue if isinstance(m, Award)]
+    assert award.winner is None and seller.timeouts == 1 and not seller.escrow
+    assert seller.session.round.index == 1
 
 
 def test_an_award_that_does_not_match_the_offer_is_refused_at_once():
-    seller, bidder, announce, offer = seller_and_bidder()
-    bidder.on_message(Award(announce.auction, 0, announce.contract, 1, offer.price + 1), 0.0)
+    seller, bidder, sale, sheet = seller_and_bidder()
+    offer, = sheet.offers
+    bidder.on_message(Award(sale.auction, 0, sale.contract, 1, offer.price + 1), 0.0)
     refusal, = [m for m in bidder.bus.queue if isinstance(m, Ack)]
     assert not refusal.accepted and refusal.price == offer.price + 1
-    assert bidder.wallet.contracts == {} and bidder.session.turn == 1
+    assert bidder.wallet.contracts == {} and bidder.session.round.index == 1
 
 
 def test_a_seller_the_world_reports_lost_leaves_the_session_at_once():
     agents = make_market(3, 4, [1] * 4, 80, 1)
+    bus = agents[0].bus
+    bus.agents = agents[1:]
     for a in agents[1:]:
         a.begin(0, [0, 1, 2], now=0.0)
-        a.lose([0], now=0.0)                  # no deadline waited for
-    assert all(a.session.turn >= 1 and a.timeouts == 0 for a in agents[1:])
+        a.lose([0], now=0.0)
+    bus.drain(0.0)                            # no deadline waited for
+    assert all(not a.active and a.session.converged and a.timeouts == 0
+               for a in agents[1:])
 
 
 def test_stale_and_foreign_messages_are_ignored():
     agents = make_market(2, 3, [1] * 3, 80, 2)
     agent = agents[1]
     agent.begin(0, [0, 1], now=0.0)
-    before = (agent.session.turn, dict(agent.wallet.contracts), agent.wallet.capital)
-    agent.on_message(Announce('9:9', 9, 9, 0, 0, 0, 1.0, 1.0), 0.0)   # a future session
-    agent.on_message(Award('0:0', 1, 0, 1, 5.0), 0.0)   # claims to be from the wrong seller
+    before = (agent.progress, dict(agent.wallet.contracts), agent.wallet.capital)
+    agent.on_message(Announce('9:8', 9, 8, 0, 0, 0, 1.0, 1.0), 0.0)   # a future session
+    agent.on_message(Award('0:1', 0, 0, 1, 5.0), 0.0)   # in the auction of UAV 1
+    agent.on_message(Bids('0:1', 0, ()), 0.0)           # the same
     agent.on_message(Award('0:0', 0, 0, 1, 5.0), 0.0)   # an award for an offer never made
-    assert (agent.session.turn, agent.wallet.contracts, agent.wallet.capital) == before
-    assert agent.dropped
+    assert (agent.progress, agent.wallet.contracts, agent.wallet.capital) == before
+    assert agent.dropped['auction id of another UAV'] == 2
 
 
-def seller_and_bidder():
-    """UAV 0 offers contract 0 (next to UAV 1); UAV 1 has offered for it."""
+def seller_and_bidder(config=TOUR_ONLY):
+    """UAV 0 offers contract 0 (next to UAV 1), UAV 1 passes; both have every
+    announcement, and UAV 1 has sent its bid sheet, not yet delivered."""
     poi_xy = np.array([[28, 28], [1, 1]])
-    agents = two_uavs([{0: 0, 1: 1}, {}], poi_xy)
+    agents = two_uavs([{0: 0, 1: 1}, {}], poi_xy, config)
     seller, bidder = agents
     bus = seller.bus
     for a in agents:
         a.begin(0, [0, 1], now=0.0)
-    announce, = [m for m in bus.queue if isinstance(m, Announce)]
+    sale, passed = [m for m in bus.queue if isinstance(m, Announce)]
     bus.queue.clear()
-    bidder.on_message(announce, 0.0)
-    offer, = list(bus.queue)
+    bidder.on_message(sale, 0.0)
+    seller.on_message(passed, 0.0)
+    sheet, = [m for m in bus.queue if isinstance(m, Bids) and m.bidder == 1]
     bus.queue.clear()
-    return seller, bidder, announce, offer
+    return seller, bidder, sale, sheet
 
 
-def test_a_swap_offer_that_does_not_fit_the_auction_is_dropped():
-    seller, bidder, announce, offer = seller_and_bidder()     # a sale of the trading stage
-    forged = [Offer(announce.auction, 1, 0, 5.0, 1, 10.0, 3.0),      # not a rebalancing sale
-              Offer(announce.auction, 1, 0, 5.0, 1, 10.0, None)]     # finish steps missing
-    for m in forged:
-        seller.on_message(m, 0.0)
-    assert seller.dropped['swap that does not fit the auction'] == 2
-    assert seller.session.phase == 'collect' and 1 not in seller.session.answers
-    seller.on_message(offer, 0.0)                                 # the real offer still counts
-    assert seller.session.phase == 'award'
+@pytest.mark.parametrize('forged', [Offer(0, 5.0, 1, 10.0, 3.0),    # not a rebalancing sale
+                                    Offer(0, 5.0, 1, 10.0, None)])  # finish steps missing
+def test_a_swap_offer_that_does_not_fit_the_auction_is_dropped(forged):
+    seller, bidder, sale, sheet = seller_and_bidder()
+    seller.on_message(Bids(sheet.auction, 1, (forged,)), 0.0)
+    assert seller.dropped['swap that does not fit the auction'] == 1
+    award, = [m for m in seller.bus.queue if isinstance(m, Award)]
+    assert award.winner is None and not seller.escrow
 
 
 def test_an_award_naming_a_swap_the_bidder_never_offered_is_refused():
-    seller, bidder, announce, offer = seller_and_bidder()
-    bidder.on_message(Award(announce.auction, 0, announce.contract, 1, offer.price, 1), 0.0)
+    seller, bidder, sale, sheet = seller_and_bidder()
+    offer, = sheet.offers
+    bidder.on_message(Award(sale.auction, 0, sale.contract, 1, offer.price, 1), 0.0)
     assert bidder.wallet.contracts == {} and bidder.wallet.capital == 1000.0
     assert bidder.dropped['award not matching this UAV\'s offer'] == 1
 
 
 def test_an_award_at_another_price_than_offered_is_refused():
-    seller, bidder, announce, offer = seller_and_bidder()
-    bidder.on_message(Award(announce.auction, 0, announce.contract, 1, offer.price - 50), 0.0)
+    seller, bidder, sale, sheet = seller_and_bidder()
+    offer, = sheet.offers
+    bidder.on_message(Award(sale.auction, 0, sale.contract, 1, offer.price - 50), 0.0)
     assert bidder.wallet.contracts == {} and bidder.wallet.capital == 1000.0
     assert bidder.dropped
 
 
 def test_an_ack_that_does_not_match_the_award_mints_nothing():
-    seller, bidder, announce, offer = seller_and_bidder()
-    seller.on_message(offer, 0.0)
+    seller, bidder, sale, sheet = seller_and_bidder()
+    seller.on_message(sheet, 0.0)
     award, = [m for m in seller.bus.queue if isinstance(m, Award)]
-    assert seller.escrow == {announce.contract: announce.poi}
+    assert award.winner == 1 and seller.escrow == {sale.contract: sale.poi}
     for forged in (Ack(award.auction, 1, 0, award.contract, award.price * 10, True),
                    Ack(award.auction, 1, 0, 1, award.price, True)):
         seller.on_message(forged, 0.0)
     assert seller.wallet.capital == 1000.0 and seller.received == {}
+    assert seller.dropped['ack that contradicts the award'] == 2
     seller.on_message(Ack(award.auction, 1, 0, award.contract, award.price, True), 0.0)
     assert seller.wallet.capital == 1000.0 + award.price and seller.escrow == {}
     seller.on_message(Ack(award.auction, 1, 0, award.contract, award.price, True), 0.0)
@@ -328,36 +340,36 @@ def test_an_ack_that_does_not_match_the_award_mints_nothing():
 
 
 def test_a_contract_awarded_to_a_winner_lost_before_its_ack_goes_back_to_the_seller():
-    seller, bidder, announce, offer = seller_and_bidder()
-    seller.on_message(offer, 0.0)
-    assert announce.contract not in seller.wallet.contracts
+    seller, bidder, sale, sheet = seller_and_bidder()
+    seller.on_message(sheet, 0.0)
+    assert sale.contract not in seller.wallet.contracts
     seller.lose([1], 0.0)
-    assert seller.wallet.contracts[announce.contract] == announce.poi and not seller.escrow
+    assert seller.wallet.contracts[sale.contract] == sale.poi and not seller.escrow
 
 
 def test_an_announcement_with_a_finish_outside_the_mission_gets_no_offer():
-    seller, bidder, announce, offer = seller_and_bidder()
+    seller, bidder, announce, sheet = seller_and_bidder()
     bidder.begin(1, [0, 1], now=0.0)
     forged = Announce('1:0', 1, 0, 0, announce.contract, announce.poi, 1e9, 0.0)
     bidder.on_message(forged, 0.0)
-    assert not [m for m in bidder.bus.queue if isinstance(m, Offer)]
+    assert not [m for m in bidder.bus.queue if isinstance(m, Bids) and m.offers]
     assert 'finish step outside the mission' in bidder.dropped
 
 
 def test_an_announcement_of_a_stage_that_does_not_exist_gets_no_offer():
-    seller, bidder, announce, offer = seller_and_bidder()
+    seller, bidder, announce, sheet = seller_and_bidder()
     bidder.begin(1, [0, 1], now=0.0)
     forged = Announce('1:0', 1, 0, 0, announce.contract, announce.poi, announce.finish,
                       announce.finish_without, stage=2)
     bidder.on_message(forged, 0.0)
-    assert not [m for m in bidder.bus.queue if isinstance(m, Offer)]
+    assert not [m for m in bidder.bus.queue if isinstance(m, Bids) and m.offers]
     assert bidder.dropped['announcement of a stage that does not exist'] == 1
 
 
 def test_an_offer_above_all_the_money_there_is_is_dropped():
-    seller, bidder, announce, offer = seller_and_bidder()
-    seller.on_message(Offer(announce.auction, 1, 0, 1e12), 0.0)
-    assert not seller.escrow and seller.session.answers == {}
+    seller, bidder, sale, sheet = seller_and_bidder()
+    seller.on_message(Bids(sheet.auction, 1, (Offer(0, 1e12),)), 0.0)
+    assert seller.dropped['price beyond all the money there is'] == 1 and not seller.escrow
 
 
 def test_tour_utility_prices_time_like_the_reward():
@@ -543,8 +555,11 @@ def test_a_swap_brings_both_finishes_forward_where_no_sale_would():
     assert run_session(agents, 0)
     assert [a.wallet.contracts for a in agents] == [{0: 0}, {1: 1}]
     assert [a.valuer.tour.finish() for a in agents] == [14, 10]
-    # UAV 0 auctions its contract (turn 0); UAV 1 offers its own in exchange.
-    assert [(m.winner, m.contract, m.swap, m.accepted) for m in acks] == [(1, 1, 0, True)]
+    # Both auction their contract in the same round and each offers its own in exchange:
+    # the matching makes one swap (UAV 0's, the lower seller of a tie), and UAV 0 refuses
+    # the award of the other.
+    assert sorted((m.winner, m.contract, m.swap, m.accepted) for m in acks) == \
+        [(0, 0, 1, False), (1, 1, 0, True)]
     # The seller counts both contracts as moved once (what bounds the session's trades).
     assert (agents[0].session.moves[0], agents[0].session.moves[1]) == (1, 1)
     assert sum(a.wallet.capital for a in agents) == pytest.approx(2000.0)
@@ -793,19 +808,23 @@ def test_a_negative_offer_counts_only_in_a_trust_auction():
             seller.trust[0] = 0
             blind_to(seller, 0)
         seller.begin(0, [0, 1], 0.0, remaining=(1, 1))
-        assert seller.session.kind == 'sale' and seller.session.trust == trust
-        seller.on_message(Offer('0:0', 1, 0, -5.0), 0.0)
+        sale, = [m for m in bus.queue if isinstance(m, Announce)]
+        assert sale.contract == 0 and sale.trust == trust
+        seller.on_message(Announce('0:1', 0, 1, 1, None, None), 0.0)
+        seller.on_message(Bids('0:1', 1, (Offer(0, -5.0),)), 0.0)
         refused = seller.dropped['price beyond all the money there is']
-        award = seller.journal.get('0:0')
+        award = seller.journal.get(('0:0', Award))
+        assert award is not None
         if trust:
-            assert refused == 0 and isinstance(award, Award) and award.winner == 1
+            assert refused == 0 and award.winner == 1
         else:
-            assert refused == 1 and not isinstance(award, Award) and 1 not in seller.session.answers
+            assert refused == 1 and award.winner is None
 
 
 def test_an_answer_addressed_to_another_uav_than_the_seller_is_dropped():
-    seller, bidder, announce, offer = seller_and_bidder()
-    seller.session.answers.clear()
-    seller.on_message(Offer(announce.auction, 1, 1, offer.price), 0.0)  # "to UAV 1"
+    seller, bidder, sale, sheet = seller_and_bidder()
+    seller.on_message(sheet, 0.0)
+    award, = [m for m in seller.bus.queue if isinstance(m, Award)]
+    seller.on_message(Ack('0:1', 1, 0, award.contract, award.price, True), 0.0)  # UAV 1's
     assert seller.dropped['answer addressed to a UAV that is not the seller'] == 1
-    assert seller.session.answers == {} and not seller.escrow
+    assert seller.escrow

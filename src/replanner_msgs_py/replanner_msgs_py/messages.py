@@ -4,8 +4,8 @@ On the wire every message is one JSON object that names its ``type``, the ``sche
 version, the mission ``epoch`` it belongs to and the sender's sequence number ``seq`` (one
 per transmission, strictly increasing per sender, so that a replay is recognised), plus a
 ``sig`` when the swarm signs its messages (see :mod:`replanner_msgs_py.auth`). An auction
-is identified by its correlation id ``auction`` (``"<session>:<turn>"``); answers, awards
-and acks carry it back.
+is identified by its correlation id ``auction`` (``"<session>:<turn>"``, the turn being
+``round * n_uavs + seller``); bid sheets, awards and acks carry it.
 
 ``decode`` is strict and bounded: anything malformed, oversized, too deep, non-finite or
 out of the integer range raises one :class:`InputError` naming the field, so that a node
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -28,8 +28,9 @@ MAX_DIGITS = 18
 
 @dataclass(frozen=True)
 class Announce:
-    """A seller's turn: it auctions ``contract``; with ``contract`` None it passes the turn,
-    or (``roll``) calls the roll of the session's holdings. Every live member answers."""
+    """A member's part of a round: it auctions ``contract``; with ``contract`` None it
+    passes the round, or (``roll``, the session's caller) calls the roll of the holdings.
+    ``turn`` is ``round * n_uavs + seller``."""
 
     auction: str
     session: int
@@ -44,9 +45,9 @@ class Announce:
     trust: bool = False
     """The contract belongs to a lost UAV: it goes, for nothing, to whoever values it most."""
     roll: bool = False
-    """A roll call: every member answers with a :class:`Claim` of what it holds."""
+    """A roll call: every member sends the caller a :class:`Claim` of what it holds."""
     stage: int = 0
-    """The session's stage at this turn: 0 trading, 1 rebalancing (bidders price a step
+    """The session's stage at this round: 0 trading, 1 rebalancing (bidders price a step
     of the pair's later finish at ``market.rebalance_price``)."""
 
     @property
@@ -56,35 +57,29 @@ class Announce:
 
 @dataclass(frozen=True)
 class Offer:
-    """A bidder's price for an announced contract: its own marginal value, capped by capital.
+    """One entry of a bid sheet: the bidder's price for ``seller``'s contract of the round,
+    its own marginal value, capped by capital.
 
     With ``swap`` (a rebalancing stage only) the bidder offers its contract ``swap`` in
     exchange, and ``price`` is what it pays on top (negative: what it asks to be paid);
     ``finish`` and ``finish_after`` are the steps its tour ends at now and after the swap,
     so that the seller can price the pair's finish."""
 
-    auction: str
-    bidder: int
-    auctioneer: int
-    """To whom the answer goes: the auction's seller. DDS filters on it, so it sorts right
-    after ``auction`` on the wire (Fast DDS looks at the first 255 characters)."""
+    seller: int
     price: float
     swap: int | None = None
     finish: float | None = None
     finish_after: float | None = None
 
-    @property
-    def sender(self) -> int:
-        return self.bidder
-
 
 @dataclass(frozen=True)
-class Pass:
-    """A member answers an announcement without an offer (or acknowledges a turn pass)."""
+class Bids:
+    """A member's bid sheet for a round: one offer per announced contract it bids for (a
+    seller it makes no offer passes), sent once, whatever the number of sellers."""
 
     auction: str
     bidder: int
-    auctioneer: int
+    offers: tuple[Offer, ...]
 
     @property
     def sender(self) -> int:
@@ -98,6 +93,8 @@ class Claim:
     auction: str
     uav: int
     auctioneer: int
+    """To whom the message goes: the session's caller. DDS filters on it, so it sorts
+    right after ``auction`` on the wire (Fast DDS looks at the first 255 characters)."""
     contracts: tuple[int, ...]
 
     @property
@@ -107,8 +104,9 @@ class Claim:
 
 @dataclass(frozen=True)
 class Nudge:
-    """A member still waits for the announcement of ``auction``: its seller sends it again
-    (or, if its session is over, passes that turn)."""
+    """A member still waits for what ``auctioneer`` sent about ``auction`` (an
+    announcement, a bid sheet, an award, a claim or an ack): it sends it again (or, if its
+    session is over, passes that round)."""
 
     auction: str
     uav: int
@@ -122,7 +120,9 @@ class Nudge:
 @dataclass(frozen=True)
 class Award:
     """The seller's decision: ``winner`` None means no sale; ``swap``: the winner's
-    contract the seller takes in exchange."""
+    contract the seller takes in exchange. ``gain`` (what the trade raises the pair's
+    estimated utility by) and ``trust`` rank the round's awards: every member matches
+    them alike, so that no UAV makes two trades in one round."""
 
     auction: str
     seller: int
@@ -130,6 +130,8 @@ class Award:
     winner: int | None
     price: float
     swap: int | None = None
+    gain: float = 0.0
+    trust: bool = False
 
     @property
     def sender(self) -> int:
@@ -138,12 +140,13 @@ class Award:
 
 @dataclass(frozen=True)
 class Ack:
-    """The winner confirms: it took the contract and paid ``price`` (or refused, if stale);
-    ``swap``: the contract it handed the seller in exchange."""
+    """The winner confirms: it took the contract and paid ``price`` (or refused: the award
+    was not matched, or stale); ``swap``: the contract it handed the seller in exchange."""
 
     auction: str
     winner: int
-    seller: int
+    auctioneer: int
+    """The seller, to whom the ack goes (filtered like :class:`Claim`)."""
     contract: int
     price: float
     accepted: bool
@@ -234,24 +237,24 @@ WORLD = -1
 OPERATOR = -2
 """The sender id of the operator."""
 
-Message = (Announce | Offer | Pass | Claim | Nudge | Award | Ack | Heartbeat | Tick
-           | ActionReport | Control)
-MARKET_TYPES = (Announce, Offer, Pass, Claim, Nudge, Award, Ack)
-ADDRESSED = (Offer, Pass, Claim, Nudge)
-"""Messages to one UAV, the seller of their auction (field ``auctioneer``): only it, and
-the world that counts them, receive them."""
+Message = (Announce | Bids | Claim | Nudge | Award | Ack | Heartbeat | Tick | ActionReport
+           | Control)
+MARKET_TYPES = (Announce, Bids, Claim, Nudge, Award, Ack)
+ADDRESSED = (Claim, Nudge, Ack)
+"""Messages to one UAV (field ``auctioneer``): only it, and the world that counts them,
+receive them."""
 
 TYPES: dict[str, type] = {
-    'announce': Announce, 'offer': Offer, 'pass': Pass, 'claim': Claim, 'nudge': Nudge,
-    'award': Award, 'ack': Ack, 'heartbeat': Heartbeat, 'tick': Tick, 'action': ActionReport,
+    'announce': Announce, 'bids': Bids, 'claim': Claim, 'nudge': Nudge, 'award': Award,
+    'ack': Ack, 'heartbeat': Heartbeat, 'tick': Tick, 'action': ActionReport,
     'control': Control,
 }
 TYPE_NAMES = {cls: name for name, cls in TYPES.items()}
 
 # The ROS topic (relative name) each message type travels on.
 TOPICS: dict[type, str] = {
-    Announce: 'market/auction', Offer: 'market/offer', Pass: 'market/offer',
-    Claim: 'market/offer', Nudge: 'market/offer', Award: 'market/award', Ack: 'market/ack',
+    Announce: 'market/auction', Bids: 'market/bid', Claim: 'market/claim',
+    Nudge: 'market/claim', Award: 'market/award', Ack: 'market/ack',
     Heartbeat: 'market/heartbeat', Tick: 'world/tick', ActionReport: 'world/action',
     Control: 'world/control',
 }

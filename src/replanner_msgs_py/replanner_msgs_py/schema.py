@@ -81,6 +81,8 @@ def coerce(value, hint, name: str):
             raise InputError(name, f'expected a list, got {type(value).__name__}')
         item = args[0]
         return tuple(coerce(v, item, f'{name}[{i}]') for i, v in enumerate(value))
+    if dataclasses.is_dataclass(hint):
+        return from_mapping(hint, value, name, partial=False)
     if hint is bool:
         if not isinstance(value, bool):
             raise InputError(name, f'expected true or false, got {value!r}')

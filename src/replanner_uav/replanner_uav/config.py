@@ -71,16 +71,18 @@ class MarketConfig:
     """A trade must raise the pair's estimated utility by more than this (ensures convergence)."""
     period: int = 20
     """A market session runs at step 0 and then every ``period`` steps (0: only at step 0)."""
-    max_turns: int = 2000
-    """Safety cap on the turns of one session."""
+    max_rounds: int = 500
+    """Safety cap on the rounds of one session."""
     offer_timeout: float = 30.0
-    """Seconds of silence (nothing at all about the session) from a member still to answer
-    after which a seller decides with the offers at hand: a last resort against a member
-    that is alive but never answers (lost members leave the session at once, and
-    unanswered messages are sent again every ``retry_interval`` or so)."""
+    """Seconds of silence (nothing at all about the session) from a member a UAV still
+    waits for (its announcement, bid sheet or award) after which the UAV goes on with what
+    it has: a last resort against a member that is alive but never answers (lost members
+    leave the session at once, and what is missing is asked for again every
+    ``retry_interval`` or so)."""
     turn_timeout: float = 60.0
-    """Seconds after which the silent turn of a live UAV counts as passed, and the longest
-    a seller waits for offers (last resorts, as above)."""
+    """The longest a UAV waits in one part of a round however busy its peers look (a last
+    resort, as above); a seller takes back a contract whose winner never acknowledged it
+    after four times this."""
     retry_interval: float = 1.0
     """Seconds after which an unanswered market message is sent again (the interval then
     doubles, up to 4 times this)."""
@@ -103,7 +105,7 @@ class MarketConfig:
         require(self.capital >= 0, 'market.capital', 'must be non-negative')
         require(self.min_gain > 0, 'market.min_gain', 'must be positive')
         require(self.period >= 0, 'market.period', 'must be non-negative')
-        require(self.max_turns >= 1, 'market.max_turns', 'must be at least 1')
+        require(self.max_rounds >= 1, 'market.max_rounds', 'must be at least 1')
         require(self.offer_timeout > 0, 'market.offer_timeout', 'must be positive')
         require(self.latency_price >= 0, 'market.latency_price', 'must be non-negative')
         require(self.makespan_price >= 0, 'market.makespan_price', 'must be non-negative')

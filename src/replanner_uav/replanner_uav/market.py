@@ -2,56 +2,64 @@
 invariants on a bus that loses, duplicates and reorders messages, among UAVs that may die.
 
 A market *session* runs at one step of the mission among its *members* (the live UAVs of
-the tick). It is a sequence of *turns*; turn ``t`` belongs to UAV ``t mod N`` (N UAVs in the
-scenario), and the turn of a UAV that is not a member passes at once. On its turn a UAV
-announces one of:
+the tick), in *rounds* in which every member trades at once. In round ``r`` (its auctions
+are the turns ``r * N + seller``, N UAVs in the scenario):
 
-- a *sale* of the contract worth least to it that it has not offered since the last trade,
-  with the steps at which its tour would end with and without it. Every other member
-  answers with an offer (its own marginal value of the contract, capped by its capital;
-  with ``market.makespan_price`` this includes what the move brings the pair's later
-  finish forward) or a pass. The seller awards the best offer (ties to the lower id) if it
-  beats what the contract is worth to the seller by more than ``min_gain``;
-- a *turn pass* (nothing left to offer), which every member acknowledges with a pass;
-- a *roll call*, in the first turn of a session at which the set of live UAVs changed:
-  every member answers with a claim of all it holds, and the caller takes in trust, to
-  auction ahead of its own, the contracts that live UAVs hold fewer of than their POIs
-  still need (those of UAVs lost, and whatever they were buying when they died).
+1. every member *announces* the contract worth least to it that it has not offered since
+   the last trade (contracts in trust first), with the steps at which its tour would end
+   with and without it; or it passes;
+2. with every announcement in, every member sends one *bid sheet*: its offer for each
+   announced contract it would buy (its own marginal value, capped by its capital; with
+   ``market.makespan_price`` this includes what the move brings the pair's later finish
+   forward);
+3. every seller *awards* its contract to the offer that beats what the contract is worth
+   to it by the most (ties to the lower id), if by more than ``min_gain``, or announces no
+   sale, with what the trade gains the pair;
+4. every member *matches* the round's awards alike: contracts in trust first, then by
+   gain (ties to the lower seller), each UAV in at most one trade, since a bidder priced all
+   its offers, and a seller its contract, on its tour at the start of the round. A winner
+   accepts the award the matching gives it and refuses every other; while its own sale is
+   still open it accepts only once that sale was refused.
 
-Once a full round of turns passes without a trade, the session's second stage
-*rebalances* (with ``market.rebalance_price`` > 0): every contract may be offered again,
-tours are kept in their shortest order, a step of the pair's later finish is priced at
-``rebalance_price``, and a member that would not buy outright may offer a *swap*: one of
-its own contracts in exchange, a price on top (negative: it asks to be paid) and its
-finish steps now and after. The seller takes the offer that raises the pair's estimated
-utility (plus, for a swap, the pair's finish brought forward at that price) the most.
-Each announcement carries its stage, and bidders price by it.
+Nothing a member decides depends on the order the messages of a round came in, so the
+same seed gives the same result in-process and over ROS. The session ends after a round
+in which every member passed. Its second stage then *rebalances* (with
+``market.rebalance_price`` > 0): every contract may be offered again, tours are kept in
+their shortest order, a step of the pair's later finish is priced at ``rebalance_price``,
+and a member that would not buy outright may offer a *swap*: one of its own contracts in
+exchange, a price on top (negative: it asks
+to be paid) and its finish steps now and after. The seller takes the offer that raises the
+pair's estimated utility (plus, for a swap, the pair's finish brought forward at that
+price) the most. Each announcement carries its stage, and bidders price by it.
+
+At the first session at which the set of live UAVs changed, every member first sends the
+*caller* (the lowest member) a *claim* of everything it holds, and the caller takes in
+trust, to auction ahead of its own, the contracts that live UAVs hold fewer of than their
+POIs still need (those of UAVs lost, and whatever they were buying when they died). A
+contract in trust goes, for nothing, to whoever values it most, the seller included.
 
 A trade is a handshake with escrow: on the award the seller moves the contract out of its
 wallet; the winner checks the award against its own offer, takes the contract, pays and
-acknowledges; the seller, checking the ack against its own award, is paid. Money is
-conserved (capital plus payments in flight, ``paid`` minus ``received``), a contract
-never has two live holders, and a contract in escrow goes back to the seller only if the
-winner is lost; in a swap the winner hands its own contract over with its ack (if the
-seller dies before it takes it, the roll call re-places it). Every trade raises the
-pair's estimated utility by more than ``min_gain``; each UAV offers each contract at
-most once between trades, and a contract changes hands at most once per member in each
-stage of a session, so sessions end: when a full round of N turns has passed in the last
-stage.
+acknowledges; the seller, checking the ack against its own award, is paid (refused, it
+takes the contract back). Money is conserved (capital plus payments in flight, ``paid``
+minus ``received``), a contract never has two live holders, and a contract in escrow goes
+back to the seller only if the winner refused it or is lost; in a swap the winner hands
+its own contract over with its ack. Every trade raises the pair's estimated utility by
+more than ``min_gain``; each UAV offers each contract at most once between trades, and a
+contract changes hands at most once per member in each stage of a session, so sessions
+end.
 
-Robustness: every message is idempotent. The side that waits re-sends (the seller its
-announcement until every member answered, then its award until the winner acknowledged;
-a bidder its answer until the turn closes), with backoff, and a message about a turn a
-UAV has already closed is answered from its journal with what it sent then (the answer,
-the award or the ack). Messages ahead of a UAV's state wait in a bounded buffer. A
-member the world reports lost leaves the session at once (its turn passes, awards to it
-are taken back). Deadlines are in the caller's clock (seconds, or simulated seconds in
-the in-process network). A member still waiting for an announcement nudges its seller;
-a seller whose session is over (it saw the last passes, the member did not, since a seller
-lost mid-auction leaves its peers with different counts of passes) then passes that turn.
-Only as a last resort against a peer that is alive but never answers does a silent turn
-pass after ``turn_timeout``, or a seller decide with the offers at hand after
-``offer_timeout``.
+Robustness: every message is idempotent. A UAV that waits for a peer's announcement,
+bid sheet, award, claim or ack *nudges* it, with backoff, and the peer sends again what it
+sent about that auction, from its journal (at most once per retry interval however many
+ask); a seller sends its award again until the winner acknowledged it, and an award for a
+round its winner has closed is answered from the journal (or refused). Messages ahead of
+a UAV's state wait in a bounded buffer. A member the world reports lost leaves the session
+at once (an award to it is taken back). Deadlines are in the caller's clock (seconds, or
+simulated seconds in the in-process network). Only as a last resort against a peer that is
+alive but never answers does a UAV go on without it, after ``offer_timeout`` of its silence
+(``turn_timeout`` at most); a seller takes back a contract whose winner never acknowledged
+it after four times ``turn_timeout``.
 """
 from __future__ import annotations
 
@@ -62,8 +70,8 @@ from typing import Protocol
 
 import numpy as np
 
-from replanner_msgs_py.messages import (ADDRESSED, Ack, Announce, Award, Claim, Message,
-                                        Nudge, Offer, Pass, parse_auction)
+from replanner_msgs_py.messages import (ADDRESSED, Ack, Announce, Award, Bids, Claim, Message, Nudge,
+                                        Offer, parse_auction)
 
 from .config import MarketConfig
 
@@ -80,7 +88,8 @@ class Valuer(Protocol):
                  finish_price: float = 0.0) -> float: ...
     def quote(self, poi: int) -> tuple[float, float]: ...
     def can_serve(self, poi: int) -> bool: ...
-    def gain(self, poi: int) -> None: ...
+    def gain(self, poi: int, quote: tuple[float, float] | None = None,
+             bid: bool = False) -> None: ...
     def give(self, poi: int) -> None: ...
     def swap_offer(self, poi: int, quote: tuple[float, float], own) -> tuple | None: ...
     def swap_value(self, out: int, poi: int) -> tuple[float, float]: ...
@@ -118,22 +127,50 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-MARKET_RULES = 12
+MARKET_RULES = 13
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
-"""Messages kept waiting for their turn at most (a flood of future ones cannot grow memory)."""
-STUCK_AFTER = {'bid': 2, 'awarded': 2, 'award': 4}
-"""Turn timeouts after which a turn a live peer never finished ends without a sale: a
-member waiting for the award or the winner's ack, a seller waiting for the winner's ack
-(longest: taking the contract back is safe only once the winner's ack cannot be on its
-way)."""
+"""Messages kept waiting for their round at most (a flood of future ones cannot grow memory)."""
+STUCK_AFTER = {'sale': 4, 'purchase': 2}
+"""Turn timeouts after which a trade a live peer never finished ends: a seller waiting for
+its winner's ack takes the contract back (longest: that is safe only once an honest ack
+cannot be on its way), a winner waiting for its own sale to close refuses the purchase."""
 RETRY_CAP = 4
 """The re-send interval doubles up to this many times ``market.retry_interval``."""
 
-SELLER_PHASES = ('collect', 'award')
-"""The seller waits for every member's answer, then (a sale) for the winner's ack."""
-MEMBER_PHASES = ('wait', 'bid', 'awarded')
-"""A member waits for the announcement, then for the award, then for the winner's ack."""
+JOURNALED = (Announce, Bids, Award, Claim, Ack)
+"""What a UAV sends again, from its journal, to a peer that nudges it about an auction."""
+
+
+@dataclass
+class _Round:
+    index: int
+    phase: str = 'announce'
+    """'roll' (the caller gathers claims), 'announce', 'collect' (a seller gathers the bid
+    sheets), 'awards' (every member gathers the awards), 'settle' (trades close)."""
+    announces: dict = field(default_factory=dict)
+    sheets: dict = field(default_factory=dict)
+    awards: dict = field(default_factory=dict)
+    acks: dict = field(default_factory=dict)
+    """Acks of this UAV's award, by winner (they may come before its matching)."""
+    # This UAV's auction.
+    contract: int | None = None
+    poi: int | None = None
+    trust: bool = False
+    reserve: float = 0.0
+    finish: float | None = None
+    award: Award | None = None
+    sold: bool | None = None
+    """Its award closed: sold (True) or not (False); None while the winner's ack is due."""
+    # This UAV as a bidder.
+    offers: dict = field(default_factory=dict)
+    """seller -> (the offer this UAV made, the seller's quote)."""
+    matched: dict = field(default_factory=dict)
+    """The round's trades, seller -> award, as this UAV matched them."""
+    purchase: Award | None = None
+    """The award the matching gives this UAV, waiting for its own sale to close."""
+    answered: set = field(default_factory=set)
+    """Sellers whose award to this UAV it acknowledged (or refused)."""
 
 
 @dataclass
@@ -142,41 +179,35 @@ class _Session:
     members: set
     remaining: tuple
     """Visits each POI still needs, from the tick the session started at."""
-    roll: bool = False
-    """A roll call is still due (the set of live UAVs changed)."""
-    turn: int = 0
-    quiet: int = 0
+    round: _Round | None = None
+    claims: dict = field(default_factory=dict)
     tested: set = field(default_factory=set)
     moves: Counter = field(default_factory=Counter)
-    """Times this UAV saw each contract change hands this session (as seller or third
-    party): nobody bids for one that moved once per member, so a session ends even when
-    bids price the pair's finish (no potential bounds those trades)."""
+    """Times each contract changed hands this stage, as this UAV matched the rounds:
+    nobody bids for one that moved once per member, so a session ends even when bids
+    price the pair's finish (no potential bounds those trades)."""
     stage: int = 0
     """0 while trading, 1 once the trades converged and the tours are being rebalanced."""
     done: bool = False
     converged: bool = False
-    # The current turn.
-    auction: str = ''
-    seller: int = -1
-    phase: str = 'wait'
-    kind: str = ''
-    """What the seller announced: 'sale', 'pass' or 'roll'."""
-    contract: int | None = None
-    poi: int | None = None
-    trust: bool = False
-    reserve: float = 0.0
-    answers: dict = field(default_factory=dict)
-    finish: float | None = None
-    """The seller's announced finish step with the contract."""
-    winner: int | None = None
-    price: float = 0.0
-    swap: int | None = None
-    """The winner's contract that goes to the seller in exchange."""
     started: float = 0.0
+    """When the current phase began."""
     retry_at: float = 0.0
     retry_gap: float = 0.0
     heard: dict = field(default_factory=dict)
     """When this UAV last heard each member say anything about this session."""
+
+
+def match(awards) -> dict[int, Award]:
+    """The round's trades, seller -> award: awards that name a winner, contracts in trust
+    first, then by gain (ties to the lower seller), each UAV in at most one."""
+    busy, chosen = set(), {}
+    for award in sorted((a for a in awards if a.winner is not None),
+                        key=lambda a: (not a.trust, -a.gain, a.seller)):
+        if award.seller not in busy and award.winner not in busy:
+            busy.update((award.seller, award.winner))
+            chosen[award.seller] = award
+    return chosen
 
 
 class MarketAgent:
@@ -208,11 +239,9 @@ class MarketAgent:
         """Payments this UAV made as a winner, by auction."""
         self.received: dict[str, float] = {}
         """Payments this UAV received as a seller, by auction."""
-        self.journal: dict[str, Message] = {}
-        """The last message this UAV sent about each auction of the latest sessions."""
+        self.journal: dict[tuple[str, type], Message] = {}
+        """What this UAV last sent about each auction of the latest sessions, by type."""
         self._republished: dict[tuple, float] = {}
-        self.unanswered: dict[str, tuple[int, ...]] = {}
-        """What this UAV held when it closed a turn it never answered, by auction."""
         self.session: _Session | None = None
         self.pending: deque = deque(maxlen=MAX_PENDING)
         self.sent: Counter = Counter()
@@ -233,16 +262,29 @@ class MarketAgent:
     # -- session control -------------------------------------------------------------------
 
     def begin(self, session: int, members, now: float, remaining=(), roll: bool = False) -> None:
-        self.session = _Session(session, set(members) | {self.uav}, tuple(remaining), roll)
+        s = self.session = _Session(session, set(members) | {self.uav}, tuple(remaining))
         self._entrust_unservable()
-        self.journal = {a: m for a, m in self.journal.items()
-                        if parse_auction(a)[0] >= session - 1}
-        self.unanswered = {a: h for a, h in self.unanswered.items()
-                           if parse_auction(a)[0] >= session - 1}
-        self._republished = {k: t for k, t in self._republished.items()
-                             if parse_auction(k[0])[0] >= session - 1}
-        self._start_turn(now)
+        self._forget_before(session - 1)
+        if not roll:
+            self._start_round(0, now)
+        elif min(s.members) == self.uav:
+            s.round = _Round(0, 'roll')
+            self._set_phase('roll', now)
+            self._send_recorded(Announce(self._auction(0), session, self._turn(0), self.uav,
+                                         None, None, roll=True))
+        else:
+            caller = min(s.members)
+            self._send_recorded(Claim(self._auction(0, caller), self.uav, caller,
+                                      self.holdings()))
+            self._start_round(1, now)
+        self._advance(now)
         self._drain(now)
+
+    def _forget_before(self, session: int) -> None:
+        def recent(key) -> bool:
+            return parse_auction(key[0])[0] >= session
+        self.journal = {k: m for k, m in self.journal.items() if recent(k)}
+        self._republished = {k: t for k, t in self._republished.items() if recent(k)}
 
     def _entrust_unservable(self) -> None:
         """Contracts whose POI this UAV's table cannot reach within the mission go into its
@@ -258,6 +300,14 @@ class MarketAgent:
     def active(self) -> bool:
         return self.session is not None and not self.session.done
 
+    @property
+    def progress(self) -> tuple:
+        """Where this UAV's session stands (the in-process network tells a stall by it)."""
+        s = self.session
+        if s is None:
+            return ()
+        return s.id, s.done, s.round.index, s.round.phase, s.round.sold is None
+
     def holdings(self) -> tuple[int, ...]:
         """Everything this UAV answers for: its own contracts, in trust and in escrow."""
         return tuple(sorted({*self.wallet.contracts, *self.trust, *self.escrow}))
@@ -271,7 +321,8 @@ class MarketAgent:
         self.pending.clear()
 
     def lose(self, uavs, now: float) -> None:
-        """Members the world reports lost leave the session at once."""
+        """Members the world reports lost leave the session at once: nobody waits for them,
+        their awards are not matched, and an award to one of them is taken back."""
         s = self.session
         lost = (set(uavs) & s.members) - {self.uav} if s is not None else set()
         if not lost:
@@ -279,77 +330,68 @@ class MarketAgent:
         s.members -= lost
         if s.done:
             return
-        if s.phase == 'award' and s.winner in lost:
-            self._take_back()
-            self._end_turn('no_sale', now)
-        elif s.phase == 'awarded' and s.winner in lost:
-            self._end_turn('no_sale', now)
-        elif s.phase in ('wait', 'bid') and s.seller in lost:
-            if s.phase == 'bid':
-                # Whatever award may still be on its way, this UAV refuses it: peers that
-                # saw one go to it learn so when they ask.
-                self.journal[s.auction] = Ack(s.auction, self.uav, s.seller, s.contract, 0.0,
-                                              False)
-            self._end_turn('pass', now)
-        elif s.phase == 'collect':
-            self._maybe_decide(now)
+        r = s.round
+        if r.phase == 'settle' and r.sold is None and r.award.winner in lost:
+            self._close_sale(False)
+        self._advance(now)
         self._drain(now)
 
     def tick(self, now: float) -> None:
-        """Re-send what is unanswered; act on the fallback deadlines."""
-        s = self.session
+        """Act on the fallback deadlines; ask again for what is missing."""
         if not self.active:
             return
-        if s.phase == 'collect' and s.kind in ('sale', 'pass') \
-                and now >= self._offer_deadline():
+        s = self.session
+        if s.round.phase == 'settle':
+            self._settle_deadlines(now)
+        elif now >= self._deadline():
             self.timeouts += 1
-            self._decide(now)
-        elif s.phase == 'wait' and now - s.started >= self.config.turn_timeout:
-            self.timeouts += 1
-            self.events.append(('warning', f'turn {s.auction} of UAV {s.seller} was silent'))
-            self._end_turn('pass', now)
-        elif s.phase in STUCK_AFTER and \
-                now - s.started >= STUCK_AFTER[s.phase] * self.config.turn_timeout:
-            self.timeouts += 1
-            self._give_up(now)
-        elif now >= s.retry_at:
-            self._resend(now)
+            self.events.append(('warning', f'session {s.id} round {s.round.index}: going on '
+                                           f'without UAVs {sorted(self._waiting_for())} '
+                                           f'({s.round.phase})'))
+            self._close_phase(now)
+            self._advance(now)
+        if self.active and now >= s.retry_at:
+            self._retry(now)
         self._drain(now)
 
-    def _give_up(self, now: float) -> None:
-        """A live peer started a turn with this UAV and never finished it (an award that
-        never came, an ack that never came): the turn ends without a sale. A member
-        refuses whatever award may still come; a seller takes its contract back (an
-        honest winner's ack cannot stay lost that long while the seller re-sends)."""
+    def _deadline(self) -> float:
+        """When this UAV goes on without the members it still waits for: once one of them
+        has said nothing about this session for ``offer_timeout`` (a member busy with an
+        earlier part of the round keeps asking for it), at the latest ``turn_timeout``
+        after the phase began."""
         s = self.session
-        waited_for = s.winner if s.phase in ('award', 'awarded') else s.seller
-        self.events.append(('warning', f'turn {s.auction}: UAV {waited_for} never finished '
-                                       'it; ending it without a sale'))
-        if s.phase == 'bid':
-            self.journal[s.auction] = Ack(s.auction, self.uav, s.seller, s.contract, 0.0,
-                                          False)
-        elif s.phase == 'award':
-            self._take_back()
-        self._end_turn('no_sale', now)
-
-    def _offer_deadline(self) -> float:
-        """When the seller decides without the members still to answer: once one of them
-        has said nothing about this session for ``offer_timeout`` (a member still busy with
-        an earlier turn keeps re-sending there), and at the latest ``turn_timeout`` after
-        the announcement."""
-        s = self.session
-        missing = s.members - {self.uav} - set(s.answers)
-        silent_since = min((max(s.heard.get(m, s.started), s.started) for m in missing),
-                           default=s.started)
+        silent_since = min((max(s.heard.get(m, s.started), s.started)
+                            for m in self._waiting_for()), default=s.started)
         return min(silent_since + self.config.offer_timeout,
                    s.started + self.config.turn_timeout)
 
-    def _resend(self, now: float) -> None:
-        s = self.session
-        mine = Nudge(s.auction, self.uav, s.seller) if s.phase == 'wait' else self.journal.get(s.auction)
-        if mine is not None:
+    def _settle_deadlines(self, now: float) -> None:
+        s, r = self.session, self.session.round
+        waited = now - s.started
+        if r.purchase is not None and waited >= STUCK_AFTER['purchase'] * self.config.turn_timeout:
+            self.timeouts += 1
+            self.events.append(('warning', f'auction {r.purchase.auction}: this UAV\'s own '
+                                           'sale never closed; refusing the purchase'))
+            self._refuse(r.purchase)
+            r.purchase = None
+        if r.sold is None and waited >= STUCK_AFTER['sale'] * self.config.turn_timeout:
+            self.timeouts += 1
+            self.events.append(('warning', f'auction {r.award.auction}: UAV '
+                                           f'{r.award.winner} never acknowledged it; taking '
+                                           'the contract back'))
+            self._close_sale(False)
+            self._advance(now)
+
+    def _retry(self, now: float) -> None:
+        """Nudge every member this UAV still waits for; a seller whose ack is due sends its
+        award again too."""
+        s, r = self.session, self.session.round
+        for peer in sorted(self._waiting_for()):
+            owner = self.uav if r.phase in ('roll', 'settle') else peer
             self.resent += 1
-            self._publish(mine)
+            self._publish(Nudge(self._auction(r.index, owner), self.uav, peer))
+        if r.phase == 'settle' and r.sold is None:
+            self._republish(r.award, now)
         s.retry_gap = min(2 * s.retry_gap, RETRY_CAP * self.config.retry_interval)
         s.retry_at = now + s.retry_gap
 
@@ -357,89 +399,100 @@ class MarketAgent:
 
     def on_message(self, message: Message, now: float) -> None:
         """Handle one market message. Topics need not keep causal order between them, so a
-        message that comes early (an ack before its award, the next turn's announcement, the
-        next session) waits in a buffer until the state it needs; one about a closed turn is
-        answered from the journal if its sender is waiting for this UAV."""
-        if message.sender == self.uav:
-            return
+        message that comes early (the next round's announcement, the next session) waits in
+        a buffer until the state it needs; a late award to this UAV is answered from the
+        journal."""
+        if message.sender == self.uav or (isinstance(message, ADDRESSED)
+                                          and message.auctioneer != self.uav):
+            return      # a middleware that cannot filter delivers what is for another UAV
         where = parse_auction(message.auction)
         if where is None:
             self.dropped['malformed auction id'] += 1
             return
-        if isinstance(message, ADDRESSED) and message.auctioneer != where[1] % self.n_uavs:
-            self.dropped['answer addressed to a UAV that is not the seller'] += 1
+        problem = self._address_problem(message, where[1] % self.n_uavs)
+        if problem:
+            self.dropped[problem] += 1
             return
         if self.session is not None and where[0] == self.session.id:
             self.session.heard[message.sender] = now
-        self.pending.append(message)
-        self._drain(now)
+        before = self._where()
+        if self._try(message, now) == 'wait':
+            self.pending.append(message)
+        elif self._where() != before:
+            self._drain(now)
+
+    @staticmethod
+    def _address_problem(message: Message, slot: int) -> str:
+        """Why a message's auction id cannot be what it says ('' when it can): an
+        announcement, bid sheet or award is about its sender's own auction; a claim or an
+        ack goes to the UAV whose auction it is."""
+        if isinstance(message, (Announce, Bids, Award)) and slot != message.sender:
+            return 'auction id of another UAV'
+        if isinstance(message, (Claim, Ack)) and message.auctioneer != slot:
+            return 'answer addressed to a UAV that is not the seller'
+        return ''
+
+    def _where(self) -> tuple:
+        s = self.session
+        return () if s is None else (s.id, s.done, s.round.index)
 
     def _drain(self, now: float) -> None:
-        progress = True
-        while progress and self.pending:
-            progress = False
+        """Try the waiting messages again while the state moves on."""
+        where = None
+        while self.pending and where != self._where():
+            where = self._where()
             for message in list(self.pending):
-                verdict = self._try(message, now)
-                if verdict != 'wait':
+                if self._try(message, now) != 'wait':
                     self.pending.remove(message)
-                    progress = progress or verdict == 'done'
 
     def _try(self, message: Message, now: float) -> str:
-        """'done' (applied), 'drop' (stale, answered if need be, or refused) or 'wait'."""
+        """'done' (taken or dropped) or 'wait' (it is ahead of this UAV's state)."""
         session, turn = parse_auction(message.auction)
-        s = self.session
+        index, s = turn // self.n_uavs, self.session
         if s is not None and isinstance(message, Nudge):
-            self._on_nudge(message, session, turn, now)
-            return 'drop'
-        if s is None or session > s.id or (session == s.id and turn > s.turn and not s.done):
+            self._on_nudge(message, session, index, now)
+            return 'done'
+        if s is None or session > s.id or (session == s.id and not s.done
+                                           and index > s.round.index):
             return 'wait'
-        if session < s.id or turn < s.turn or s.done:
+        if session < s.id or s.done or index < s.round.index:
             self._answer_late(message, now)
-            return 'drop'
-        if message.sender not in s.members:
+        elif message.sender not in s.members:
             self.dropped['not a member of the session'] += 1
-            return 'drop'
-        handler = {Announce: self._on_announce, Offer: self._on_answer, Pass: self._on_answer,
-                   Claim: self._on_answer, Award: self._on_award, Ack: self._on_ack}
-        verdict = handler[type(message)](message, now)
-        if verdict == 'drop':
-            self._answer_late(message, now)
-        return verdict
+        else:
+            handler = {Announce: self._on_announce, Bids: self._on_bids,
+                       Award: self._on_award, Ack: self._on_ack, Claim: self._on_claim}
+            handler[type(message)](message, now)
+            self._advance(now)
+        return 'done'
 
-    def _on_nudge(self, m: Nudge, session: int, turn: int, now: float) -> None:
-        """A member waits for this UAV's announcement: send it again; or, when this UAV's
-        session is over (the member saw the session go on), pass that turn. A nudge for a
-        turn this UAV has not reached yet needs nothing: it will announce there."""
-        s = self.session
-        if turn % self.n_uavs != self.uav:
+    def _on_nudge(self, m: Nudge, session: int, index: int, now: float) -> None:
+        """A peer waits for what this UAV sent about an auction: send it again; or, when
+        this UAV's session ended before that round (the peer saw it go on), pass the
+        round. A nudge about a round this UAV has not reached needs nothing: it will send
+        its part there."""
+        if m.auctioneer != self.uav:
             return
-        mine = self.journal.get(m.auction)
-        if mine is not None:
-            self._republish(mine, now)
-        elif session == s.id and s.done and turn >= s.turn:
+        sent = [self.journal[key] for key in ((m.auction, kind) for kind in JOURNALED)
+                if key in self.journal]
+        for message in sent:
+            self._republish(message, now)
+        s = self.session
+        if not sent and session == s.id and s.done and index > s.round.index \
+                and parse_auction(m.auction)[1] % self.n_uavs == self.uav:
+            turn = parse_auction(m.auction)[1]
             self._send_recorded(Announce(m.auction, session, turn, self.uav, None, None))
+            self._send_recorded(Bids(m.auction, self.uav, ()))
 
     def _answer_late(self, message: Message, now: float) -> None:
-        """Answer a peer that is still waiting on a turn this UAV has closed: the seller
-        re-sends its close (the award), the winner its ack, a member its answer. A member
-        that closed a turn without answering it (its announcement was lost, the turn timed
-        out) answers now: a pass, or for a roll call what it held when it closed the turn,
-        so that the claims of a roll call all describe the same point of the session."""
-        mine = self.journal.get(message.auction)
-        if mine is None:
-            if isinstance(message, Announce):
-                held = self.unanswered.get(message.auction, self.holdings())
-                self._send_recorded(
-                    Claim(message.auction, self.uav, message.seller, held) if message.roll
-                    else Pass(message.auction, self.uav, message.seller))
-            return
-        waiting_for_answer = isinstance(message, Announce) and \
-            isinstance(mine, (Offer, Pass, Claim, Ack))
-        waiting_for_close = isinstance(message, (Offer, Pass, Claim)) and \
-            isinstance(mine, (Award, Ack))
-        waiting_for_ack = isinstance(message, Award) and isinstance(mine, Ack)
-        if waiting_for_answer or waiting_for_close or waiting_for_ack:
-            self._republish(mine, now)
+        """An award to this UAV for a round it has closed: its ack again, or a refusal if it
+        never answered it (the seller then takes the contract back)."""
+        if isinstance(message, Award) and message.winner == self.uav:
+            ack = self.journal.get((message.auction, Ack))
+            if ack is not None:
+                self._republish(ack, now)
+            else:
+                self._refuse(message)
 
     def _republish(self, message: Message, now: float) -> None:
         """Send again what this UAV sent about an auction, at most once per retry interval:
@@ -452,47 +505,27 @@ class MarketAgent:
         self.resent += 1
         self._publish(message)
 
-    # -- a member's side -------------------------------------------------------------------
+    # -- taking in the round's messages ----------------------------------------------------
 
-    def _on_announce(self, m: Announce, now: float) -> str:
-        s = self.session
-        if m.seller != s.seller or s.phase != 'wait':
-            return 'drop'
+    def _on_announce(self, m: Announce, now: float) -> None:
+        r = self.session.round
+        if r.phase != 'announce' or m.seller in r.announces:
+            return
         problem = self._announce_problem(m)
         if problem:
             self.dropped[problem] += 1
-            return 'drop'
-        s.contract, s.poi, s.trust = m.contract, m.poi, m.trust
-        if m.roll:
-            s.roll = False
-            self._send_recorded(Claim(m.auction, self.uav, m.seller, self.holdings()))
-            self._end_turn('roll', now)
-            return 'done'
-        if m.contract is None:
-            self._send_recorded(Pass(m.auction, self.uav, m.seller))
-            self._end_turn('pass', now)
-            return 'done'
-        quote = None if m.finish is None or m.finish_without is None \
-            else (m.finish, m.finish_without)
-        offer = None
-        if s.moves[m.contract] < len(s.members) and not self.wallet.holds_poi(m.poi) \
-                and self.valuer.can_serve(m.poi):
-            price = self._bid(m.poi, quote, m.trust, m.stage)
-            offer = Offer(m.auction, self.uav, m.seller, price) if price is not None \
-                else self._swap_offer(m, quote)
-        self._set_phase('bid', now)
-        self._send_recorded(offer or Pass(m.auction, self.uav, m.seller))
-        return 'done'
+        else:
+            r.announces[m.seller] = m
 
     def _announce_problem(self, m: Announce) -> str:
         """Why an announcement cannot be what it says ('' when it can)."""
-        if m.session != self.session.id or m.auction != f'{m.session}:{m.turn}':
-            return 'announcement that contradicts its auction id'
         if m.stage not in (0, 1):
             return 'announcement of a stage that does not exist'
+        if m.roll:
+            return 'roll call outside the first round'
         if m.contract is None:
-            return '' if m.poi is None and not m.trust else 'turn pass naming a contract'
-        if m.roll or not 0 <= m.contract < len(self.contract_pois) \
+            return '' if m.poi is None and not m.trust else 'pass naming a contract'
+        if not 0 <= m.contract < len(self.contract_pois) \
                 or self.contract_pois[m.contract] != m.poi:
             return 'announced contract does not exist'
         steps = [f for f in (m.finish, m.finish_without) if f is not None]
@@ -501,165 +534,257 @@ class MarketAgent:
             return 'finish step outside the mission'
         return ''
 
-    def _bid(self, poi: int, quote, trust: bool = False, stage: int = 0) -> float | None:
-        """This UAV's offer for a POI it can serve and does not hold: its marginal value
-        (with the finish priced as the seller's stage says), capped by its capital; for a
-        contract in trust (paid nothing, and someone must serve it) even a loss, which
-        ranks the offers."""
-        finish_price = self.config.rebalance_price if stage else self.config.makespan_price
-        price = min(self.valuer.marginal(poi, quote, finish_price), self.wallet.capital)
-        if trust:
-            return round(float(max(price, -self.max_price)), 6)
-        return round(float(price), 6) if price > 0 else None
+    def _on_bids(self, m: Bids, now: float) -> None:
+        r = self.session.round
+        if r.phase not in ('announce', 'collect') or m.bidder in r.sheets:
+            return
+        sellers = [o.seller for o in m.offers]
+        if len(set(sellers)) != len(sellers) or m.bidder in sellers:
+            self.dropped['bid sheet with two offers to one seller'] += 1
+        else:
+            r.sheets[m.bidder] = m
 
-    def _swap_offer(self, m: Announce, quote) -> Offer | None:
-        """In a rebalancing stage, a member that would not buy the contract outright may
-        offer one of its own for it, if the exchange brings the pair's later finish
-        forward (the seller weighs that, knowing both sides)."""
-        s = self.session
-        if m.stage != 1 or m.trust or quote is None:
-            return None
-        own = {poi: c for c, poi in sorted(self.wallet.contracts.items())
-               if s.moves[c] < len(s.members)}
-        found = self.valuer.swap_offer(m.poi, quote, list(own))
-        if found is None:
-            return None
-        out, value, finish, after = found
-        price = round(float(min(value, self.wallet.capital)), 6)
-        return Offer(m.auction, self.uav, m.seller, price, own[out], round(finish, 6), round(after, 6))
+    def _on_award(self, m: Award, now: float) -> None:
+        r = self.session.round
+        if r.phase == 'settle' or m.seller in r.awards:
+            if m.winner == self.uav and (m.seller in r.answered or m.seller not in r.awards):
+                self._answer_late(m, now)   # again, or after this UAV matched the round
+            return
+        problem = self._award_problem(m)
+        if problem:
+            self.dropped[problem] += 1
+        else:
+            r.awards[m.seller] = m
 
-    def _on_award(self, m: Award, now: float) -> str:
-        s = self.session
-        if m.seller != s.seller or s.phase not in MEMBER_PHASES:
-            return 'drop'
-        if (s.contract is not None and m.contract != s.contract) \
-                or not self._price_possible(m.price, m.swap is not None) \
+    def _award_problem(self, m: Award) -> str:
+        announced = self.session.round.announces.get(m.seller)
+        if announced is not None and (m.contract != announced.contract
+                                      or m.trust != announced.trust):
+            return 'award that contradicts the auction'
+        if not 0 <= m.contract < len(self.contract_pois) \
                 or (m.winner is not None and not 0 <= m.winner < self.n_uavs) \
-                or (m.swap is not None and not 0 <= m.swap < len(self.contract_pois)):
-            self.dropped['award that contradicts the auction'] += 1
-            return 'drop'
-        if m.winner is None or m.winner not in s.members:
-            self._end_turn('no_sale', now)   # a winner lost: the seller takes it back
-        elif m.winner == m.seller:       # a contract in trust the seller keeps itself
-            s.moves[m.contract] += 1
-            self._end_turn('trade', now)
-        elif m.winner == self.uav:
-            return self._accept(m, now)
-        elif s.phase != 'awarded':      # a copy of the award must not restart the clock
-            s.winner, s.price, s.contract, s.swap = m.winner, m.price, m.contract, m.swap
-            self._set_phase('awarded', now)
-        return 'done'
+                or (m.swap is not None and not 0 <= m.swap < len(self.contract_pois)) \
+                or (m.trust and (m.price != 0 or m.swap is not None)) \
+                or not self._price_possible(m.price, m.swap is not None):
+            return 'award that contradicts the auction'
+        return ''
 
-    def _accept(self, m: Award, now: float) -> str:
-        s = self.session
-        mine = self.journal.get(m.auction)
-        expected = 0.0 if s.trust else getattr(mine, 'price', None)
-        if s.phase != 'bid' or not isinstance(mine, Offer) or m.price != expected \
-                or m.swap != mine.swap:
-            self.dropped['award not matching this UAV\'s offer'] += 1
-            if s.phase == 'bid':      # refused at once: the seller need not wait for an ack
-                self._send_recorded(Ack(m.auction, self.uav, m.seller, m.contract, m.price,
-                                        False, m.swap))
-                self._end_turn('no_sale', now)
-                return 'done'
-            return 'drop'
-        poi = s.poi
-        ok = (not self.wallet.holds_poi(poi) and self.wallet.capital >= m.price
-              and self.valuer.can_serve(poi)
-              and (m.swap is None or m.swap in self.wallet.contracts))
-        if ok:
-            if m.swap is not None:
-                self.valuer.give(self.wallet.contracts.pop(m.swap))
-            self.wallet.contracts[m.contract] = poi
-            self.wallet.capital -= m.price
-            self.paid[m.auction] = m.price
-            self.valuer.gain(poi)
-            if s.trust:
-                self.placed_value += mine.price
-        self._send_recorded(Ack(m.auction, self.uav, m.seller, m.contract, m.price, ok,
-                                m.swap))
-        self._end_turn('trade' if ok else 'no_sale', now)
-        return 'done'
-
-    def _on_ack(self, m: Ack, now: float) -> str:
-        s = self.session
-        if m.seller != s.seller or (s.contract is not None and m.contract != s.contract):
-            self.dropped['ack that contradicts the auction'] += 1
-            return 'drop'
-        if s.phase == 'award':
-            return self._settle(m, now)
-        if s.phase not in MEMBER_PHASES:
-            return 'drop'
-        if s.winner is not None and (m.winner != s.winner or m.swap != s.swap
-                                     or (m.accepted and m.price != s.price)):
+    def _on_ack(self, m: Ack, now: float) -> None:
+        r = self.session.round
+        award = r.award
+        if award is None or award.winner in (None, self.uav) or r.sold is not None:
+            return
+        if (m.auction, m.winner, m.contract, m.price, m.swap) != (
+                award.auction, award.winner, award.contract, award.price, award.swap):
             self.dropped['ack that contradicts the award'] += 1
-            return 'drop'
-        if m.accepted:
-            s.moves[m.contract] += 1
-            if m.swap is not None:
-                s.moves[m.swap] += 1
-        self._end_turn('trade' if m.accepted else 'no_sale', now)
-        return 'done'
+            return
+        r.acks[m.winner] = m
+        if r.phase == 'settle':
+            self._close_sale(m.accepted)
+
+    def _on_claim(self, m: Claim, now: float) -> None:
+        s = self.session
+        if s.round.phase != 'roll' or m.uav in s.claims:
+            return
+        if not all(0 <= c < len(self.contract_pois) for c in m.contracts):
+            self.dropped['claim of a contract that does not exist'] += 1
+        else:
+            s.claims[m.uav] = m
+
+    # -- the round -------------------------------------------------------------------------
+
+    def _waiting_for(self) -> set:
+        """The members whose part the current phase still needs."""
+        s, r = self.session, self.session.round
+        others = s.members - {self.uav}
+        if r.phase == 'roll':
+            return others - set(s.claims)
+        if r.phase == 'announce':
+            return others - set(r.announces)
+        if r.phase == 'collect':
+            return others - set(r.sheets)
+        if r.phase == 'awards':
+            return set(self._sales()) - {self.uav} - set(r.awards)
+        return {r.award.winner} if r.sold is None else set()
+
+    def _advance(self, now: float) -> None:
+        while self.active and not self._waiting_for():
+            self._close_phase(now)
+
+    def _close_phase(self, now: float) -> None:
+        """Go on to the next phase with what the current one gathered."""
+        close = {'roll': self._close_roll, 'announce': self._close_announcements,
+                 'collect': self._close_collection, 'awards': self._close_awards,
+                 'settle': self._close_round}
+        close[self.session.round.phase](now)
+
+    def _sales(self) -> dict[int, Announce]:
+        s = self.session
+        return {u: a for u, a in s.round.announces.items()
+                if a.contract is not None and u in s.members}
+
+    def _start_round(self, index: int, now: float) -> None:
+        s = self.session
+        if index >= self.config.max_rounds:
+            self._end_session(converged=False)
+            return
+        s.round = _Round(index)
+        self._set_phase('announce', now)
+        self._announce()
+
+    def _close_roll(self, now: float) -> None:
+        self._take_orphans()
+        self._start_round(1, now)
+
+    def _close_announcements(self, now: float) -> None:
+        """Every member announced: a round with no sale ends the stage; otherwise this UAV
+        sends its bid sheet."""
+        s, r = self.session, self.session.round
+        sales = self._sales()
+        if not sales:
+            if s.stage == 0 and self.config.rebalance_price > 0:
+                self._start_rebalancing()
+                self._start_round(r.index + 1, now)
+            else:
+                self._end_session(converged=True)
+            return
+        offers = [self._offer(a) for u, a in sorted(sales.items()) if u != self.uav]
+        self._send_recorded(Bids(self._auction(r.index), self.uav,
+                                 tuple(o for o in offers if o is not None)))
+        self._set_phase('collect' if self.uav in sales else 'awards', now)
+
+    def _close_collection(self, now: float) -> None:
+        """Every member's bid sheet is in (or this UAV goes on without): award the contract."""
+        s, r = self.session, self.session.round
+        offers = {}
+        for bidder, sheet in sorted(r.sheets.items()):
+            for offer in sheet.offers:
+                if offer.seller == self.uav and bidder in s.members and self._offer_fits(offer):
+                    offers[bidder] = offer
+        if r.trust:
+            self._place_in_trust(max(((o.price, -b) for b, o in offers.items()), default=None))
+        else:
+            gains = {b: self._surplus(o) for b, o in offers.items()}
+            best = max(((g, -b) for b, g in gains.items() if g is not None), default=None)
+            if best is None or best[0] <= self.config.min_gain:
+                self._publish_award(None)
+            else:
+                offer = offers[-best[1]]
+                self._publish_award(-best[1], offer.price, offer.swap, best[0])
+        self._set_phase('awards', now)
+
+    def _close_awards(self, now: float) -> None:
+        """Every seller's award is in: match them, answer those to this UAV, and wait for
+        the ack of its own."""
+        s, r = self.session, self.session.round
+        live = [a for u, a in sorted(r.awards.items())
+                if u in s.members and (a.winner is None or a.winner in s.members)]
+        r.matched = match(live)
+        own = r.award
+        if own is None or own.winner is None:
+            r.sold = False
+        elif own.winner == self.uav:
+            if r.matched.get(self.uav) == own:
+                self._keep_in_trust_placement()
+            r.sold = False
+        elif own.winner not in s.members:
+            self._take_back()
+            r.sold = False
+        for award in live:
+            if award.winner == self.uav and award.seller != self.uav:
+                if r.matched.get(award.seller) != award:
+                    self._refuse(award)
+                elif r.sold is None:
+                    r.purchase = award
+                else:
+                    self._accept(award)
+        self._set_phase('settle', now)
+        if r.sold is None and own.winner in r.acks:
+            self._close_sale(r.acks[own.winner].accepted)
+
+    def _close_round(self, now: float) -> None:
+        s, r = self.session, self.session.round
+        if r.matched:
+            s.tested.clear()
+        for award in r.matched.values():
+            s.moves[award.contract] += 1
+            if award.swap is not None:
+                s.moves[award.swap] += 1
+        self._start_round(r.index + 1, now)
+
+    def _start_rebalancing(self) -> None:
+        """A round passed in which nobody had anything to offer: every contract may be
+        offered, and move, again, now priced for the pair's finish (the session still
+        ends: each stage bounds the moves of every contract)."""
+        s = self.session
+        s.stage = 1
+        s.tested.clear()
+        s.moves.clear()
+        self.valuer.rebalance()
+
+    def _end_session(self, converged: bool) -> None:
+        s = self.session
+        s.done, s.converged = True, converged
+        self.valuer.settle()
+
+    def _set_phase(self, phase: str, now: float) -> None:
+        s = self.session
+        s.round.phase, s.started = phase, now
+        s.retry_gap = self.config.retry_interval
+        s.retry_at = now + s.retry_gap
+
+    def _auction(self, index: int, owner: int | None = None) -> str:
+        return f'{self.session.id}:{self._turn(index, owner)}'
+
+    def _turn(self, index: int, owner: int | None = None) -> int:
+        return index * self.n_uavs + (self.uav if owner is None else owner)
 
     # -- the seller's side -----------------------------------------------------------------
 
-    def _announce(self, now: float) -> None:
-        s = self.session
-        s.kind, s.trust, s.contract, s.poi = 'pass', False, None, None
+    def _announce(self) -> None:
+        s, r = self.session, self.session.round
+        trusted = [c for c in sorted(self.trust) if c not in s.tested]
+        contract = trusted[0] if trusted else self._pick_for_sale()
         finish = without = None
-        if s.roll:
-            s.roll, s.kind = False, 'roll'
-        else:
-            trusted = [c for c in sorted(self.trust) if c not in s.tested]
-            contract = trusted[0] if trusted else self._pick_for_sale()
-            if contract is not None:
-                s.kind, s.contract, s.trust = 'sale', contract, bool(trusted)
-                s.poi = self.trust[contract] if s.trust else self.wallet.contracts[contract]
-                s.reserve = 0.0 if s.trust else self.valuer.reservation(s.poi)
-                # Contracts in trust go for nothing, with no finish steps: bidders bid their
-                # own gain.
-                if not s.trust:
-                    finish, without = (round(f, 6) for f in self.valuer.quote(s.poi))
-                    s.finish = finish
-                s.tested.add(contract)
-                self.auctions += 1
-        s.answers = {}
-        self._set_phase('collect', now)
-        self._send_recorded(Announce(s.auction, s.id, s.turn, self.uav, s.contract, s.poi,
-                                     finish, without, s.trust, s.kind == 'roll', s.stage))
-        self._maybe_decide(now)
+        if contract is not None:
+            r.contract, r.trust = contract, bool(trusted)
+            r.poi = self.trust[contract] if r.trust else self.wallet.contracts[contract]
+            r.reserve = 0.0 if r.trust else self.valuer.reservation(r.poi)
+            # Contracts in trust go for nothing, with no finish steps: bidders bid their
+            # own gain.
+            if not r.trust:
+                finish, without = (round(f, 6) for f in self.valuer.quote(r.poi))
+                r.finish = finish
+            s.tested.add(contract)
+            self.auctions += 1
+        announcement = Announce(self._auction(r.index), s.id, self._turn(r.index), self.uav,
+                                r.contract, r.poi, finish, without, r.trust, False, s.stage)
+        r.announces[self.uav] = announcement
+        self._send_recorded(announcement)
 
     def _pick_for_sale(self) -> int | None:
-        """The untested contract that is worth least to this UAV (unreachable ones first)."""
+        """The untested contract that is worth least to this UAV (unreachable ones first),
+        of those that can still move this stage (the matching may give one to a winner
+        that never takes it: a seller does not offer it for ever)."""
         s = self.session
-        candidates = [c for c in sorted(self.wallet.contracts) if c not in s.tested]
+        candidates = [c for c in sorted(self.wallet.contracts)
+                      if c not in s.tested and s.moves[c] < len(s.members)]
         if not candidates:
             return None
         return min(candidates,
                    key=lambda c: (self.valuer.reservation(self.wallet.contracts[c]), c))
 
-    def _on_answer(self, m: Offer | Pass | Claim, now: float) -> str:
-        s = self.session
-        if s.phase != 'collect' or s.seller != self.uav or m.sender in s.answers:
-            return 'drop'
-        expected = {'sale': (Offer, Pass), 'pass': (Pass,), 'roll': (Claim,)}[s.kind]
-        if not isinstance(m, expected):
-            self.dropped['answer that does not fit the announcement'] += 1
-            return 'drop'
-        if isinstance(m, Offer):
-            if not self._price_possible(m.price, s.trust or m.swap is not None):
-                self.dropped['price beyond all the money there is'] += 1
-                return 'drop'
-            if self._swap_problem(m):
-                self.dropped['swap that does not fit the auction'] += 1
-                return 'drop'
-        if isinstance(m, Claim) and not all(0 <= c < len(self.contract_pois)
-                                            for c in m.contracts):
-            self.dropped['claim of a contract that does not exist'] += 1
-            return 'drop'
-        s.answers[m.sender] = m
-        self._maybe_decide(now)
-        return 'done'
+    def _offer_fits(self, m: Offer) -> bool:
+        """An offer to this UAV is possible: no price beyond all the money there is, and a
+        swap that fits the auction."""
+        r = self.session.round
+        if not self._price_possible(m.price, r.trust or m.swap is not None):
+            self.dropped['price beyond all the money there is'] += 1
+            return False
+        if self._swap_problem(m):
+            self.dropped['swap that does not fit the auction'] += 1
+            return False
+        return True
 
     def _price_possible(self, price: float, signed: bool) -> bool:
         """No price beyond all the money there is; below zero only where a price may be
@@ -669,136 +794,110 @@ class MarketAgent:
     def _swap_problem(self, m: Offer) -> bool:
         """A swap offer outside a rebalancing sale, of a contract that does not exist or
         of the same POI, or with finish steps outside the mission."""
-        s = self.session
+        s, r = self.session, self.session.round
         fields = (m.swap, m.finish, m.finish_after)
         if all(f is None for f in fields):
             return False
-        return (any(f is None for f in fields) or s.stage != 1 or s.trust
+        return (any(f is None for f in fields) or s.stage != 1 or r.trust
                 or not 0 <= m.swap < len(self.contract_pois)
-                or self.contract_pois[m.swap] == s.poi
+                or self.contract_pois[m.swap] == r.poi
                 or not all(0 <= f <= self.horizon for f in (m.finish, m.finish_after)))
-
-    def _maybe_decide(self, now: float) -> None:
-        s = self.session
-        if s.phase == 'collect' and s.members - {self.uav} <= set(s.answers):
-            self._decide(now)
-
-    def _decide(self, now: float) -> None:
-        s = self.session
-        if s.kind == 'pass':
-            self._end_turn('pass', now)
-            return
-        if s.kind == 'roll':
-            self._take_orphans()
-            self._end_turn('roll', now)
-            return
-        offers = [m for bidder, m in s.answers.items()
-                  if isinstance(m, Offer) and bidder in s.members]
-        if s.trust:
-            best = max(((m.price, -m.bidder) for m in offers), default=None)
-            self._place_in_trust(best, now)
-            return
-        surplus = {m.bidder: self._surplus(m) for m in offers}
-        best = max(((gain, -bidder) for bidder, gain in surplus.items()
-                    if gain is not None), default=None)
-        if best is None or best[0] <= self.config.min_gain:
-            self._close_without_sale(now)
-        else:
-            self._award(s.answers[-best[1]], now)
 
     def _surplus(self, m: Offer) -> float | None:
         """What the pair gains by the offer: a sale, its price over what the contract is
         worth to this UAV; a swap, its price plus what the exchange changes this UAV's
         utility by plus the pair's later finish brought forward, at the rebalancing price
         (None: a swap this UAV cannot take)."""
-        s = self.session
+        r = self.session.round
         if m.swap is None:
-            return m.price - s.reserve
+            return m.price - r.reserve
         poi = self.contract_pois[m.swap]
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi) \
                 or self.wallet.capital < -m.price:
             return None
-        change, after = self.valuer.swap_value(s.poi, poi)
-        forward = max(s.finish, m.finish) - max(after, m.finish_after)
+        change, after = self.valuer.swap_value(r.poi, poi)
+        forward = max(r.finish, m.finish) - max(after, m.finish_after)
         return m.price + change + self.config.rebalance_price * forward
 
-    def _award(self, offer: Offer, now: float) -> None:
-        s = self.session
-        held = self.trust if s.trust else self.wallet.contracts
-        self.escrow[s.contract] = held.pop(s.contract)
-        s.winner, s.price, s.swap = offer.bidder, offer.price, offer.swap
-        self._set_phase('award', now)
-        self._send_recorded(Award(s.auction, self.uav, s.contract, offer.bidder, offer.price,
-                                  offer.swap))
+    def _publish_award(self, winner: int | None, price: float = 0.0, swap: int | None = None,
+                       gain: float = 0.0) -> None:
+        """Award the round's contract (to ``winner``; None: no sale); a contract awarded
+        to another UAV goes into escrow."""
+        r = self.session.round
+        if winner is not None and winner != self.uav:
+            held = self.trust if r.trust else self.wallet.contracts
+            self.escrow[r.contract] = held.pop(r.contract)
+        r.award = Award(self._auction(r.index), self.uav, r.contract, winner, price, swap,
+                        round(float(gain), 6), r.trust)
+        r.awards[self.uav] = r.award
+        self._send_recorded(r.award)
 
-    def _close_without_sale(self, now: float) -> None:
-        s = self.session
-        self._send_recorded(Award(s.auction, self.uav, s.contract, None, 0.0))
-        self._end_turn('no_sale', now)
-
-    def _place_in_trust(self, best, now: float) -> None:
+    def _place_in_trust(self, best) -> None:
         """A contract in trust goes, for nothing, to whoever values it most, this UAV
         included; with no offer this UAV keeps it if it can, whatever it is worth (someone
         must fly there), or else keeps it in trust."""
-        s = self.session
-        able = not self.wallet.holds_poi(s.poi) and self.valuer.can_serve(s.poi)
-        own = self.valuer.marginal(s.poi) if able else None
+        r = self.session.round
+        able = not self.wallet.holds_poi(r.poi) and self.valuer.can_serve(r.poi)
+        own = self.valuer.marginal(r.poi) if able else None
         if able and (best is None or own >= best[0]):
-            self.wallet.contracts[s.contract] = self.trust.pop(s.contract)
-            self.valuer.gain(s.poi)
-            self.placements += 1
-            self.placed_value += own
-            self._send_recorded(Award(s.auction, self.uav, s.contract, self.uav, 0.0))
-            self._end_turn('trade', now)
+            self._publish_award(self.uav, gain=max(own, -self.max_price))
         elif best is not None:
-            self._award(Offer(s.auction, -best[1], self.uav, 0.0), now)
+            self._publish_award(-best[1], gain=best[0])
         else:
-            if not able and s.contract not in self.unplaced:
-                self.unplaced.add(s.contract)
-                self.events.append(('warning', f'contract {s.contract} (POI {s.poi}): no '
+            if not able and r.contract not in self.unplaced:
+                self.unplaced.add(r.contract)
+                self.events.append(('warning', f'contract {r.contract} (POI {r.poi}): no '
                                                'member can reach it in time; it stays '
                                                'unserved unless a UAV joins that can'))
-            self._close_without_sale(now)
+            self._publish_award(None)
 
-    def _settle(self, m: Ack, now: float) -> str:
-        """The winner's ack, checked against this seller's own award."""
-        s = self.session
-        if (m.auction, m.winner, m.contract, m.price, m.swap) != (
-                s.auction, s.winner, s.contract, s.price, s.swap):
-            self.dropped['ack that contradicts the award'] += 1
-            return 'drop'
-        if not m.accepted:
+    def _keep_in_trust_placement(self) -> None:
+        """The matching gave this UAV the contract in trust it placed with itself."""
+        r = self.session.round
+        self.wallet.contracts[r.contract] = self.trust.pop(r.contract)
+        self.valuer.gain(r.poi, None, bid=True)
+        self.placements += 1
+        self.placed_value += r.award.gain
+
+    def _close_sale(self, accepted: bool) -> None:
+        """The winner's ack (checked against the award), or its loss: the sale closes, and
+        a purchase waiting for it is accepted (this UAV did not sell) or refused."""
+        r = self.session.round
+        if accepted:
+            self._settle(r.award)
+        elif r.award.contract in self.escrow:
             self._take_back()
-            self._end_turn('no_sale', now)
-            return 'done'
-        self.escrow.pop(s.contract)
-        if s.trust:
+        r.sold = accepted
+        if r.purchase is not None:
+            purchase, r.purchase = r.purchase, None
+            (self._refuse if accepted else self._accept)(purchase)
+
+    def _settle(self, award: Award) -> None:
+        r = self.session.round
+        self.escrow.pop(award.contract)
+        if award.trust:
             self.placements += 1
-        else:
-            self.wallet.capital += m.price
-            self.received[m.auction] = m.price
-            self.valuer.give(s.poi)
-            if m.swap is not None:
-                self.wallet.contracts[m.swap] = self.contract_pois[m.swap]
-                self.valuer.gain(self.contract_pois[m.swap])
-                s.moves[m.swap] += 1
-            self.trades += 1
-        s.moves[s.contract] += 1
-        self._end_turn('trade', now)
-        return 'done'
+            return
+        self.wallet.capital += award.price
+        self.received[award.auction] = award.price
+        self.valuer.give(r.poi)
+        if award.swap is not None:
+            self.wallet.contracts[award.swap] = self.contract_pois[award.swap]
+            self.valuer.gain(self.contract_pois[award.swap])
+        self.trades += 1
 
     def _take_back(self) -> None:
-        s = self.session
-        (self.trust if s.trust else self.wallet.contracts)[s.contract] = \
-            self.escrow.pop(s.contract)
+        r = self.session.round
+        (self.trust if r.trust else self.wallet.contracts)[r.contract] = \
+            self.escrow.pop(r.contract)
 
     def _take_orphans(self) -> None:
         """Contracts that the live members hold fewer of than their POIs still need go into
         this UAV's trust (lowest ids first: which token is re-issued does not matter)."""
         s = self.session
         held = set(self.holdings())
-        for claim in s.answers.values():
-            if claim.sender in s.members:
+        for claim in s.claims.values():
+            if claim.uav in s.members:
                 held.update(claim.contracts)
         count = Counter(self.contract_pois[c] for c in held)
         orphans = {}
@@ -810,57 +909,91 @@ class MarketAgent:
             self.events.append(('info', f'auctioning contracts {sorted(orphans)} that no '
                                         'live UAV holds'))
 
-    # -- turns -----------------------------------------------------------------------------
+    # -- the bidder's side -----------------------------------------------------------------
 
-    def _start_turn(self, now: float) -> None:
-        s = self.session
-        while True:
-            if s.quiet >= self.n_uavs and s.stage == 0 and self.config.rebalance_price > 0:
-                self._start_rebalancing()
-            if s.quiet >= self.n_uavs or s.turn >= self.config.max_turns:
-                s.done, s.converged = True, s.quiet >= self.n_uavs
-                self.valuer.settle()
-                return
-            s.seller = s.turn % self.n_uavs
-            if s.seller in s.members:
-                break
-            s.quiet += 1     # the turn of a UAV that is not in the session passes at once
-            s.turn += 1
-        s.auction = f'{s.id}:{s.turn}'
-        s.contract = s.poi = s.winner = s.swap = s.finish = None
-        s.trust, s.kind, s.answers = False, '', {}
-        self._set_phase('wait', now)
-        if s.seller == self.uav:
-            self._announce(now)
+    def _offer(self, a: Announce) -> Offer | None:
+        """This UAV's offer for an announced contract, priced on its tour at the start of
+        the round; None if it cannot or would not buy it."""
+        s, r = self.session, self.session.round
+        quote = None if a.finish is None else (a.finish, a.finish_without)
+        if s.moves[a.contract] >= len(s.members) or self.wallet.holds_poi(a.poi) \
+                or not self.valuer.can_serve(a.poi):
+            return None
+        price = self._bid(a.poi, quote, a.trust, a.stage)
+        offer = Offer(a.seller, price) if price is not None else self._swap_offer(a, quote)
+        if offer is not None:
+            r.offers[a.seller] = (offer, quote)
+        return offer
 
-    def _start_rebalancing(self) -> None:
-        """A full round passed without a trade: every contract may be offered, and move,
-        again, now priced for the pair's finish (the session still ends: each stage
-        bounds the moves of every contract)."""
-        s = self.session
-        s.stage, s.quiet = 1, 0
-        s.tested.clear()
-        s.moves.clear()
-        self.valuer.rebalance()
+    def _bid(self, poi: int, quote, trust: bool = False, stage: int = 0) -> float | None:
+        """This UAV's price for a POI it can serve and does not hold: its marginal value
+        (with the finish priced as the seller's stage says), capped by its capital; for a
+        contract in trust (paid nothing, and someone must serve it) even a loss, which
+        ranks the offers."""
+        finish_price = self.config.rebalance_price if stage else self.config.makespan_price
+        price = min(self.valuer.marginal(poi, quote, finish_price), self.wallet.capital)
+        if trust:
+            return round(float(max(price, -self.max_price)), 6)
+        return round(float(price), 6) if price > 0 else None
 
-    def _set_phase(self, phase: str, now: float) -> None:
+    def _swap_offer(self, a: Announce, quote) -> Offer | None:
+        """In a rebalancing stage, a member that would not buy the contract outright may
+        offer one of its own for it, if the exchange brings the pair's later finish
+        forward (the seller weighs that, knowing both sides). It may be the one it auctions
+        itself this round: the matching makes only one of the two trades, and a winner
+        accepts only once its own sale closed, with the contract back in its wallet."""
         s = self.session
-        s.phase, s.started = phase, now
-        s.retry_gap = self.config.retry_interval
-        s.retry_at = now + s.retry_gap
+        if a.stage != 1 or a.trust or quote is None:
+            return None
+        own = {poi: c for c, poi in sorted(self.wallet.contracts.items())
+               if s.moves[c] < len(s.members)}
+        found = self.valuer.swap_offer(a.poi, quote, list(own))
+        if found is None:
+            return None
+        out, value, finish, after = found
+        price = round(float(min(value, self.wallet.capital)), 6)
+        return Offer(a.seller, price, own[out], round(finish, 6), round(after, 6))
 
-    def _end_turn(self, outcome: str, now: float) -> None:
-        s = self.session
-        if s.auction not in self.journal:
-            self.unanswered[s.auction] = self.holdings()
-        s.quiet = s.quiet + 1 if outcome == 'pass' else 0
-        if outcome == 'trade':
-            s.tested.clear()
-        s.turn += 1
-        self._start_turn(now)
+    def _accept(self, m: Award) -> None:
+        """Take the contract the matching gave this UAV, if the award is what it offered
+        and it still can; acknowledge either way."""
+        if (m.auction, Ack) in self.journal:
+            return                      # answered once: an award is never answered twice
+        r = self.session.round
+        offer, quote = r.offers.get(m.seller, (None, None))
+        expected = 0.0 if m.trust else getattr(offer, 'price', None)
+        if offer is None or m.price != expected or m.swap != offer.swap:
+            self.dropped['award not matching this UAV\'s offer'] += 1
+            self._refuse(m)
+            return
+        poi = self.contract_pois[m.contract]
+        ok = (not self.wallet.holds_poi(poi) and self.wallet.capital >= m.price
+              and self.valuer.can_serve(poi)
+              and (m.swap is None or m.swap in self.wallet.contracts))
+        if ok:
+            if m.swap is not None:
+                self.valuer.give(self.wallet.contracts.pop(m.swap))
+            self.wallet.contracts[m.contract] = poi
+            self.wallet.capital -= m.price
+            self.paid[m.auction] = m.price
+            self.valuer.gain(poi, quote, bid=m.swap is None)
+            if m.trust:
+                self.placed_value += offer.price
+        self._ack(m, ok)
+
+    def _refuse(self, m: Award) -> None:
+        self._ack(m, False)
+
+    def _ack(self, m: Award, accepted: bool) -> None:
+        if (m.auction, Ack) in self.journal:
+            return
+        if self.active and self.session.round.index == parse_auction(m.auction)[1] // self.n_uavs:
+            self.session.round.answered.add(m.seller)
+        self._send_recorded(Ack(m.auction, self.uav, m.seller, m.contract, m.price, accepted,
+                                m.swap))
 
     def _send_recorded(self, message: Message) -> None:
-        self.journal[message.auction] = message
+        self.journal[(message.auction, type(message))] = message
         self._publish(message)
 
     def _publish(self, message: Message) -> None:
@@ -869,9 +1002,9 @@ class MarketAgent:
 
 
 class LocalBus:
-    """In-process broadcast without faults: every message reaches every other agent (an
-    answer only its seller), in publish order (the trainer's allocations use it; missions
-    use the network)."""
+    """In-process broadcast without faults: every message reaches every other agent (one
+    addressed to a UAV only that UAV), in publish order (the trainer's allocations use it;
+    missions use the network)."""
 
     def __init__(self):
         self.agents: list[MarketAgent] = []
@@ -897,8 +1030,8 @@ class LocalBus:
 def run_session(agents, session: int, now: float = 0.0, remaining=()) -> bool:
     """Run one session among in-process agents sharing a :class:`LocalBus`; True if converged.
 
-    Starting an agent may already publish (the first seller's announcement), so each is
-    started and the bus drained in id order, exactly as messages would arrive over ROS.
+    Starting an agent may already publish (its first announcement), so each is started and
+    the bus drained in id order, exactly as messages would arrive over ROS.
     """
     agents = sorted(agents, key=lambda a: a.uav)
     peers = [a.uav for a in agents]

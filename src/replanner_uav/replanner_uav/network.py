@@ -87,9 +87,8 @@ class SimNetwork:
                               f'at step {self.world.referee.step}')
 
     def _progress(self) -> tuple:
-        sessions = [(a.market.session.id, a.market.session.turn)
-                    for u, a in sorted(self.agents.items())
-                    if u not in self.dead and a.market is not None and a.market.session]
+        sessions = [a.market.progress for u, a in sorted(self.agents.items())
+                    if u not in self.dead and a.market is not None]
         return self.world.steps_done, tuple(sessions)
 
     def _poll_all(self) -> None:

@@ -218,7 +218,8 @@ class TourValuer:
         self.needs_route = needs_route
         """Serving a POI needs a route of the table to it (False while the tables learn,
         when a UAV keeps what it cannot reach yet: that is what it must learn)."""
-        self._bid_at: tuple[int, int] | None = None
+        self._bid_at: dict[tuple, int] = {}
+        """Where each bid of the round would put its POI, by (POI, the seller's quote)."""
         self.shortest = False
         """The tour is kept in its shortest order (while a session rebalances)."""
 
@@ -244,7 +245,7 @@ class TourValuer:
             def bonus(finish):
                 return finish_price * (before - max(seller_without, finish))
         gain, at = self.tour.insertion(poi, bonus)
-        self._bid_at = (poi, at)
+        self._bid_at[(poi, quote)] = at
         return gain
 
     def swap_offer(self, poi: int, quote: tuple[float, float], own) -> tuple | None:
@@ -253,7 +254,6 @@ class TourValuer:
         tour ends at now and after: (POI, value, finish, finish after); None if no
         exchange brings the pair's later finish (seller's, from ``quote``, or this UAV's)
         forward."""
-        self._bid_at = None
         now, held = self.tour.finish(), self.tour.value()
         before = max(quote[0], now)
         best = None
@@ -278,19 +278,20 @@ class TourValuer:
         return (self._can_serve is None or self._can_serve(poi)) \
             and (not self.needs_route or self.tour.model.reachable(poi, self.tour.order))
 
-    def gain(self, poi: int) -> None:
-        """Insert ``poi`` where this UAV last bid for it, or at its best place."""
-        if self._bid_at is not None and self._bid_at[0] == poi \
-                and self._bid_at[1] <= len(self.tour.order):
-            self.tour.order.insert(self._bid_at[1], poi)
+    def gain(self, poi: int, quote: tuple[float, float] | None = None,
+             bid: bool = False) -> None:
+        """Insert ``poi`` where this UAV bid for it (``bid``: at the seller's ``quote``), or
+        at its best place."""
+        at = self._bid_at.get((poi, quote)) if bid else None
+        if at is not None and at <= len(self.tour.order):
+            self.tour.order.insert(at, poi)
         else:
             self.tour.insert(poi)
-        self._bid_at = None
-        self._keep_shortest()
+        self._changed()
 
     def give(self, poi: int) -> None:
         self.tour.remove(poi)
-        self._keep_shortest()
+        self._changed()
 
     def rebalance(self) -> None:
         """The session's rebalancing stage begins: finish steps are what bids price now,
@@ -303,6 +304,8 @@ class TourValuer:
         if the session rebalanced); the next session's trading values it by utility."""
         self.shortest = False
 
-    def _keep_shortest(self) -> None:
+    def _changed(self) -> None:
+        """The tour changed: the places the bids found are stale."""
+        self._bid_at.clear()
         if self.shortest:
             self.tour.shorten()

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 
-from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Offer, Pass
+from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim
 
-COUNTED = {Offer: 'offers', Pass: 'passes', Award: 'awards', Claim: 'claims'}
-KEYS = ('auctions', 'offers', 'passes', 'claims', 'awards', 'acks', 'turn_passes',
+COUNTED = {Bids: 'bid_sheets', Award: 'awards', Claim: 'claims'}
+KEYS = ('auctions', 'bid_sheets', 'offers', 'claims', 'awards', 'acks', 'turn_passes',
         'roll_calls', 'trades', 'swaps')
 
 
@@ -45,6 +45,8 @@ class MarketAudit:
             self.counts['swaps'] += message.accepted and message.swap is not None
         else:
             self.counts[COUNTED[kind]] += 1
+            if kind is Bids:
+                self.counts['offers'] += len(message.offers)
 
     def session_peers(self, session: int, peers: int) -> None:
         """How many UAVs took part in ``session`` (the world knows who was alive)."""
