@@ -42,10 +42,16 @@ def test_economic_mission_is_complete_safe_and_its_market_consistent(small_scena
     assert result['market_breaches'] == []      # audited every step, from the reports
     m = result['messages']
     assert m['sessions'] >= 1 and m['converged_sessions'] == m['sessions']
-    assert m['awards'] == m['auctions'] and m['acks'] == m['trades']
-    # Every member answers every announcement, turn passes included.
-    answered = m['auctions'] + m['turn_passes']
-    assert m['offers'] + m['passes'] == answered * (small_scenario.n_uavs - 1)
+    # Every seller decides; a winner acknowledges every award to it (refusing those the
+    # matching gave to another trade).
+    assert m['awards'] == m['auctions'] and m['acks'] >= m['trades'] >= 1
+    # Every member announces in every round, and sends one bid sheet in every round with a
+    # sale: all but the last round of each stage (trading, then rebalancing).
+    n = small_scenario.n_uavs
+    announced = m['auctions'] + m['turn_passes']
+    assert announced % n == 0
+    stages = 2 if small_settings().market.rebalance_price > 0 else 1
+    assert m['bid_sheets'] == n * (announced // n - stages * m['sessions'])
     assert m['roll_calls'] == 0 and m['claims'] == 0   # nobody lost: nothing to re-place
 
 

@@ -138,8 +138,8 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
     world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
                                         settings, world_extra={'world.rate': 10.0})
     spammer = helper_node(executor, context, 'spammer')
-    topics = ['world/tick', 'world/action', 'market/auction', 'market/offer', 'market/award',
-              'market/ack', 'market/heartbeat']
+    topics = ['world/tick', 'world/action', 'market/auction', 'market/bid', 'market/claim',
+              'market/award', 'market/ack', 'market/heartbeat']
     pubs = {t: spammer.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in topics}
     from replanner_msgs_py import qos
     states = []
@@ -148,8 +148,8 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
     undecodable = ['not json', '[]', '[' * 5000 + ']' * 5000,
                    f'{{"schema": {SCHEMA_VERSION}, "type": "action", "uav": ' + '9' * 5000
                    + '}',
-                   f'{{"schema": {SCHEMA_VERSION}, "type": "offer", "epoch": 1, "seq": 1, '
-                   '"auction": "x", "bidder": 1, "price": 1.0}']
+                   f'{{"schema": {SCHEMA_VERSION}, "type": "bids", "epoch": 1, "seq": 1, '
+                   '"auction": "x", "bidder": 1, "offers": []}']
     try:
         assert spin_until(executor, lambda: world.controller.running and all(
             p.get_subscription_count() > 0 for p in pubs.values()), timeout=20.0)
@@ -175,10 +175,10 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                   contracts=[10**6], trust=[], idle=True)],
             'market/heartbeat': [wire('heartbeat', 99, uav=99, step=0, contracts=[],
                                       capital=1.0, trading=False)],
-            # An answer reaches only its seller: one to each UAV.
-            'market/offer': [wire('offer', 77, auction=f'0:{u}', bidder=77, auctioneer=u,
-                                  price=1.0, swap=None, finish=None, finish_after=None)
-                             for u in range(len(uavs))],
+            # An ack reaches only its seller: one to each UAV.
+            'market/ack': [wire('ack', 77, auction=f'0:{u}', winner=77, auctioneer=u,
+                                contract=0, price=1.0, accepted=True, swap=None)
+                           for u in range(len(uavs))],
         }
         for topic, pub in pubs.items():
             for text in undecodable:
@@ -193,15 +193,16 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                 if why.startswith('bad '))
             bad_uavs = [sum(u.link.bad.values()) for u in uavs]
             checked_uavs = [sum(u.agent.dropped.values()) for u in uavs]
-            # Undecodable text is nobody's answer: the UAVs see it on their 4 other topics.
-            return bad_world >= 5 * 6 and checked_world >= 4 \
+            # Undecodable text is addressed to nobody: the UAVs see it on their 4 topics not
+            # filtered (the world on all 7 it hears).
+            return bad_world >= 5 * 7 and checked_world >= 4 \
                 and all(b >= 5 * 4 for b in bad_uavs) and all(c >= 3 for c in checked_uavs)
         assert spin_until(executor, counted, timeout=20.0), (
             world.link.bad, world.controller.dropped, [u.agent.dropped for u in uavs])
         # The world says what it dropped, by reason, on world/state.
         assert spin_until(executor, lambda: states and sum(
             n for why, n in states[-1]['dropped'].items() if why.startswith('bad ')) >= 4
-            and sum(states[-1]['dropped'].values()) >= 5 * 6 + 4, timeout=10.0), states[-1:]
+            and sum(states[-1]['dropped'].values()) >= 5 * 7 + 4, timeout=10.0), states[-1:]
         assert spin_until(executor, lambda: world.finished, timeout=60.0)
     finally:
         stop_swarm(executor, [world, *uavs, spammer])
@@ -216,8 +217,8 @@ def test_publishers_and_subscribers_on_every_topic_are_qos_compatible(context, f
     world, uavs, executor = start_swarm(context, root, 'economic', small_scenario.n_uavs,
                                         small_settings(1500))
     try:
-        topics = ['/world/tick', '/world/action', '/market/auction', '/market/offer',
-                  '/market/award', '/market/ack', '/market/heartbeat']
+        topics = ['/world/tick', '/world/action', '/market/auction', '/market/bid',
+                  '/market/claim', '/market/award', '/market/ack', '/market/heartbeat']
 
         def discovered():
             return all(world.get_publishers_info_by_topic(t)
@@ -458,8 +459,8 @@ class Rogue:
     forges new ones in every member's name (unsigned, or signed with a key of its own that
     is in no roster) and calls the world's services."""
 
-    TOPICS = ['world/tick', 'world/action', 'world/control', 'market/auction', 'market/offer',
-              'market/award', 'market/ack', 'market/heartbeat']
+    TOPICS = ['world/tick', 'world/action', 'world/control', 'market/auction', 'market/bid',
+              'market/claim', 'market/award', 'market/ack', 'market/heartbeat']
 
     def __init__(self, context, tmp_path):
         from replanner_msgs_py.auth import Signer, make_keys
@@ -595,23 +596,24 @@ def test_a_signed_world_takes_its_reset_from_the_operator_only(context, files, t
 
 
 def test_answers_reach_only_their_seller_filtered_by_dds(context):
-    """A subscription filtered for seller 1 never sees the answers to seller 0 (DDS drops
+    """A subscription filtered for seller 1 never sees the acks to seller 0 (DDS drops
     them before Python); an unfiltered one, as the world's, sees both."""
-    from replanner_msgs_py.messages import Envelope, Offer, Pass, encode, to_dict
+    from replanner_msgs_py.messages import Ack, Envelope, encode, to_dict
     from replanner_msgs_py.ros import QOS_OF_TOPIC, filter_addressed
     executor = make_executor(context=context)
     node = helper_node(executor, context, 'answers')
     heard = {'seller_1': [], 'world': []}
-    topic = 'market/offer'
+    topic = 'market/ack'
     subscriptions = {name: node.create_subscription(
         String, topic, lambda m, name=name: heard[name].append(m.data), QOS_OF_TOPIC[topic])
         for name in heard}
     assert filter_addressed(subscriptions['seller_1'], 1)
     publisher = node.create_publisher(String, topic, QOS_OF_TOPIC[topic])
-    answers = [Pass('0:0', 2, 0), Offer('0:1', 2, 1, 3.5), Pass('0:10', 3, 0),
-               Pass('0:11', 3, 1), Offer('0:10', 4, 0, 1.0), Offer('0:11', 4, 11, 1.0)]
-    texts = [encode(Envelope(1, seq, m)) for seq, m in enumerate(answers)]
-    texts.append(json.dumps(to_dict(Envelope(1, 9, Pass('0:1', 3, 1)))))   # with spaces
+    acks = [Ack('0:0', 2, 0, 5, 1.0, False), Ack('0:1', 2, 1, 3, 3.5, True),
+            Ack('0:10', 3, 0, 5, 0.0, False), Ack('0:11', 3, 1, 4, 1.0, False),
+            Ack('0:10', 4, 0, 5, 1.0, True), Ack('0:11', 4, 11, 4, 1.0, True)]
+    texts = [encode(Envelope(1, seq, m)) for seq, m in enumerate(acks)]
+    texts.append(json.dumps(to_dict(Envelope(1, 9, Ack('0:1', 3, 1, 3, 2.0, False)))))  # spaces
     try:
         assert spin_until(executor, lambda: publisher.get_subscription_count() == 2, 10.0)
         for text in texts:

@@ -258,6 +258,8 @@ TOPICS: dict[type, str] = {
     Heartbeat: 'market/heartbeat', Tick: 'world/tick', ActionReport: 'world/action',
     Control: 'world/control',
 }
+MARKET_TOPICS = {TOPICS[cls] for cls in MARKET_TYPES}
+"""The topics of the market's sessions (heartbeats apart)."""
 ADDRESSED_TOPICS = {TOPICS[cls] for cls in ADDRESSED}
 assert all(cls in ADDRESSED for cls, topic in TOPICS.items() if topic in ADDRESSED_TOPICS)
 

@@ -15,6 +15,7 @@ import time
 from rclpy.node import Node
 
 from replanner_msgs_py.faults import parse_faults
+from replanner_msgs_py.messages import MARKET_TOPICS
 from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
                                    load_keys, log_events, refuse_parameter_changes,
                                    refuse_undeclared, run_nodes)
@@ -28,7 +29,6 @@ from .config import LearningConfig, MarketConfig, Settings, UavParams
 from .learning import OnlineLearner
 from .qtable import QTable
 
-MARKET_TOPICS = {'market/auction', 'market/offer', 'market/award', 'market/ack'}
 POLL_PERIOD = 0.05
 """Seconds between two polls of the agent (market re-sends and deadlines, heartbeats)."""
 
@@ -58,8 +58,9 @@ class UavNode(Node):
                                 load_keys(p.key_file, p.roster_file, 'key_file'),
                                 address=p.uav_id)
         if not self.link.filtered:
-            self.get_logger().warning('the middleware cannot filter market/offer: this UAV '
-                                      'hears (and ignores) the answers to every seller')
+            self.get_logger().warning('the middleware cannot filter market/claim and '
+                                      'market/ack: this UAV hears (and ignores) what is '
+                                      'addressed to every other')
         if self.link.roster is None:
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give key_file and roster_file)')

@@ -309,8 +309,8 @@ class WorldController:
         self.referee.hear(message)
         if isinstance(message, Announce) and message.contract is not None:
             self.auction_opened.setdefault(message.auction, now)
-        closes = (isinstance(message, Award) and message.winner is None) or \
-            isinstance(message, Ack)
+        closes = (isinstance(message, Award) and message.winner in (None, message.seller)) \
+            or isinstance(message, Ack)
         opened = self.auction_opened.pop(message.auction, None) if closes else None
         if opened is not None:
             self.auction_latency.append(now - opened)

@@ -21,6 +21,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
+from replanner_msgs_py.messages import MARKET_TOPICS
 from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
                                    descriptor, load_keys, log_events, overrides,
                                    refuse_parameter_changes, refuse_undeclared, run_node,
@@ -31,8 +32,6 @@ from .fields import write_json
 from .reward import RewardConfig
 from .scenario import ScenarioConfig, generate, load_scenario
 
-MARKET_TOPICS = {'market/auction', 'market/offer', 'market/award', 'market/ack',
-                 'market/heartbeat'}
 LOOP_PERIOD = 0.02
 STATUS_PERIOD = 1.0
 """Seconds between two world/state messages while no step is made (the operator reads the
@@ -58,7 +57,7 @@ class WorldNode(Node):
         self.controller = WorldController(self.scenario, reward, gamma, self.params,
                                           time.monotonic(), epoch=time.time_ns() // 10**9)
         self.link = MessageLink(self, {'world/tick'}, {'world/action', 'world/control'}
-                                | MARKET_TOPICS,
+                                | MARKET_TOPICS | {'market/heartbeat'},
                                 self._on_envelope, parse_faults(self.params.faults),
                                 self.params.fault_seed,
                                 load_keys(self.params.key_file, self.params.roster_file,
