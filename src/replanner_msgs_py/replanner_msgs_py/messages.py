@@ -313,8 +313,26 @@ def decode(text: str | bytes, verify=None) -> Envelope:
         return envelope
     if not isinstance(signature, str):
         raise InputError('message.sig', 'unsigned')
-    verify(envelope.message.sender, canonical(data), signature)
+    sender = envelope.message.sender
+    as_sent = _without_signature(text, signature)
+    try:
+        verify(sender, canonical(data) if as_sent is None else as_sent, signature)
+    except InputError:
+        if as_sent is None:
+            raise
+        verify(sender, canonical(data), signature)   # a sender that does not encode canonically
     return dataclasses.replace(envelope, signed=True)
+
+
+def _without_signature(text: str | bytes, signature: str) -> bytes | None:
+    """The transmission with its ``sig`` member cut out: for a canonical encoding these are
+    the bytes that were signed, so checking them spares encoding the message again. None
+    where the member cannot be cut out unambiguously."""
+    raw = text.encode() if isinstance(text, str) else text
+    member = b',"sig":"' + signature.encode() + b'"'
+    if raw.count(b'"sig"') != 1 or raw.count(member) != 1:
+        return None
+    return raw.replace(member, b'', 1)
 
 
 def parse(text: str | bytes) -> dict:

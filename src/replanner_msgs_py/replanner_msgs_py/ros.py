@@ -7,7 +7,7 @@ import functools
 import logging
 import sys
 import time
-from collections import Counter, OrderedDict
+from collections import Counter, OrderedDict, deque
 
 from std_msgs.msg import String
 
@@ -57,6 +57,8 @@ class MessageLink:
         self._on_envelope = on_envelope
         self.injector = FaultInjector(faults, fault_seed)
         self._held: list[tuple[float, str, Envelope]] = []
+        self._own: deque = deque(maxlen=OWN_KEPT)
+        self._own_texts: set[str] = set()
         self._publishers = {t: node.create_publisher(String, t, QOS_OF_TOPIC[t]) for t in publish}
         self._subscriptions = {
             t: node.create_subscription(String, t, self._callback(t),
@@ -72,7 +74,15 @@ class MessageLink:
                       self.signer.sign if self.signer is not None else None)
         topic = TOPICS[type(message)]
         self.published[topic] += 1
+        self._remember_own(text)
         self._publishers[topic].publish(String(data=text))
+
+    def _remember_own(self, text: str) -> None:
+        """DDS delivers a node's own messages back to it: it knows them without decoding."""
+        if len(self._own) == self._own.maxlen:
+            self._own_texts.discard(self._own[0])
+        self._own.append(text)
+        self._own_texts.add(text)
 
     def matched(self, topic: str) -> int:
         """Subscriptions (in any process) that the publisher on ``topic`` has discovered."""
@@ -88,6 +98,8 @@ class MessageLink:
     def _callback(self, topic: str):
         def receive(msg: String) -> None:
             self.received[topic] += 1
+            if msg.data in self._own_texts:
+                return
             try:
                 envelope = decoded(msg.data, self.roster)
                 if TOPICS[type(envelope.message)] != topic:
@@ -127,6 +139,8 @@ def _deeper(profile, depth: int | None):
     return deeper
 
 
+OWN_KEPT = 1024
+"""A node's own transmissions it recognises when DDS delivers them back to it."""
 DECODED_KEPT = 4096
 """Transmissions whose decoding a process remembers (see :func:`decoded`)."""
 _decoded: OrderedDict = OrderedDict()

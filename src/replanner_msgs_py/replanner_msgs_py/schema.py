@@ -27,20 +27,18 @@ def from_mapping(cls, data, prefix: str, partial: bool = True):
     """Build dataclass ``cls`` from ``data``; fields absent keep defaults when ``partial``."""
     if not isinstance(data, dict):
         raise InputError(prefix, f'expected a mapping, got {type(data).__name__}')
-    hints, fields = _shape(cls)
-    names = set(hints)
+    converters, fields = _shape(cls)
     for key in data:
-        if key not in names:
+        if key not in converters:
             raise InputError(_dotted(prefix, key),
-                             f'unknown key (known: {", ".join(sorted(names))})')
+                             f'unknown key (known: {", ".join(sorted(converters))})')
     values = {}
     for f in fields:
-        name = _dotted(prefix, f.name)
         if f.name in data:
-            values[f.name] = coerce(data[f.name], hints[f.name], name)
+            values[f.name] = converters[f.name](data[f.name], _dotted(prefix, f.name))
         elif not partial or (f.default is dataclasses.MISSING
                              and f.default_factory is dataclasses.MISSING):
-            raise InputError(name, 'missing')
+            raise InputError(_dotted(prefix, f.name), 'missing')
     try:
         return cls(**values)
     except InputError:
@@ -55,57 +53,90 @@ def _dotted(prefix: str, key) -> str:
 
 @functools.lru_cache(maxsize=None)
 def _shape(cls):
-    """Type hints and fields of a dataclass (looked up once: every message needs them)."""
+    """The converter of each field of a dataclass, and its fields (built once: every
+    message needs them)."""
     fields = dataclasses.fields(cls)
     hints = typing.get_type_hints(cls)
-    return {f.name: hints[f.name] for f in fields}, fields
+    return {f.name: _converter(hints[f.name]) for f in fields}, fields
 
 
 def coerce(value, hint, name: str):
     """Check ``value`` against a simple type hint, converting lists to tuples."""
+    return _converter(hint)(value, name)
+
+
+@functools.lru_cache(maxsize=None)
+def _converter(hint):
+    """A function ``(value, name) -> value`` that checks (and converts) values of ``hint``."""
     origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
     if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
+        return _union([_converter(a) for a in typing.get_args(hint) if a is not type(None)],
+                      type(None) in typing.get_args(hint))
+    if origin is tuple:
+        return _tuple_of(_converter(typing.get_args(hint)[0]))
+    if dataclasses.is_dataclass(hint):
+        return lambda value, name: from_mapping(hint, value, name, partial=False)
+    simple = {bool: _bool, int: _int, float: _float, str: _str}.get(hint)
+    if simple is None:
+        raise TypeError(f'unsupported field type {hint!r}')
+    return simple
+
+
+def _union(candidates, optional: bool):
+    def convert(value, name):
+        if value is None and optional:
             return None
-        inner = [a for a in args if a is not type(None)]
         last = None
-        for candidate in inner:
+        for candidate in candidates:
             try:
-                return coerce(value, candidate, name)
+                return candidate(value, name)
             except InputError as error:
                 last = error
         raise last
-    if origin is tuple:
+    return convert
+
+
+def _tuple_of(item):
+    def convert(value, name):
         if not isinstance(value, (list, tuple)):
             raise InputError(name, f'expected a list, got {type(value).__name__}')
-        item = args[0]
-        return tuple(coerce(v, item, f'{name}[{i}]') for i, v in enumerate(value))
-    if dataclasses.is_dataclass(hint):
-        return from_mapping(hint, value, name, partial=False)
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise InputError(name, f'expected true or false, got {value!r}')
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(name, f'expected an integer, got {value!r}')
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(name, f'expected a number, got {value!r}')
         try:
-            number = float(value)
-        except OverflowError:
-            number = math.inf
-        if not math.isfinite(number):
-            raise InputError(name, f'expected a finite number, got {value!r:.40}')
-        return number
-    if hint is str:
-        if not isinstance(value, str):
-            raise InputError(name, f'expected a string, got {value!r}')
-        return value
-    raise TypeError(f'unsupported field type {hint!r} for {name}')
+            return tuple([item(v, name) for v in value])
+        except InputError:
+            for i, v in enumerate(value):     # again, to name the item that is wrong
+                item(v, f'{name}[{i}]')
+            raise
+    return convert
+
+
+def _bool(value, name):
+    if not isinstance(value, bool):
+        raise InputError(name, f'expected true or false, got {value!r}')
+    return value
+
+
+def _int(value, name):
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(name, f'expected an integer, got {value!r}')
+    return value
+
+
+def _float(value, name):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(name, f'expected a number, got {value!r}')
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise InputError(name, f'expected a finite number, got {value!r:.40}')
+    return number
+
+
+def _str(value, name):
+    if not isinstance(value, str):
+        raise InputError(name, f'expected a string, got {value!r}')
+    return value
 
 
 def require(condition: bool, field: str, problem: str) -> None:
