@@ -1,5 +1,5 @@
 """The world's market audit: counts and breaches from what it overhears and is reported."""
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Offer
+from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Lot, Offer
 from replanner_world.audit import MarketAudit
 
 POIS = (0, 0, 1, 2)   # contract -> POI; POI 0 needs two visits
@@ -23,10 +23,10 @@ def test_only_the_live_uavs_holdings_count():
 
 def test_counts_sessions_and_trades_once_whatever_is_resent():
     audit = MarketAudit()
-    messages = (Announce('0:0', 0, 0, 0, 1, 0, 3.0, 2.0), Announce('0:1', 0, 1, 1, None, None),
-                Bids('0:1', 1, (Offer(0, 5.0),)), Bids('0:0', 0, ()),
+    messages = (Announce('0:0', 0, 0, 0, (Lot(1, 0, 3.0, 2.0),)), Announce('0:1', 0, 1, 1),
+                Bids('0:1', 1, (Offer(0, 1, 5.0),)), Bids('0:0', 0, ()),
                 Award('0:0', 0, 1, 1, 5.0), Ack('0:0', 1, 0, 1, 5.0, True),
-                Announce('0:2', 0, 2, 0, None, None), Announce('0:3', 0, 3, 1, None, None))
+                Announce('0:2', 0, 2, 0), Announce('0:3', 0, 3, 1))
     for message in messages + messages[1:6]:          # re-sent: counted once
         audit.hear(message)
     audit.session_peers(0, 2)
@@ -39,9 +39,9 @@ def test_counts_sessions_and_trades_once_whatever_is_resent():
 
 def test_a_swap_is_a_trade_and_counted_as_a_swap_once():
     audit = MarketAudit()
-    messages = (Announce('0:0', 0, 0, 0, 1, 0, 9.0, 9.0, stage=1),
-                Announce('0:1', 0, 1, 1, 2, 1, 6.0, 5.0, stage=1),
-                Bids('0:1', 1, (Offer(0, -2.0, 3, 8.0, 4.0),)), Award('0:0', 0, 1, 1, -2.0, 3),
+    messages = (Announce('0:0', 0, 0, 0, (Lot(1, 0, 9.0, 9.0),), stage=1),
+                Announce('0:1', 0, 1, 1, (Lot(2, 1, 6.0, 5.0),), stage=1),
+                Bids('0:1', 1, (Offer(0, 1, -2.0, 3, 8.0, 4.0),)), Award('0:0', 0, 1, 1, -2.0, 3),
                 Ack('0:0', 1, 0, 1, -2.0, True, 3), Award('0:1', 1, 2, None, 0.0))
     for message in messages + messages[4:5]:
         audit.hear(message)
@@ -51,8 +51,8 @@ def test_a_swap_is_a_trade_and_counted_as_a_swap_once():
 
 def test_a_roll_call_is_not_a_turn_pass():
     audit = MarketAudit()
-    for message in (Announce('4:0', 4, 0, 0, None, None, roll=True), Claim('4:0', 1, 0, (2,)),
-                    Announce('4:2', 4, 2, 0, None, None), Announce('4:3', 4, 3, 1, None, None)):
+    for message in (Announce('4:0', 4, 0, 0, roll=True), Claim('4:0', 1, 0, (2,)),
+                    Announce('4:2', 4, 2, 0), Announce('4:3', 4, 3, 1)):
         audit.hear(message)
     audit.session_peers(4, 2)
     summary = audit.summary()

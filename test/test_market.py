@@ -8,7 +8,7 @@ import pytest
 from hypothesis import example, given, settings, strategies as st
 
 from replanner_msgs_py.faults import FaultInjector, FaultModel
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Nudge, Offer
+from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Lot, Nudge, Offer
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import double_holdings, money_problems
 from replanner_uav.market import LocalBus, MarketAgent, Wallet, initial_deal, run_session
@@ -247,8 +247,8 @@ def test_a_seller_whose_bidders_never_send_their_sheets_decides_at_the_deadline(
 
 def test_an_award_that_does_not_match_the_offer_is_refused_at_once():
     seller, bidder, sale, sheet = seller_and_bidder()
-    offer, = sheet.offers
-    bidder.on_message(Award(sale.auction, 0, sale.contract, 1, offer.price + 1), 0.0)
+    offer, = [o for o in sheet.offers if o.contract == 0]
+    bidder.on_message(Award(sale.auction, 0, 0, 1, offer.price + 1), 0.0)
     refusal, = [m for m in bidder.bus.queue if isinstance(m, Ack)]
     assert not refusal.accepted and refusal.price == offer.price + 1
     assert bidder.wallet.contracts == {} and bidder.session.round.index == 1
@@ -271,7 +271,7 @@ def test_stale_and_foreign_messages_are_ignored():
     agent = agents[1]
     agent.begin(0, [0, 1], now=0.0)
     before = (agent.progress, dict(agent.wallet.contracts), agent.wallet.capital)
-    agent.on_message(Announce('9:8', 9, 8, 0, 0, 0, 1.0, 1.0), 0.0)   # a future session
+    agent.on_message(Announce('9:8', 9, 8, 0, (Lot(0, 0, 1.0, 1.0),)), 0.0)  # a future session
     agent.on_message(Award('0:1', 0, 0, 1, 5.0), 0.0)   # in the auction of UAV 1
     agent.on_message(Bids('0:1', 0, ()), 0.0)           # the same
     agent.on_message(Award('0:0', 0, 0, 1, 5.0), 0.0)   # an award for an offer never made
@@ -280,8 +280,8 @@ def test_stale_and_foreign_messages_are_ignored():
 
 
 def seller_and_bidder(config=TOUR_ONLY):
-    """UAV 0 offers contract 0 (next to UAV 1), UAV 1 passes; both have every
-    announcement, and UAV 1 has sent its bid sheet, not yet delivered."""
+    """UAV 0 auctions contracts 0 (POI 0, next to UAV 1) and 1, UAV 1 passes; both have
+    every announcement, and UAV 1 has sent its bid sheet, not yet delivered."""
     poi_xy = np.array([[28, 28], [1, 1]])
     agents = two_uavs([{0: 0, 1: 1}, {}], poi_xy, config)
     seller, bidder = agents
@@ -293,12 +293,13 @@ def seller_and_bidder(config=TOUR_ONLY):
     bidder.on_message(sale, 0.0)
     seller.on_message(passed, 0.0)
     sheet, = [m for m in bus.queue if isinstance(m, Bids) and m.bidder == 1]
+    assert {(o.seller, o.contract) for o in sheet.offers} >= {(0, 0)}
     bus.queue.clear()
     return seller, bidder, sale, sheet
 
 
-@pytest.mark.parametrize('forged', [Offer(0, 5.0, 1, 10.0, 3.0),    # not a rebalancing sale
-                                    Offer(0, 5.0, 1, 10.0, None)])  # finish steps missing
+@pytest.mark.parametrize('forged', [Offer(0, 0, 5.0, 1, 10.0, 3.0),   # not a rebalancing sale
+                                    Offer(0, 0, 5.0, 1, 10.0, None)])  # finish steps missing
 def test_a_swap_offer_that_does_not_fit_the_auction_is_dropped(forged):
     seller, bidder, sale, sheet = seller_and_bidder()
     seller.on_message(Bids(sheet.auction, 1, (forged,)), 0.0)
@@ -309,16 +310,16 @@ def test_a_swap_offer_that_does_not_fit_the_auction_is_dropped(forged):
 
 def test_an_award_naming_a_swap_the_bidder_never_offered_is_refused():
     seller, bidder, sale, sheet = seller_and_bidder()
-    offer, = sheet.offers
-    bidder.on_message(Award(sale.auction, 0, sale.contract, 1, offer.price, 1), 0.0)
+    offer, = [o for o in sheet.offers if o.contract == 0]
+    bidder.on_message(Award(sale.auction, 0, 0, 1, offer.price, 1), 0.0)
     assert bidder.wallet.contracts == {} and bidder.wallet.capital == 1000.0
     assert bidder.dropped['award not matching this UAV\'s offer'] == 1
 
 
 def test_an_award_at_another_price_than_offered_is_refused():
     seller, bidder, sale, sheet = seller_and_bidder()
-    offer, = sheet.offers
-    bidder.on_message(Award(sale.auction, 0, sale.contract, 1, offer.price - 50), 0.0)
+    offer, = [o for o in sheet.offers if o.contract == 0]
+    bidder.on_message(Award(sale.auction, 0, 0, 1, offer.price - 50), 0.0)
     assert bidder.wallet.contracts == {} and bidder.wallet.capital == 1000.0
     assert bidder.dropped
 
@@ -327,7 +328,7 @@ def test_an_ack_that_does_not_match_the_award_mints_nothing():
     seller, bidder, sale, sheet = seller_and_bidder()
     seller.on_message(sheet, 0.0)
     award, = [m for m in seller.bus.queue if isinstance(m, Award)]
-    assert award.winner == 1 and seller.escrow == {sale.contract: sale.poi}
+    assert award.winner == 1 and seller.escrow == {0: 0}
     for forged in (Ack(award.auction, 1, 0, award.contract, award.price * 10, True),
                    Ack(award.auction, 1, 0, 1, award.price, True)):
         seller.on_message(forged, 0.0)
@@ -342,15 +343,16 @@ def test_an_ack_that_does_not_match_the_award_mints_nothing():
 def test_a_contract_awarded_to_a_winner_lost_before_its_ack_goes_back_to_the_seller():
     seller, bidder, sale, sheet = seller_and_bidder()
     seller.on_message(sheet, 0.0)
-    assert sale.contract not in seller.wallet.contracts
+    assert 0 not in seller.wallet.contracts
     seller.lose([1], 0.0)
-    assert seller.wallet.contracts[sale.contract] == sale.poi and not seller.escrow
+    assert seller.wallet.contracts[0] == 0 and not seller.escrow
 
 
 def test_an_announcement_with_a_finish_outside_the_mission_gets_no_offer():
     seller, bidder, announce, sheet = seller_and_bidder()
     bidder.begin(1, [0, 1], now=0.0)
-    forged = Announce('1:0', 1, 0, 0, announce.contract, announce.poi, 1e9, 0.0)
+    lot = announce.lots[0]
+    forged = Announce('1:0', 1, 0, 0, (replace(lot, finish=1e9, finish_without=0.0),))
     bidder.on_message(forged, 0.0)
     assert not [m for m in bidder.bus.queue if isinstance(m, Bids) and m.offers]
     assert 'finish step outside the mission' in bidder.dropped
@@ -359,8 +361,7 @@ def test_an_announcement_with_a_finish_outside_the_mission_gets_no_offer():
 def test_an_announcement_of_a_stage_that_does_not_exist_gets_no_offer():
     seller, bidder, announce, sheet = seller_and_bidder()
     bidder.begin(1, [0, 1], now=0.0)
-    forged = Announce('1:0', 1, 0, 0, announce.contract, announce.poi, announce.finish,
-                      announce.finish_without, stage=2)
+    forged = Announce('1:0', 1, 0, 0, announce.lots, stage=2)
     bidder.on_message(forged, 0.0)
     assert not [m for m in bidder.bus.queue if isinstance(m, Bids) and m.offers]
     assert bidder.dropped['announcement of a stage that does not exist'] == 1
@@ -368,7 +369,7 @@ def test_an_announcement_of_a_stage_that_does_not_exist_gets_no_offer():
 
 def test_an_offer_above_all_the_money_there_is_is_dropped():
     seller, bidder, sale, sheet = seller_and_bidder()
-    seller.on_message(Bids(sheet.auction, 1, (Offer(0, 1e12),)), 0.0)
+    seller.on_message(Bids(sheet.auction, 1, (Offer(0, 0, 1e12),)), 0.0)
     assert seller.dropped['price beyond all the money there is'] == 1 and not seller.escrow
 
 
@@ -809,9 +810,9 @@ def test_a_negative_offer_counts_only_in_a_trust_auction():
             blind_to(seller, 0)
         seller.begin(0, [0, 1], 0.0, remaining=(1, 1))
         sale, = [m for m in bus.queue if isinstance(m, Announce)]
-        assert sale.contract == 0 and sale.trust == trust
-        seller.on_message(Announce('0:1', 0, 1, 1, None, None), 0.0)
-        seller.on_message(Bids('0:1', 1, (Offer(0, -5.0),)), 0.0)
+        assert [lot.contract for lot in sale.lots] == [0] and sale.trust == trust
+        seller.on_message(Announce('0:1', 0, 1, 1), 0.0)
+        seller.on_message(Bids('0:1', 1, (Offer(0, 0, -5.0),)), 0.0)
         refused = seller.dropped['price beyond all the money there is']
         award = seller.journal.get(('0:0', Award))
         assert award is not None

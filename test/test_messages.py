@@ -6,16 +6,16 @@ from hypothesis import given, settings, strategies as st
 
 from replanner_msgs_py.messages import (SCHEMA_VERSION, TOPICS, TYPES, Ack, ActionReport,
                                         Announce, Award, Bids, Claim, Envelope, Heartbeat,
-                                        Nudge, Offer, Tick, decode, encode)
+                                        Lot, Nudge, Offer, Tick, decode, encode)
 from replanner_msgs_py.schema import InputError
 
 EXAMPLES = [
-    Announce('3:7', 3, 7, 2, 11, 4, 40.0, 33.0),
-    Announce('3:8', 3, 8, 0, None, None),
-    Announce('3:9', 3, 9, 1, 5, 2, trust=True),
-    Announce('3:0', 3, 0, 0, None, None, roll=True),
-    Announce('3:12', 3, 12, 0, 11, 4, 40.0, 33.0, stage=1),
-    Bids('3:7', 1, (Offer(2, 42.25), Offer(0, -7.5, 6, 31.0, 24.0))),
+    Announce('3:7', 3, 7, 2, (Lot(11, 4, 40.0, 33.0), Lot(3, 1, 40.0, 38.0))),
+    Announce('3:8', 3, 8, 0),
+    Announce('3:9', 3, 9, 1, (Lot(5, 2),), trust=True),
+    Announce('3:0', 3, 0, 0, roll=True),
+    Announce('3:12', 3, 12, 0, (Lot(11, 4, 40.0, 33.0),), stage=1),
+    Bids('3:7', 1, (Offer(2, 11, 42.25), Offer(0, 4, -7.5, 6, 31.0, 24.0))),
     Bids('3:8', 2, ()),
     Claim('3:0', 2, 0, (1, 4)),
     Nudge('3:1', 0, 2),
@@ -59,10 +59,10 @@ HEAD = f'"schema": {SCHEMA_VERSION}, "epoch": 1, "seq": 1'
     ('{' + HEAD + ', "type": "bids", "auction": "a", "bidder": true, "offers": []}',
      'message(bids).bidder'),
     ('{' + HEAD + ', "type": "bids", "auction": "a", "bidder": 1, '
-     '"offers": [{"seller": 0, "price": "9"}]}',
+     '"offers": [{"seller": 0, "contract": 1, "price": "9"}]}',
      'message(bids).offers[0].price'),
     ('{' + HEAD + ', "type": "bids", "auction": "a", "bidder": 1, '
-     '"offers": [{"seller": 0, "price": 1, "x": 0}]}',
+     '"offers": [{"seller": 0, "contract": 1, "price": 1, "x": 0}]}',
      'message(bids).offers[0].x'),
     ('{' + HEAD + ', "type": "bids", "auction": "a", "bidder": 1, "offers": [7]}',
      'message(bids).offers[0]'),
@@ -78,7 +78,8 @@ def test_malformed_messages_name_the_field(text, field):
         decode(text)
     assert caught.value.field == field
 
-BID = '{' + HEAD + ', "type": "bids", "auction": "0:0", "bidder": 1, "offers": [{"seller": 0, '
+BID = ('{' + HEAD + ', "type": "bids", "auction": "0:0", "bidder": 1, '
+       '"offers": [{"seller": 0, "contract": 1, ')
 
 
 @pytest.mark.parametrize('text', [

@@ -27,23 +27,30 @@ MAX_DIGITS = 18
 
 
 @dataclass(frozen=True)
+class Lot:
+    """A contract on auction, with the steps at which the seller's tour would end with it
+    and without it (None for a contract in trust)."""
+
+    contract: int
+    poi: int
+    finish: float | None = None
+    finish_without: float | None = None
+    """Bidders price what the pair's later finish gains by the move."""
+
+
+@dataclass(frozen=True)
 class Announce:
-    """A member's part of a round: it auctions ``contract``; with ``contract`` None it
-    passes the round, or (``roll``, the session's caller) calls the roll of the holdings.
-    ``turn`` is ``round * n_uavs + seller``."""
+    """A member's part of a round: it auctions ``lots`` (it will sell one at most); with no
+    lots it passes the round, or (``roll``, the session's caller) calls the roll of the
+    holdings. ``turn`` is ``round * n_uavs + seller``."""
 
     auction: str
     session: int
     turn: int
     seller: int
-    contract: int | None
-    poi: int | None
-    finish: float | None = None
-    """The step at which the seller's tour would end with the contract (None: in trust)."""
-    finish_without: float | None = None
-    """... and without it: bidders price what the pair's later finish gains by the move."""
+    lots: tuple[Lot, ...] = ()
     trust: bool = False
-    """The contract belongs to a lost UAV: it goes, for nothing, to whoever values it most."""
+    """The lots are contracts in trust: each goes, for nothing, to whoever values it most."""
     roll: bool = False
     """A roll call: every member sends the caller a :class:`Claim` of what it holds."""
     stage: int = 0
@@ -57,8 +64,8 @@ class Announce:
 
 @dataclass(frozen=True)
 class Offer:
-    """One entry of a bid sheet: the bidder's price for ``seller``'s contract of the round,
-    its own marginal value, capped by capital.
+    """One entry of a bid sheet: the bidder's price for ``seller``'s lot ``contract``, its
+    own marginal value, capped by capital.
 
     With ``swap`` (a rebalancing stage only) the bidder offers its contract ``swap`` in
     exchange, and ``price`` is what it pays on top (negative: what it asks to be paid);
@@ -66,6 +73,7 @@ class Offer:
     so that the seller can price the pair's finish."""
 
     seller: int
+    contract: int
     price: float
     swap: int | None = None
     finish: float | None = None
@@ -74,8 +82,8 @@ class Offer:
 
 @dataclass(frozen=True)
 class Bids:
-    """A member's bid sheet for a round: one offer per announced contract it bids for (a
-    seller it makes no offer passes), sent once, whatever the number of sellers."""
+    """A member's bid sheet for a round: one offer per announced lot it bids for (a lot it
+    makes no offer for it passes), sent once, whatever the number of sellers."""
 
     auction: str
     bidder: int

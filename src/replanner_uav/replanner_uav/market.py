@@ -70,8 +70,8 @@ from typing import Protocol
 
 import numpy as np
 
-from replanner_msgs_py.messages import (ADDRESSED, Ack, Announce, Award, Bids, Claim, Message, Nudge,
-                                        Offer, parse_auction)
+from replanner_msgs_py.messages import (ADDRESSED, Ack, Announce, Award, Bids, Claim, Lot,
+                                        Message, Nudge, Offer, parse_auction)
 
 from .config import MarketConfig
 
@@ -127,7 +127,7 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-MARKET_RULES = 13
+MARKET_RULES = 14
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their round at most (a flood of future ones cannot grow memory)."""
@@ -154,17 +154,17 @@ class _Round:
     acks: dict = field(default_factory=dict)
     """Acks of this UAV's award, by winner (they may come before its matching)."""
     # This UAV's auction.
-    contract: int | None = None
-    poi: int | None = None
+    lots: dict = field(default_factory=dict)
+    """contract -> the :class:`Lot` this UAV announced."""
     trust: bool = False
-    reserve: float = 0.0
-    finish: float | None = None
+    reserve: dict = field(default_factory=dict)
+    """What each lot is worth to this UAV (0 for a contract in trust)."""
     award: Award | None = None
     sold: bool | None = None
     """Its award closed: sold (True) or not (False); None while the winner's ack is due."""
     # This UAV as a bidder.
     offers: dict = field(default_factory=dict)
-    """seller -> (the offer this UAV made, the seller's quote)."""
+    """(seller, contract) -> (the offer this UAV made, the seller's quote)."""
     matched: dict = field(default_factory=dict)
     """The round's trades, seller -> award, as this UAV matched them."""
     purchase: Award | None = None
@@ -271,7 +271,7 @@ class MarketAgent:
             s.round = _Round(0, 'roll')
             self._set_phase('roll', now)
             self._send_recorded(Announce(self._auction(0), session, self._turn(0), self.uav,
-                                         None, None, roll=True))
+                                         roll=True))
         else:
             caller = min(s.members)
             self._send_recorded(Claim(self._auction(0, caller), self.uav, caller,
@@ -481,7 +481,7 @@ class MarketAgent:
         if not sent and session == s.id and s.done and index > s.round.index \
                 and parse_auction(m.auction)[1] % self.n_uavs == self.uav:
             turn = parse_auction(m.auction)[1]
-            self._send_recorded(Announce(m.auction, session, turn, self.uav, None, None))
+            self._send_recorded(Announce(m.auction, session, turn, self.uav))
             self._send_recorded(Bids(m.auction, self.uav, ()))
 
     def _answer_late(self, message: Message, now: float) -> None:
@@ -523,24 +523,25 @@ class MarketAgent:
             return 'announcement of a stage that does not exist'
         if m.roll:
             return 'roll call outside the first round'
-        if m.contract is None:
-            return '' if m.poi is None and not m.trust else 'pass naming a contract'
-        if not 0 <= m.contract < len(self.contract_pois) \
-                or self.contract_pois[m.contract] != m.poi:
+        if len({lot.contract for lot in m.lots}) != len(m.lots):
             return 'announced contract does not exist'
-        steps = [f for f in (m.finish, m.finish_without) if f is not None]
-        if m.trust != (not steps) or len(steps) == 1 \
-                or any(not 0 <= f <= self.horizon for f in steps):
-            return 'finish step outside the mission'
+        for lot in m.lots:
+            if not 0 <= lot.contract < len(self.contract_pois) \
+                    or self.contract_pois[lot.contract] != lot.poi:
+                return 'announced contract does not exist'
+            steps = [f for f in (lot.finish, lot.finish_without) if f is not None]
+            if m.trust != (not steps) or len(steps) == 1 \
+                    or any(not 0 <= f <= self.horizon for f in steps):
+                return 'finish step outside the mission'
         return ''
 
     def _on_bids(self, m: Bids, now: float) -> None:
         r = self.session.round
         if r.phase not in ('announce', 'collect') or m.bidder in r.sheets:
             return
-        sellers = [o.seller for o in m.offers]
-        if len(set(sellers)) != len(sellers) or m.bidder in sellers:
-            self.dropped['bid sheet with two offers to one seller'] += 1
+        lots = [(o.seller, o.contract) for o in m.offers]
+        if len(set(lots)) != len(lots) or any(seller == m.bidder for seller, _ in lots):
+            self.dropped['bid sheet with two offers for one lot'] += 1
         else:
             r.sheets[m.bidder] = m
 
@@ -558,7 +559,7 @@ class MarketAgent:
 
     def _award_problem(self, m: Award) -> str:
         announced = self.session.round.announces.get(m.seller)
-        if announced is not None and (m.contract != announced.contract
+        if announced is not None and (m.contract not in {lot.contract for lot in announced.lots}
                                       or m.trust != announced.trust):
             return 'award that contradicts the auction'
         if not 0 <= m.contract < len(self.contract_pois) \
@@ -620,8 +621,7 @@ class MarketAgent:
 
     def _sales(self) -> dict[int, Announce]:
         s = self.session
-        return {u: a for u, a in s.round.announces.items()
-                if a.contract is not None and u in s.members}
+        return {u: a for u, a in s.round.announces.items() if a.lots and u in s.members}
 
     def _start_round(self, index: int, now: float) -> None:
         s = self.session
@@ -648,7 +648,8 @@ class MarketAgent:
             else:
                 self._end_session(converged=True)
             return
-        offers = [self._offer(a) for u, a in sorted(sales.items()) if u != self.uav]
+        offers = [self._offer(a, lot) for u, a in sorted(sales.items()) if u != self.uav
+                  for lot in a.lots]
         self._send_recorded(Bids(self._auction(r.index), self.uav,
                                  tuple(o for o in offers if o is not None)))
         self._set_phase('collect' if self.uav in sales else 'awards', now)
@@ -656,21 +657,22 @@ class MarketAgent:
     def _close_collection(self, now: float) -> None:
         """Every member's bid sheet is in (or this UAV goes on without): award the contract."""
         s, r = self.session, self.session.round
-        offers = {}
+        offers = []
         for bidder, sheet in sorted(r.sheets.items()):
             for offer in sheet.offers:
                 if offer.seller == self.uav and bidder in s.members and self._offer_fits(offer):
-                    offers[bidder] = offer
+                    offers.append((bidder, offer))
         if r.trust:
-            self._place_in_trust(max(((o.price, -b) for b, o in offers.items()), default=None))
+            self._place_in_trust(offers)
         else:
-            gains = {b: self._surplus(o) for b, o in offers.items()}
-            best = max(((g, -b) for b, g in gains.items() if g is not None), default=None)
+            gains = [(self._surplus(o), -o.contract, -b, o) for b, o in offers]
+            best = max((g for g in gains if g[0] is not None), default=None,
+                       key=lambda g: g[:3])
             if best is None or best[0] <= self.config.min_gain:
                 self._publish_award(None)
             else:
-                offer = offers[-best[1]]
-                self._publish_award(-best[1], offer.price, offer.swap, best[0])
+                gain, _, bidder, offer = best
+                self._publish_award(offer.contract, -bidder, offer.price, offer.swap, gain)
         self._set_phase('awards', now)
 
     def _close_awards(self, now: float) -> None:
@@ -742,42 +744,34 @@ class MarketAgent:
     # -- the seller's side -----------------------------------------------------------------
 
     def _announce(self) -> None:
+        """Auction every contract in trust not offered since the last trade, or else every
+        contract of its own not offered since the last trade that can still move this stage
+        (the matching may give one to a winner that never takes it: a seller does not offer
+        it for ever); contracts in trust go for nothing, with no finish steps (bidders bid
+        their own gain)."""
         s, r = self.session, self.session.round
-        trusted = [c for c in sorted(self.trust) if c not in s.tested]
-        contract = trusted[0] if trusted else self._pick_for_sale()
-        finish = without = None
-        if contract is not None:
-            r.contract, r.trust = contract, bool(trusted)
-            r.poi = self.trust[contract] if r.trust else self.wallet.contracts[contract]
-            r.reserve = 0.0 if r.trust else self.valuer.reservation(r.poi)
-            # Contracts in trust go for nothing, with no finish steps: bidders bid their
-            # own gain.
-            if not r.trust:
-                finish, without = (round(f, 6) for f in self.valuer.quote(r.poi))
-                r.finish = finish
-            s.tested.add(contract)
-            self.auctions += 1
+        r.lots = {c: Lot(c, poi) for c, poi in sorted(self.trust.items()) if c not in s.tested}
+        r.trust = bool(r.lots)
+        if not r.trust:
+            for c, poi in sorted(self.wallet.contracts.items()):
+                if c not in s.tested and s.moves[c] < len(s.members):
+                    finish, without = (round(f, 6) for f in self.valuer.quote(poi))
+                    r.lots[c] = Lot(c, poi, finish, without)
+                    r.reserve[c] = self.valuer.reservation(poi)
+        s.tested.update(r.lots)
+        self.auctions += bool(r.lots)
         announcement = Announce(self._auction(r.index), s.id, self._turn(r.index), self.uav,
-                                r.contract, r.poi, finish, without, r.trust, False, s.stage)
+                                tuple(r.lots.values()), r.trust, False, s.stage)
         r.announces[self.uav] = announcement
         self._send_recorded(announcement)
 
-    def _pick_for_sale(self) -> int | None:
-        """The untested contract that is worth least to this UAV (unreachable ones first),
-        of those that can still move this stage (the matching may give one to a winner
-        that never takes it: a seller does not offer it for ever)."""
-        s = self.session
-        candidates = [c for c in sorted(self.wallet.contracts)
-                      if c not in s.tested and s.moves[c] < len(s.members)]
-        if not candidates:
-            return None
-        return min(candidates,
-                   key=lambda c: (self.valuer.reservation(self.wallet.contracts[c]), c))
-
     def _offer_fits(self, m: Offer) -> bool:
-        """An offer to this UAV is possible: no price beyond all the money there is, and a
-        swap that fits the auction."""
+        """An offer to this UAV is possible: for a lot it announced, no price beyond all the
+        money there is, and a swap that fits the auction."""
         r = self.session.round
+        if m.contract not in r.lots:
+            self.dropped['offer for a lot never announced'] += 1
+            return False
         if not self._price_possible(m.price, r.trust or m.swap is not None):
             self.dropped['price beyond all the money there is'] += 1
             return False
@@ -800,7 +794,7 @@ class MarketAgent:
             return False
         return (any(f is None for f in fields) or s.stage != 1 or r.trust
                 or not 0 <= m.swap < len(self.contract_pois)
-                or self.contract_pois[m.swap] == r.poi
+                or self.contract_pois[m.swap] == r.lots[m.contract].poi
                 or not all(0 <= f <= self.horizon for f in (m.finish, m.finish_after)))
 
     def _surplus(self, m: Offer) -> float | None:
@@ -810,52 +804,60 @@ class MarketAgent:
         (None: a swap this UAV cannot take)."""
         r = self.session.round
         if m.swap is None:
-            return m.price - r.reserve
+            return m.price - r.reserve[m.contract]
         poi = self.contract_pois[m.swap]
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi) \
                 or self.wallet.capital < -m.price:
             return None
-        change, after = self.valuer.swap_value(r.poi, poi)
-        forward = max(r.finish, m.finish) - max(after, m.finish_after)
+        lot = r.lots[m.contract]
+        change, after = self.valuer.swap_value(lot.poi, poi)
+        forward = max(lot.finish, m.finish) - max(after, m.finish_after)
         return m.price + change + self.config.rebalance_price * forward
 
-    def _publish_award(self, winner: int | None, price: float = 0.0, swap: int | None = None,
-                       gain: float = 0.0) -> None:
-        """Award the round's contract (to ``winner``; None: no sale); a contract awarded
-        to another UAV goes into escrow."""
+    def _publish_award(self, contract: int | None, winner: int | None = None,
+                       price: float = 0.0, swap: int | None = None, gain: float = 0.0) -> None:
+        """Award one of the round's lots (to ``winner``; None: no sale, of the first lot);
+        a contract awarded to another UAV goes into escrow."""
         r = self.session.round
+        contract = min(r.lots) if contract is None else contract
         if winner is not None and winner != self.uav:
             held = self.trust if r.trust else self.wallet.contracts
-            self.escrow[r.contract] = held.pop(r.contract)
-        r.award = Award(self._auction(r.index), self.uav, r.contract, winner, price, swap,
+            self.escrow[contract] = held.pop(contract)
+        r.award = Award(self._auction(r.index), self.uav, contract, winner, price, swap,
                         round(float(gain), 6), r.trust)
         r.awards[self.uav] = r.award
         self._send_recorded(r.award)
 
-    def _place_in_trust(self, best) -> None:
+    def _place_in_trust(self, offers) -> None:
         """A contract in trust goes, for nothing, to whoever values it most, this UAV
-        included; with no offer this UAV keeps it if it can, whatever it is worth (someone
-        must fly there), or else keeps it in trust."""
+        included (of the lots, the placement valued most; ties to the lower contract,
+        then to this UAV, then to the lower bidder); with no offer this UAV keeps one if it
+        can, whatever it is worth (someone must fly there), or else keeps them in trust."""
         r = self.session.round
-        able = not self.wallet.holds_poi(r.poi) and self.valuer.can_serve(r.poi)
-        own = self.valuer.marginal(r.poi) if able else None
-        if able and (best is None or own >= best[0]):
-            self._publish_award(self.uav, gain=max(own, -self.max_price))
-        elif best is not None:
-            self._publish_award(-best[1], gain=best[0])
-        else:
-            if not able and r.contract not in self.unplaced:
-                self.unplaced.add(r.contract)
-                self.events.append(('warning', f'contract {r.contract} (POI {r.poi}): no '
+        takers = [(o.price, -o.contract, -b) for b, o in offers]
+        for contract, lot in r.lots.items():
+            if not self.wallet.holds_poi(lot.poi) and self.valuer.can_serve(lot.poi):
+                own = max(self.valuer.marginal(lot.poi), -self.max_price)
+                takers.append((own, -contract, self.n_uavs))
+            elif contract not in self.unplaced and not any(o.contract == contract
+                                                           for _, o in offers):
+                self.unplaced.add(contract)
+                self.events.append(('warning', f'contract {contract} (POI {lot.poi}): no '
                                                'member can reach it in time; it stays '
                                                'unserved unless a UAV joins that can'))
+        if not takers:
             self._publish_award(None)
+            return
+        value, contract, taker = max(takers)
+        winner = self.uav if taker == self.n_uavs else -taker
+        self._publish_award(-contract, winner, gain=value)
 
     def _keep_in_trust_placement(self) -> None:
         """The matching gave this UAV the contract in trust it placed with itself."""
         r = self.session.round
-        self.wallet.contracts[r.contract] = self.trust.pop(r.contract)
-        self.valuer.gain(r.poi, None, bid=True)
+        contract = r.award.contract
+        self.wallet.contracts[contract] = self.trust.pop(contract)
+        self.valuer.gain(r.lots[contract].poi, None, bid=True)
         self.placements += 1
         self.placed_value += r.award.gain
 
@@ -880,7 +882,7 @@ class MarketAgent:
             return
         self.wallet.capital += award.price
         self.received[award.auction] = award.price
-        self.valuer.give(r.poi)
+        self.valuer.give(r.lots[award.contract].poi)
         if award.swap is not None:
             self.wallet.contracts[award.swap] = self.contract_pois[award.swap]
             self.valuer.gain(self.contract_pois[award.swap])
@@ -888,8 +890,8 @@ class MarketAgent:
 
     def _take_back(self) -> None:
         r = self.session.round
-        (self.trust if r.trust else self.wallet.contracts)[r.contract] = \
-            self.escrow.pop(r.contract)
+        contract = r.award.contract
+        (self.trust if r.trust else self.wallet.contracts)[contract] = self.escrow.pop(contract)
 
     def _take_orphans(self) -> None:
         """Contracts that the live members hold fewer of than their POIs still need go into
@@ -911,18 +913,19 @@ class MarketAgent:
 
     # -- the bidder's side -----------------------------------------------------------------
 
-    def _offer(self, a: Announce) -> Offer | None:
-        """This UAV's offer for an announced contract, priced on its tour at the start of
-        the round; None if it cannot or would not buy it."""
+    def _offer(self, a: Announce, lot: Lot) -> Offer | None:
+        """This UAV's offer for an announced lot, priced on its tour at the start of the
+        round; None if it cannot or would not buy it."""
         s, r = self.session, self.session.round
-        quote = None if a.finish is None else (a.finish, a.finish_without)
-        if s.moves[a.contract] >= len(s.members) or self.wallet.holds_poi(a.poi) \
-                or not self.valuer.can_serve(a.poi):
+        quote = None if lot.finish is None else (lot.finish, lot.finish_without)
+        if s.moves[lot.contract] >= len(s.members) or self.wallet.holds_poi(lot.poi) \
+                or not self.valuer.can_serve(lot.poi):
             return None
-        price = self._bid(a.poi, quote, a.trust, a.stage)
-        offer = Offer(a.seller, price) if price is not None else self._swap_offer(a, quote)
+        price = self._bid(lot.poi, quote, a.trust, a.stage)
+        offer = Offer(a.seller, lot.contract, price) if price is not None \
+            else self._swap_offer(a, lot, quote)
         if offer is not None:
-            r.offers[a.seller] = (offer, quote)
+            r.offers[(a.seller, lot.contract)] = (offer, quote)
         return offer
 
     def _bid(self, poi: int, quote, trust: bool = False, stage: int = 0) -> float | None:
@@ -936,7 +939,7 @@ class MarketAgent:
             return round(float(max(price, -self.max_price)), 6)
         return round(float(price), 6) if price > 0 else None
 
-    def _swap_offer(self, a: Announce, quote) -> Offer | None:
+    def _swap_offer(self, a: Announce, lot: Lot, quote) -> Offer | None:
         """In a rebalancing stage, a member that would not buy the contract outright may
         offer one of its own for it, if the exchange brings the pair's later finish
         forward (the seller weighs that, knowing both sides). It may be the one it auctions
@@ -947,12 +950,13 @@ class MarketAgent:
             return None
         own = {poi: c for c, poi in sorted(self.wallet.contracts.items())
                if s.moves[c] < len(s.members)}
-        found = self.valuer.swap_offer(a.poi, quote, list(own))
+        found = self.valuer.swap_offer(lot.poi, quote, list(own))
         if found is None:
             return None
         out, value, finish, after = found
         price = round(float(min(value, self.wallet.capital)), 6)
-        return Offer(a.seller, price, own[out], round(finish, 6), round(after, 6))
+        return Offer(a.seller, lot.contract, price, own[out], round(finish, 6),
+                     round(after, 6))
 
     def _accept(self, m: Award) -> None:
         """Take the contract the matching gave this UAV, if the award is what it offered
@@ -960,7 +964,7 @@ class MarketAgent:
         if (m.auction, Ack) in self.journal:
             return                      # answered once: an award is never answered twice
         r = self.session.round
-        offer, quote = r.offers.get(m.seller, (None, None))
+        offer, quote = r.offers.get((m.seller, m.contract), (None, None))
         expected = 0.0 if m.trust else getattr(offer, 'price', None)
         if offer is None or m.price != expected or m.swap != offer.swap:
             self.dropped['award not matching this UAV\'s offer'] += 1

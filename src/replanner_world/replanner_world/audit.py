@@ -14,7 +14,7 @@ from collections import Counter, defaultdict
 from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim
 
 COUNTED = {Bids: 'bid_sheets', Award: 'awards', Claim: 'claims'}
-KEYS = ('auctions', 'bid_sheets', 'offers', 'claims', 'awards', 'acks', 'turn_passes',
+KEYS = ('auctions', 'lots', 'bid_sheets', 'offers', 'claims', 'awards', 'acks', 'turn_passes',
         'roll_calls', 'trades', 'swaps')
 
 
@@ -36,8 +36,9 @@ class MarketAudit:
         self._heard.add(key)
         if kind is Announce:
             name = 'roll_calls' if message.roll else \
-                'auctions' if message.contract is not None else 'turn_passes'
+                'auctions' if message.lots else 'turn_passes'
             self.counts[name] += 1
+            self.counts['lots'] += len(message.lots)
             self._turns[message.session][message.turn] = name == 'turn_passes'
         elif kind is Ack:
             self.counts['acks'] += 1

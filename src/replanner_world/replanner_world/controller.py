@@ -307,7 +307,7 @@ class WorldController:
 
     def _on_market(self, message, now: float) -> None:
         self.referee.hear(message)
-        if isinstance(message, Announce) and message.contract is not None:
+        if isinstance(message, Announce) and message.lots:
             self.auction_opened.setdefault(message.auction, now)
         closes = (isinstance(message, Award) and message.winner in (None, message.seller)) \
             or isinstance(message, Ack)
