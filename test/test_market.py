@@ -240,9 +240,9 @@ def test_a_seller_whose_bidders_never_send_their_sheets_decides_at_the_deadline(
     seller.tick(config.offer_timeout - 0.1)
     assert seller.session.round.phase == 'collect'
     seller.tick(config.offer_timeout + 0.1)     # UAV 1 alive, its sheet never coming
-    award, = [m for m in seller.bus.queue if isinstance(m, Award)]
-    assert award.winner is None and seller.timeouts == 1 and not seller.escrow
-    assert seller.session.round.index == 1
+    # No offer could clear: it sells nothing, says so to nobody, and goes on.
+    assert not [m for m in seller.bus.queue if isinstance(m, Award)]
+    assert seller.timeouts == 1 and not seller.escrow and seller.session.round.index == 1
 
 
 def test_an_award_that_does_not_match_the_offer_is_refused_at_once():
@@ -281,7 +281,8 @@ def test_stale_and_foreign_messages_are_ignored():
 
 def seller_and_bidder(config=TOUR_ONLY):
     """UAV 0 auctions contracts 0 (POI 0, next to UAV 1) and 1, UAV 1 passes; both have
-    every announcement, and UAV 1 has sent its bid sheet, not yet delivered."""
+    every announcement, UAV 1 has UAV 0's bid sheet and waits for its award, and UAV 1's
+    sheet is not yet delivered."""
     poi_xy = np.array([[28, 28], [1, 1]])
     agents = two_uavs([{0: 0, 1: 1}, {}], poi_xy, config)
     seller, bidder = agents
@@ -294,7 +295,10 @@ def seller_and_bidder(config=TOUR_ONLY):
     seller.on_message(passed, 0.0)
     sheet, = [m for m in bus.queue if isinstance(m, Bids) and m.bidder == 1]
     assert {(o.seller, o.contract) for o in sheet.offers} >= {(0, 0)}
+    own, = [m for m in bus.queue if isinstance(m, Bids) and m.bidder == 0]
     bus.queue.clear()
+    bidder.on_message(own, 0.0)
+    assert bidder.session.round.phase == 'awards' and not bus.queue
     return seller, bidder, sale, sheet
 
 
@@ -815,11 +819,10 @@ def test_a_negative_offer_counts_only_in_a_trust_auction():
         seller.on_message(Bids('0:1', 1, (Offer(0, 0, -5.0),)), 0.0)
         refused = seller.dropped['price beyond all the money there is']
         award = seller.journal.get(('0:0', Award))
-        assert award is not None
         if trust:
             assert refused == 0 and award.winner == 1
-        else:
-            assert refused == 1 and award.winner is None
+        else:       # no offer could clear: no award at all
+            assert award is None and not seller.escrow
 
 
 def test_an_answer_addressed_to_another_uav_than_the_seller_is_dropped():

@@ -42,9 +42,9 @@ def test_economic_mission_is_complete_safe_and_its_market_consistent(small_scena
     assert result['market_breaches'] == []      # audited every step, from the reports
     m = result['messages']
     assert m['sessions'] >= 1 and m['converged_sessions'] == m['sessions']
-    # Every seller decides; a winner acknowledges every award to it (refusing those the
-    # matching gave to another trade).
-    assert m['awards'] == m['auctions'] and m['acks'] >= m['trades'] >= 1
+    # The sellers with an offer above a lot's reserve award; a winner acknowledges every
+    # award to it (refusing those the matching gave to another trade).
+    assert m['trades'] <= m['awards'] <= m['auctions'] and m['acks'] >= m['trades'] >= 1
     # Every member announces in every round, and sends one bid sheet in every round with a
     # sale: all but the last round of each stage (trading, then rebalancing).
     n = small_scenario.n_uavs

@@ -29,13 +29,16 @@ MAX_DIGITS = 18
 @dataclass(frozen=True)
 class Lot:
     """A contract on auction, with the steps at which the seller's tour would end with it
-    and without it (None for a contract in trust)."""
+    and without it, and its reserve (None for a contract in trust)."""
 
     contract: int
     poi: int
     finish: float | None = None
     finish_without: float | None = None
     """Bidders price what the pair's later finish gains by the move."""
+    reserve: float | None = None
+    """What the contract is worth to the seller (None in trust): every member can tell
+    from the bid sheets which sellers may sell, and waits for the awards of those alone."""
 
 
 @dataclass(frozen=True)

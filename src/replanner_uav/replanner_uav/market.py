@@ -5,16 +5,16 @@ A market *session* runs at one step of the mission among its *members* (the live
 the tick), in *rounds* in which every member trades at once. In round ``r`` (its auctions
 are the turns ``r * N + seller``, N UAVs in the scenario):
 
-1. every member *announces* the contract worth least to it that it has not offered since
-   the last trade (contracts in trust first), with the steps at which its tour would end
-   with and without it; or it passes;
+1. every member *announces* as *lots* the contracts it has not offered since the last
+   trade (those in trust, if any, else its own), each with the steps at which its tour
+   would end with and without it; or it passes;
 2. with every announcement in, every member sends one *bid sheet*: its offer for each
-   announced contract it would buy (its own marginal value, capped by its capital; with
+   announced lot it would buy (its own marginal value, capped by its capital; with
    ``market.makespan_price`` this includes what the move brings the pair's later finish
    forward);
-3. every seller *awards* its contract to the offer that beats what the contract is worth
-   to it by the most (ties to the lower id), if by more than ``min_gain``, or announces no
-   sale, with what the trade gains the pair;
+3. every seller *awards* one lot, to the offer that beats what the lot is worth to it by
+   the most (ties to the lower contract, then the lower bidder), if by more than
+   ``min_gain``, or announces no sale, with what the trade gains the pair;
 4. every member *matches* the round's awards alike: contracts in trust first, then by
    gain (ties to the lower seller), each UAV in at most one trade, since a bidder priced all
    its offers, and a seller its contract, on its tour at the start of the round. A winner
@@ -533,6 +533,8 @@ class MarketAgent:
             if m.trust != (not steps) or len(steps) == 1 \
                     or any(not 0 <= f <= self.horizon for f in steps):
                 return 'finish step outside the mission'
+            if m.trust != (lot.reserve is None):
+                return 'lot without its reserve'
         return ''
 
     def _on_bids(self, m: Bids, now: float) -> None:
@@ -605,7 +607,7 @@ class MarketAgent:
         if r.phase == 'collect':
             return others - set(r.sheets)
         if r.phase == 'awards':
-            return set(self._sales()) - {self.uav} - set(r.awards)
+            return self._awarding() - {self.uav} - set(r.awards)
         return {r.award.winner} if r.sold is None else set()
 
     def _advance(self, now: float) -> None:
@@ -639,30 +641,61 @@ class MarketAgent:
     def _close_announcements(self, now: float) -> None:
         """Every member announced: a round with no sale ends the stage; otherwise this UAV
         sends its bid sheet."""
-        s, r = self.session, self.session.round
+        r = self.session.round
         sales = self._sales()
         if not sales:
-            if s.stage == 0 and self.config.rebalance_price > 0:
-                self._start_rebalancing()
-                self._start_round(r.index + 1, now)
-            else:
-                self._end_session(converged=True)
+            self._end_stage(now)
             return
         offers = [self._offer(a, lot) for u, a in sorted(sales.items()) if u != self.uav
                   for lot in a.lots]
-        self._send_recorded(Bids(self._auction(r.index), self.uav,
-                                 tuple(o for o in offers if o is not None)))
-        self._set_phase('collect' if self.uav in sales else 'awards', now)
+        sheet = Bids(self._auction(r.index), self.uav, tuple(o for o in offers if o is not None))
+        r.sheets[self.uav] = sheet
+        self._send_recorded(sheet)
+        self._set_phase('collect', now)
+
+    def _end_stage(self, now: float) -> None:
+        """Nothing more to trade in this stage: rebalance next, or end the session."""
+        s = self.session
+        if s.stage == 0 and self.config.rebalance_price > 0:
+            self._start_rebalancing()
+            self._start_round(s.round.index + 1, now)
+        else:
+            self._end_session(converged=True)
+
+    def _awarding(self) -> set:
+        """The sellers of the round that send an award: those with a lot in trust, or an
+        offer that could clear (a swap, or a price above the lot's reserve by more than
+        ``min_gain``), as every member reads the same announcements and sheets. The others
+        sell nothing, and say nothing more."""
+        s, r = self.session, self.session.round
+        sales = self._sales()
+        awarding = {u for u, a in sales.items() if a.trust}
+        reserves = {(u, lot.contract): lot.reserve for u, a in sales.items() for lot in a.lots}
+        for bidder, sheet in r.sheets.items():
+            if bidder not in s.members:
+                continue
+            for o in sheet.offers:
+                reserve = reserves.get((o.seller, o.contract))
+                if reserve is not None and (o.swap is not None
+                                            or o.price - reserve > self.config.min_gain):
+                    awarding.add(o.seller)
+        return awarding
 
     def _close_collection(self, now: float) -> None:
-        """Every member's bid sheet is in (or this UAV goes on without): award the contract."""
+        """Every member's bid sheet is in (or this UAV goes on without): award a lot, if
+        this UAV is one of the sellers that does."""
         s, r = self.session, self.session.round
+        if self.uav not in self._sales():
+            self._set_phase('awards', now)
+            return
         offers = []
         for bidder, sheet in sorted(r.sheets.items()):
             for offer in sheet.offers:
                 if offer.seller == self.uav and bidder in s.members and self._offer_fits(offer):
                     offers.append((bidder, offer))
-        if r.trust:
+        if self.uav not in self._awarding():
+            r.award = Award(self._auction(r.index), self.uav, min(r.lots), None, 0.0)
+        elif r.trust:
             self._place_in_trust(offers)
         else:
             gains = [(self._surplus(o), -o.contract, -b, o) for b, o in offers]
@@ -756,8 +789,8 @@ class MarketAgent:
             for c, poi in sorted(self.wallet.contracts.items()):
                 if c not in s.tested and s.moves[c] < len(s.members):
                     finish, without = (round(f, 6) for f in self.valuer.quote(poi))
-                    r.lots[c] = Lot(c, poi, finish, without)
-                    r.reserve[c] = self.valuer.reservation(poi)
+                    r.reserve[c] = round(float(self.valuer.reservation(poi)), 6)
+                    r.lots[c] = Lot(c, poi, finish, without, r.reserve[c])
         s.tested.update(r.lots)
         self.auctions += bool(r.lots)
         announcement = Announce(self._auction(r.index), s.id, self._turn(r.index), self.uav,

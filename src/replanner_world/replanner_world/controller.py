@@ -112,6 +112,8 @@ class WorldController:
         self.tick_sent_at = now
         self.stepped_at = -math.inf
         self.auction_opened: dict[str, float] = {}
+        self.open_auction: dict[int, str] = {}
+        """Each seller's auction still open, by seller."""
         self.auction_latency: list[float] = []
         self._outbox: list[Message] = []
 
@@ -300,18 +302,28 @@ class WorldController:
         require(-1 <= report.target < self.scenario.n_pois, 'target', 'no such POI')
         for contract in (*report.contracts, *report.trust):
             require(0 <= contract < n_contracts, 'contracts', f'no contract {contract}')
+        self._close_auction(self.open_auction.pop(report.uav, None), now)
         if self.running and report.step == self.referee.step and self.alive[report.uav]:
             self.reports.setdefault(report.uav, report)
             self.admitted.discard(report.uav)
             self._maybe_step(now)
 
     def _on_market(self, message, now: float) -> None:
+        """Market messages are only counted and timed here. An auction runs from its
+        announcement to its close: a no-sale award, the winner's ack, or (a seller with no
+        offer that could clear awards nothing) the seller's next announcement or report."""
         self.referee.hear(message)
-        if isinstance(message, Announce) and message.lots:
-            self.auction_opened.setdefault(message.auction, now)
-        closes = (isinstance(message, Award) and message.winner in (None, message.seller)) \
-            or isinstance(message, Ack)
-        opened = self.auction_opened.pop(message.auction, None) if closes else None
+        if isinstance(message, Announce):
+            self._close_auction(self.open_auction.pop(message.seller, None), now)
+            if message.lots and message.auction not in self.auction_opened:
+                self.auction_opened[message.auction] = now
+                self.open_auction[message.seller] = message.auction
+        elif (isinstance(message, Award) and message.winner in (None, message.seller)) \
+                or isinstance(message, Ack):
+            self._close_auction(message.auction, now)
+
+    def _close_auction(self, auction: str | None, now: float) -> None:
+        opened = self.auction_opened.pop(auction, None)
         if opened is not None:
             self.auction_latency.append(now - opened)
 
