@@ -332,7 +332,10 @@ def test_the_mission_benchmark_counts_a_process_clock_once_per_process():
              {'pid': 11, 'process_cpu_seconds': 0.6, 'received': {'a': 20}},
              {'pid': 12, 'process_cpu_seconds': 0.2, 'received': {'a': 20}},
              {'pid': 12, 'process_cpu_seconds': 0.2, 'received': {'a': 40}}]
-    r = record(Run('x.yaml', 2), timing, {'gc': 100.0}, stats, True)
+    result = {'gc': 100.0, 'messages': {'auctions': 11, 'turn_passes': 9}}
+    r = record(Run('x.yaml', 2), timing, result, stats, True)
     assert r['received_per_uav_step'] == 3.0           # (40 + 20 + 20 + 40) / 4 / 10
+    assert r['market_rounds'] == 5                     # 20 announcements of 4 UAVs
+    assert r['received_per_uav_round'] == 6.0          # 30 / 5
     assert r['cpu_ms_per_uav_step'] == 20.0            # (0.6 + 0.2) s / (4 x 10)
-    assert rows([r])[-1].endswith('| 3.0 | 20.0 | yes |')
+    assert rows([r])[-1].endswith('| 3.0 | 6.0 | 20.0 | yes |')

@@ -39,8 +39,9 @@ TIMEOUT = 3600
 """Seconds a mission may take (mission.sh --timeout)."""
 
 COLUMNS = ('UAVs', 'per process', 'signed', 'wall s', 'ticks/s', 'steps', 'GC %',
-           'auction rounds', 'round ms median', 'round ms p95', 'received per UAV-step',
-           'CPU ms per UAV-step', 'same as fly')
+           'market rounds', 'auctions', 'auction ms median', 'auction ms p95',
+           'received per UAV-step', 'received per UAV-round', 'CPU ms per UAV-step',
+           'same as fly')
 
 
 def fly_mission(run: Run, planner: str) -> dict:
@@ -76,15 +77,20 @@ def record(run: Run, timing: dict, result: dict, stats: list[dict], same: bool) 
     filters), and the CPU of the UAV processes per UAV per step."""
     uavs, steps = timing['uavs'], max(timing['steps'], 1)
     received = [sum(s['received'].values()) for s in stats]
+    market = result['messages']
+    # Every member announces once a round (a turn pass included), the caller of a roll too.
+    rounds = max(round((market['auctions'] + market['turn_passes']) / uavs), 1)
     cpu = defaultdict(float)
     for s in stats:             # the nodes of one process share its clock: count it once
         cpu[s['pid']] = max(cpu[s['pid']], s['process_cpu_seconds'])
     return {'uavs': uavs, 'per_process': run.per_process, 'signed': run.signed,
             'wall_seconds': timing['wall_seconds'], 'ticks_per_second': timing['ticks_per_second'],
-            'steps': timing['steps'], 'gc': result['gc'], 'rounds': timing['auction_rounds'],
+            'steps': timing['steps'], 'gc': result['gc'], 'market_rounds': rounds,
+            'rounds': timing['auction_rounds'],
             'round_ms_median': timing['auction_round_ms_median'],
             'round_ms_p95': timing['auction_round_ms_p95'],
             'received_per_uav_step': round(sum(received) / max(len(received), 1) / steps, 1),
+            'received_per_uav_round': round(sum(received) / max(len(received), 1) / rounds, 1),
             'cpu_ms_per_uav_step': round(1e3 * sum(cpu.values()) / (uavs * steps), 2),
             'world_cpu_seconds': timing.get('world_cpu_seconds'),
             'reporting_uavs': len(stats), 'same_as_fly': same}
@@ -95,15 +101,16 @@ def rows(records: list[dict]) -> list[str]:
     lines = ['| ' + ' | '.join(COLUMNS) + ' |', '|' + '---|' * len(COLUMNS)]
     for r in records:
         cells = (r['uavs'], r['per_process'], 'yes' if r['signed'] else 'no',
-                 r['wall_seconds'], r['ticks_per_second'], r['steps'], r['gc'], r['rounds'],
-                 r['round_ms_median'], r['round_ms_p95'], r['received_per_uav_step'],
+                 r['wall_seconds'], r['ticks_per_second'], r['steps'], r['gc'],
+                 r['market_rounds'], r['rounds'], r['round_ms_median'], r['round_ms_p95'],
+                 r['received_per_uav_step'], r['received_per_uav_round'],
                  r['cpu_ms_per_uav_step'], 'yes' if r['same_as_fly'] else 'NO')
         lines.append('| ' + ' | '.join(str(c) for c in cells) + ' |')
     return lines
 
 
 def plot(records: list[dict], path) -> None:
-    """Ticks/s, round latency and messages received per UAV-step against the swarm size
+    """Ticks/s, auction latency and messages received per UAV against the swarm size
     (signed runs), on log axes."""
     from replanner_world.plot import figure, save_figure
 
@@ -111,9 +118,10 @@ def plot(records: list[dict], path) -> None:
     sizes = [r['uavs'] for r in signed]
     fig, axes = figure(1, 3, (4.2, 3.4))
     panels = (('ticks/s', [('ticks_per_second', 'ticks/s')]),
-              ('auction round, ms', [('round_ms_median', 'median'), ('round_ms_p95', 'p95')]),
-              ('per UAV per step', [('received_per_uav_step', 'messages received'),
-                                    ('cpu_ms_per_uav_step', 'CPU ms')]))
+              ('auction, ms', [('round_ms_median', 'median'), ('round_ms_p95', 'p95')]),
+              ('per UAV', [('received_per_uav_step', 'received per step'),
+                           ('received_per_uav_round', 'received per round'),
+                           ('cpu_ms_per_uav_step', 'CPU ms per step')]))
     for ax, (title, series) in zip(axes[0], panels):
         for key, label in series:
             ax.plot(sizes, [r[key] or float('nan') for r in signed], marker='o', label=label)
@@ -125,7 +133,7 @@ def plot(records: list[dict], path) -> None:
         ax.grid(alpha=0.3, which='both')
         ax.legend(fontsize=8)
     if sizes:
-        axes[0][2].plot(sizes, [signed[0]['received_per_uav_step'] * s / sizes[0]
+        axes[0][2].plot(sizes, [signed[0]['received_per_uav_round'] * s / sizes[0]
                                 for s in sizes], linestyle=':', color='grey',
                         label='linear from the first')
         axes[0][2].legend(fontsize=8)
