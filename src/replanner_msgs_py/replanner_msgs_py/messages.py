@@ -14,6 +14,7 @@ can log it, count it and drop it; no payload can make it raise anything else.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from dataclasses import dataclass
 
@@ -397,6 +398,7 @@ def from_dict(data) -> Envelope:
     return Envelope(epoch, seq, message)
 
 
+@functools.lru_cache(maxsize=8192)
 def parse_auction(auction: str) -> tuple[int, int] | None:
     """(session, turn) of an auction id, None if it is not one."""
     session, sep, turn = auction.partition(':')

@@ -165,6 +165,8 @@ class _Round:
     # This UAV as a bidder.
     offers: dict = field(default_factory=dict)
     """(seller, contract) -> (the offer this UAV made, the seller's quote)."""
+    awarding: set = field(default_factory=set)
+    """The sellers that award, read from the bid sheets (see ``MarketAgent._awarding``)."""
     matched: dict = field(default_factory=dict)
     """The round's trades, seller -> award, as this UAV matched them."""
     purchase: Award | None = None
@@ -331,6 +333,8 @@ class MarketAgent:
         if s.done:
             return
         r = s.round
+        if r.phase == 'awards':
+            r.awarding = self._awarding()
         if r.phase == 'settle' and r.sold is None and r.award.winner in lost:
             self._close_sale(False)
         self._advance(now)
@@ -607,12 +611,20 @@ class MarketAgent:
         if r.phase == 'collect':
             return others - set(r.sheets)
         if r.phase == 'awards':
-            return self._awarding() - {self.uav} - set(r.awards)
+            return r.awarding - {self.uav} - set(r.awards)
         return {r.award.winner} if r.sold is None else set()
 
     def _advance(self, now: float) -> None:
-        while self.active and not self._waiting_for():
+        while self.active and self._phase_complete():
             self._close_phase(now)
+
+    def _phase_complete(self) -> bool:
+        """No member's part is still missing (counted first: every message asks)."""
+        s, r = self.session, self.session.round
+        gathered = {'roll': s.claims, 'announce': r.announces, 'collect': r.sheets}.get(r.phase)
+        if gathered is not None and len(gathered) < len(s.members) - (r.phase == 'roll'):
+            return False
+        return not self._waiting_for()
 
     def _close_phase(self, now: float) -> None:
         """Go on to the next phase with what the current one gathered."""
@@ -685,6 +697,7 @@ class MarketAgent:
         """Every member's bid sheet is in (or this UAV goes on without): award a lot, if
         this UAV is one of the sellers that does."""
         s, r = self.session, self.session.round
+        r.awarding = self._awarding()
         if self.uav not in self._sales():
             self._set_phase('awards', now)
             return
@@ -693,7 +706,7 @@ class MarketAgent:
             for offer in sheet.offers:
                 if offer.seller == self.uav and bidder in s.members and self._offer_fits(offer):
                     offers.append((bidder, offer))
-        if self.uav not in self._awarding():
+        if self.uav not in r.awarding:
             r.award = Award(self._auction(r.index), self.uav, min(r.lots), None, 0.0)
         elif r.trust:
             self._place_in_trust(offers)
