@@ -146,8 +146,9 @@ JOURNALED = (Announce, Bids, Award, Claim, Ack)
 class _Round:
     index: int
     phase: str = 'announce'
-    """'roll' (the caller gathers claims), 'announce', 'collect' (a seller gathers the bid
-    sheets), 'awards' (every member gathers the awards), 'settle' (trades close)."""
+    """'roll' (the caller gathers claims), 'announce', 'collect' (every member gathers the
+    bid sheets), 'awards' (and the awards of the sellers that award), 'settle' (trades
+    close)."""
     announces: dict = field(default_factory=dict)
     sheets: dict = field(default_factory=dict)
     awards: dict = field(default_factory=dict)
@@ -158,7 +159,7 @@ class _Round:
     """contract -> the :class:`Lot` this UAV announced."""
     trust: bool = False
     reserve: dict = field(default_factory=dict)
-    """What each lot is worth to this UAV (0 for a contract in trust)."""
+    """What each lot of its own is worth to this UAV (announced with the lot)."""
     award: Award | None = None
     sold: bool | None = None
     """Its award closed: sold (True) or not (False); None while the winner's ack is due."""
