@@ -326,8 +326,8 @@ def test_bench_mission_refuses_sizes_it_has_no_run_for(sizes):
 def test_the_mission_benchmark_counts_a_process_clock_once_per_process():
     from replanner_uav.missionbench import Run, record, rows
     timing = {'uavs': 4, 'steps': 10, 'wall_seconds': 2.0, 'ticks_per_second': 5.0,
-              'auction_rounds': 7, 'auction_round_ms_median': 3.0,
-              'auction_round_ms_p95': 9.0}
+              'auctions': 7, 'auction_ms_median': 3.0,
+              'auction_ms_p95': 9.0}
     stats = [{'pid': 11, 'process_cpu_seconds': 0.5, 'received': {'a': 30, 'b': 10}},
              {'pid': 11, 'process_cpu_seconds': 0.6, 'received': {'a': 20}},
              {'pid': 12, 'process_cpu_seconds': 0.2, 'received': {'a': 20}},

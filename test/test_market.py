@@ -10,7 +10,7 @@ from hypothesis import example, given, settings, strategies as st
 from replanner_msgs_py.faults import FaultInjector, FaultModel
 from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Lot, Nudge, Offer
 from replanner_uav.config import MarketConfig
-from replanner_uav.invariants import double_holdings, money_problems
+from replanner_uav.invariants import double_holdings, money_problems, two_trades_in_a_round
 from replanner_uav.market import LocalBus, MarketAgent, Wallet, initial_deal, run_session
 from replanner_uav.qtable import Legs
 from replanner_uav.tour import CostModel, Tour, TourValuer, utility
@@ -111,6 +111,7 @@ def test_market_invariants(case):
     before = total_utility(agents)
     converged = run_session(agents, 0)
     assert_holdings_sound(agents, contracts, capital)
+    assert two_trades_in_a_round(agents) == []
     # The session converged, within the bound every trade's gain implies; a contract its
     # holder could not serve went to a UAV that can, at the value that UAV offered.
     trades = sum(a.trades for a in agents)
@@ -661,7 +662,8 @@ class FaultyBus:
 
 
 def sound(bus, capital):
-    problems = double_holdings(bus.live()) + money_problems(bus.agents, capital)
+    problems = double_holdings(bus.live()) + money_problems(bus.agents, capital) \
+        + two_trades_in_a_round(bus.agents)
     assert not problems, problems
 
 

@@ -634,6 +634,12 @@ def test_a_uav_process_hosts_the_nodes_it_is_given(argv, names):
     assert node_names(argv) == names
 
 
+def test_a_uav_process_explains_itself(capsys):
+    from replanner_uav.uav_node import main
+    main(['uav_node', '--help'])
+    assert capsys.readouterr().out.startswith('usage: uav_node [--nodes NAME[,NAME...]]')
+
+
 @pytest.mark.parametrize('argv', [['--nodes'], ['--nodes', 'uav_1,uav_1'], ['--nodes', '3x'],
                                   ['--nodes', 'uav_1', 'extra'], ['--bogus', 'x']])
 def test_a_bad_list_of_nodes_is_refused(argv):

@@ -2,6 +2,7 @@
 
 - a contract is never held by two live UAVs (in their wallets or in trust; a contract in
   a seller's escrow is on its way to the winner);
+- no UAV buys or sells twice in one round of a session;
 - money is conserved: the capital of every UAV, dead or alive, plus the payments in flight
   (paid by a winner, not yet received by its seller) is what the UAVs started with, and
   no seller ever received other than what its winner paid (a credit made twice shows in
@@ -12,7 +13,9 @@
 from __future__ import annotations
 
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
+
+from replanner_msgs_py.messages import parse_auction
 
 
 class InvariantBroken(AssertionError):
@@ -47,6 +50,20 @@ def money_problems(markets, capital_each: float) -> list[str]:
     return problems
 
 
+def two_trades_in_a_round(markets) -> list[str]:
+    """UAVs that bought or sold twice in one round of a session (the matching allows one
+    trade per UAV and round: all its offers, and its lots, were priced on one tour)."""
+    found = []
+    for market in markets:
+        rounds = Counter()
+        for auction in (*market.paid, *market.received):
+            session, turn = parse_auction(auction)
+            rounds[(session, turn // market.n_uavs)] += 1
+        found += [f'UAV {market.uav} traded {n} times in round {r} of session {s}'
+                  for (s, r), n in sorted(rounds.items()) if n > 1]
+    return found
+
+
 def check_network(network) -> None:
     """Raise :class:`InvariantBroken` if the agents of a
     :class:`~replanner_uav.network.SimNetwork` break an invariant."""
@@ -56,6 +73,7 @@ def check_network(network) -> None:
         return
     found = double_holdings(live_markets(agents, network.dead, network.world.alive))
     found += money_problems(markets, agents[0].settings.market.capital)
+    found += two_trades_in_a_round(markets)
     if found:
         raise InvariantBroken(f'after delivery {network.deliveries} (step '
                               f'{network.step}): ' + '; '.join(found))

@@ -86,9 +86,9 @@ def record(run: Run, timing: dict, result: dict, stats: list[dict], same: bool) 
     return {'uavs': uavs, 'per_process': run.per_process, 'signed': run.signed,
             'wall_seconds': timing['wall_seconds'], 'ticks_per_second': timing['ticks_per_second'],
             'steps': timing['steps'], 'gc': result['gc'], 'market_rounds': rounds,
-            'rounds': timing['auction_rounds'],
-            'round_ms_median': timing['auction_round_ms_median'],
-            'round_ms_p95': timing['auction_round_ms_p95'],
+            'auctions': timing['auctions'],
+            'auction_ms_median': timing['auction_ms_median'],
+            'auction_ms_p95': timing['auction_ms_p95'],
             'received_per_uav_step': round(sum(received) / max(len(received), 1) / steps, 1),
             'received_per_uav_round': round(sum(received) / max(len(received), 1) / rounds, 1),
             'cpu_ms_per_uav_step': round(1e3 * sum(cpu.values()) / (uavs * steps), 2),
@@ -102,7 +102,7 @@ def rows(records: list[dict]) -> list[str]:
     for r in records:
         cells = (r['uavs'], r['per_process'], 'yes' if r['signed'] else 'no',
                  r['wall_seconds'], r['ticks_per_second'], r['steps'], r['gc'],
-                 r['market_rounds'], r['rounds'], r['round_ms_median'], r['round_ms_p95'],
+                 r['market_rounds'], r['auctions'], r['auction_ms_median'], r['auction_ms_p95'],
                  r['received_per_uav_step'], r['received_per_uav_round'],
                  r['cpu_ms_per_uav_step'], 'yes' if r['same_as_fly'] else 'NO')
         lines.append('| ' + ' | '.join(str(c) for c in cells) + ' |')
@@ -118,7 +118,7 @@ def plot(records: list[dict], path) -> None:
     sizes = [r['uavs'] for r in signed]
     fig, axes = figure(1, 3, (4.2, 3.4))
     panels = (('ticks/s', [('ticks_per_second', 'ticks/s')]),
-              ('auction, ms', [('round_ms_median', 'median'), ('round_ms_p95', 'p95')]),
+              ('auction, ms', [('auction_ms_median', 'median'), ('auction_ms_p95', 'p95')]),
               ('per UAV', [('received_per_uav_step', 'received per step'),
                            ('received_per_uav_round', 'received per round'),
                            ('cpu_ms_per_uav_step', 'CPU ms per step')]))

@@ -136,6 +136,15 @@ class UavNode(Node):
 NODE_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]{0,254}')
 
 
+USAGE = """usage: uav_node [--nodes NAME[,NAME...]] --ros-args [ROS arguments]
+
+One UAV node (named uav, or as -r __node:=NAME renames it), or the nodes named, each
+configured by its own block of the parameter files (NAME: {ros__parameters: {uav_id: ...,
+table: ...}}), all on one executor in this process. The parameters are the UAV's
+(uav_id, table, planner, scenario_file or scenario.*, key_file, roster_file, faults, ...)
+and the learning.*, reward.* and market.* settings; see README.md."""
+
+
 def node_names(argv: list[str]) -> list[str]:
     """The nodes a ``uav_node`` process hosts, from its arguments other than the ROS
     ones: none, one node named ``uav`` (``-r __node:=uav_3`` renames it); ``--nodes
@@ -157,6 +166,9 @@ def main(args=None) -> None:
     from rclpy.utilities import remove_ros_args
 
     argv = sys.argv if args is None else args
+    if remove_ros_args(argv)[1:] in (['-h'], ['--help']):
+        print(USAGE)
+        return
     try:
         names = node_names(remove_ros_args(argv)[1:])
     except InputError as error:

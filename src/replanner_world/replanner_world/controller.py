@@ -336,9 +336,9 @@ class WorldController:
         return {'uavs': self.scenario.n_uavs, 'steps': self.referee.step,
                 'wall_seconds': round(seconds, 3),
                 'ticks_per_second': round(self.referee.step / seconds, 2) if seconds else None,
-                'auction_rounds': len(latency),
-                'auction_round_ms_median': _quantile_ms(latency, 0.5),
-                'auction_round_ms_p95': _quantile_ms(latency, 0.95)}
+                'auctions': len(latency),
+                'auction_ms_median': _quantile_ms(latency, 0.5),
+                'auction_ms_p95': _quantile_ms(latency, 0.95)}
 
 
 def _quantile_ms(ordered: list[float], q: float) -> float | None:
