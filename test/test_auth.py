@@ -95,3 +95,21 @@ def test_a_process_decodes_and_verifies_each_distinct_text_once(keys, monkeypatc
     with pytest.raises(InputError, match='wrong signature'):     # never from the cache
         ros.decoded(text, other)
     assert not ros.decoded(text, None).signed
+
+
+def test_a_canonical_transmission_is_checked_once_on_the_bytes_as_sent(keys, monkeypatch):
+    from replanner_msgs_py import messages
+    message = Bids('0:1', 1, (Offer(0, 3, 2.5),))
+    text = encode(Envelope(4, 7, message), signer(keys, 'uav_1').sign)
+    expected = messages.canonical(messages.to_dict(Envelope(4, 7, message)))
+    checked = []
+
+    def verify(sender, data, signature):
+        checked.append(data)
+        keys[1].verify(sender, data, signature)
+
+    def encode_again(data):
+        raise AssertionError('the message was encoded again to check its signature')
+    monkeypatch.setattr(messages, 'canonical', encode_again)
+    assert decode(text, verify).signed
+    assert checked == [expected]

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import example, given, settings, strategies as st
 
 from replanner_msgs_py.faults import FaultInjector, FaultModel
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Lot, Nudge, Offer
+from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Lot, Nudge, Offer
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import double_holdings, money_problems, two_trades_in_a_round
 from replanner_uav.market import LocalBus, MarketAgent, Wallet, initial_deal, run_session
@@ -823,8 +823,8 @@ def test_a_negative_offer_counts_only_in_a_trust_auction():
         award = seller.journal.get(('0:0', Award))
         if trust:
             assert refused == 0 and award.winner == 1
-        else:       # no offer could clear: no award at all
-            assert award is None and not seller.escrow
+        else:       # the offer is refused, so none could clear: no award at all
+            assert refused == 1 and award is None and not seller.escrow
 
 
 def test_an_answer_addressed_to_another_uav_than_the_seller_is_dropped():
@@ -834,3 +834,65 @@ def test_an_answer_addressed_to_another_uav_than_the_seller_is_dropped():
     seller.on_message(Ack('0:1', 1, 0, award.contract, award.price, True), 0.0)  # UAV 1's
     assert seller.dropped['answer addressed to a UAV that is not the seller'] == 1
     assert seller.escrow
+
+
+def forged_sheet(seller, bidder, sale, sheet):
+    """Two offers for one lot: the seller drops the sheet, and the real one still counts."""
+    offer = sheet.offers[0]
+    return seller, Bids(sheet.auction, 1, (offer, offer))
+
+
+def offer_for_no_lot(seller, bidder, sale, sheet):
+    return seller, Bids(sheet.auction, 1, (Offer(0, 5, 10.0),))
+
+
+def lot_without_reserve(seller, bidder, sale, sheet):
+    bidder.begin(1, [0, 1], now=0.0)
+    return bidder, Announce('1:0', 1, 0, 0, (replace(sale.lots[0], reserve=None),))
+
+
+def late_roll_call(seller, bidder, sale, sheet):
+    bidder.begin(1, [0, 1], now=0.0)
+    return bidder, Announce('1:0', 1, 0, 0, roll=True)
+
+
+def award_out_of_trust(seller, bidder, sale, sheet):
+    return bidder, Award(sale.auction, 0, 0, 1, 0.0, trust=True)
+
+
+def claim_of_no_contract(seller, bidder, sale, sheet):
+    seller.begin(1, [0, 1], now=0.0, remaining=(1, 1), roll=True)   # UAV 0 calls the roll
+    return seller, Claim('1:0', 1, 0, (99,))
+
+
+@pytest.mark.parametrize('make, reason', [
+    (forged_sheet, 'bid sheet with two offers for one lot'),
+    (offer_for_no_lot, 'offer for a lot never announced'),
+    (lot_without_reserve, 'lot without its reserve'),
+    (late_roll_call, 'roll call outside the first round'),
+    (award_out_of_trust, 'award that contradicts the auction'),
+    (claim_of_no_contract, 'claim of a contract that does not exist'),
+])
+def test_a_message_that_makes_no_sense_is_dropped_for_its_reason(make, reason):
+    seller, bidder, sale, sheet = seller_and_bidder()
+    receiver, message = make(seller, bidder, sale, sheet)
+    held = (dict(receiver.wallet.contracts), dict(receiver.escrow), receiver.wallet.capital)
+    receiver.on_message(message, 0.0)
+    assert receiver.dropped[reason] == 1
+    assert (receiver.wallet.contracts, receiver.escrow, receiver.wallet.capital) == held
+
+
+def test_a_message_from_outside_the_session_is_dropped():
+    agents = make_market(3, 3, [1] * 3, 80, 2)
+    agents[0].begin(0, [0, 1], now=0.0)       # UAV 2 is not in the session
+    agents[0].on_message(Announce('0:2', 0, 2, 2), 0.0)
+    assert agents[0].dropped['not a member of the session'] == 1
+    assert 2 not in agents[0].session.round.announces
+
+
+def test_a_dropped_sheet_leaves_room_for_the_real_one():
+    seller, bidder, sale, sheet = seller_and_bidder()
+    seller.on_message(forged_sheet(seller, bidder, sale, sheet)[1], 0.0)
+    seller.on_message(sheet, 0.0)
+    award, = [m for m in seller.bus.queue if isinstance(m, Award)]
+    assert award.winner == 1 and seller.escrow == {0: 0}
