@@ -1,5 +1,6 @@
 """Signed messages and replay windows: who sent it, and was it heard before."""
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -20,10 +21,11 @@ def signer(keys, name):
     return Signer.load(keys[0] / f'{name}.key')
 
 
+SHEET = Bids('0:1', 1, (Offer(0, 3, 2.5),))
 TICK = Tick(0, 0, ((0, 0),) * 3, (True,) * 3, (1,), ((),) * 3, (False,) * 3, False)
 
 
-@pytest.mark.parametrize('name, message', [('uav_1', Bids('0:1', 1, (Offer(0, 3, 2.5),))), ('world', TICK),
+@pytest.mark.parametrize('name, message', [('uav_1', SHEET), ('world', TICK),
                                            ('operator', Control('reset'))])
 def test_a_signed_message_checks_out(keys, name, message):
     text = encode(Envelope(4, 7, message), signer(keys, name).sign)
@@ -38,18 +40,18 @@ def tamper(text, **changes):
 
 
 @pytest.mark.parametrize('forge', [
-    lambda k: tamper(encode(Envelope(4, 7, Bids('0:1', 1, (Offer(0, 3, 2.5),))), signer(k, 'uav_1').sign),
+    lambda k: tamper(encode(Envelope(4, 7, SHEET), signer(k, 'uav_1').sign),
                      offers=[{'seller': 0, 'contract': 3, 'price': 250.0, 'swap': None,
-                              'finish': None, 'finish_after': None}]),               # a changed price
-    lambda k: tamper(encode(Envelope(4, 7, Bids('0:1', 1, (Offer(0, 3, 2.5),))), signer(k, 'uav_1').sign),
+                              'finish': None, 'finish_after': None}]),  # a changed price
+    lambda k: tamper(encode(Envelope(4, 7, SHEET), signer(k, 'uav_1').sign),
                      epoch=5),                                       # a changed epoch
-    lambda k: encode(Envelope(4, 7, Bids('0:1', 2, (Offer(0, 3, 2.5),))), signer(k, 'uav_1').sign),
+    lambda k: encode(Envelope(4, 7, replace(SHEET, bidder=2)), signer(k, 'uav_1').sign),
     lambda k: encode(Envelope(4, 7, TICK), signer(k, 'uav_0').sign),  # a UAV as the world
     lambda k: encode(Envelope(4, 7, Control('reset')), signer(k, 'world').sign),
     lambda k: encode(Envelope(4, 7, Ack('0:0', 1, 0, 3, 1.0, True))),  # unsigned
-    lambda k: tamper(encode(Envelope(4, 7, Bids('0:1', 1, (Offer(0, 3, 2.5),))), signer(k, 'uav_1').sign),
+    lambda k: tamper(encode(Envelope(4, 7, SHEET), signer(k, 'uav_1').sign),
                      sig='not base64!'),
-    lambda k: encode(Envelope(4, 7, Bids('0:1', 7, (Offer(0, 3, 2.5),))), signer(k, 'uav_1').sign),
+    lambda k: encode(Envelope(4, 7, replace(SHEET, bidder=7)), signer(k, 'uav_1').sign),
 ])
 def test_forged_unsigned_or_misattributed_messages_are_refused(keys, forge):
     with pytest.raises(InputError) as caught:
@@ -83,10 +85,10 @@ def test_a_process_decodes_and_verifies_each_distinct_text_once(keys, monkeypatc
     roster = keys[1]
     monkeypatch.setattr(roster, 'verify', lambda *a: calls.append(a) or Roster.verify(
         keys[1], *a), raising=False)
-    text = encode(Envelope(4, 7, Bids('0:1', 1, (Offer(0, 3, 2.5),))), signer(keys, 'uav_1').sign)
+    text = encode(Envelope(4, 7, SHEET), signer(keys, 'uav_1').sign)
     first, again = ros.decoded(text, roster), ros.decoded(text, roster)
     assert first == again and first.signed and len(calls) == 1
-    forged = encode(Envelope(4, 8, Bids('0:1', 1, (Offer(0, 3, 2.5),))), signer(keys, 'uav_2').sign)
+    forged = encode(Envelope(4, 8, SHEET), signer(keys, 'uav_2').sign)
     for _ in range(2):
         with pytest.raises(InputError, match='wrong signature'):
             ros.decoded(forged, roster)
@@ -99,7 +101,7 @@ def test_a_process_decodes_and_verifies_each_distinct_text_once(keys, monkeypatc
 
 def test_a_canonical_transmission_is_checked_once_on_the_bytes_as_sent(keys, monkeypatch):
     from replanner_msgs_py import messages
-    message = Bids('0:1', 1, (Offer(0, 3, 2.5),))
+    message = SHEET
     text = encode(Envelope(4, 7, message), signer(keys, 'uav_1').sign)
     expected = messages.canonical(messages.to_dict(Envelope(4, 7, message)))
     checked = []

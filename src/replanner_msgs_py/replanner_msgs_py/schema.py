@@ -60,14 +60,10 @@ def _shape(cls):
     return {f.name: _converter(hints[f.name]) for f in fields}, fields
 
 
-def coerce(value, hint, name: str):
-    """Check ``value`` against a simple type hint, converting lists to tuples."""
-    return _converter(hint)(value, name)
-
-
 @functools.lru_cache(maxsize=None)
 def _converter(hint):
-    """A function ``(value, name) -> value`` that checks (and converts) values of ``hint``."""
+    """A function ``(value, name) -> value`` that checks ``value`` against a simple type
+    hint ``hint``, converting lists to tuples."""
     origin = typing.get_origin(hint)
     if origin in (typing.Union, types.UnionType):
         return _union([_converter(a) for a in typing.get_args(hint) if a is not type(None)],

@@ -152,8 +152,8 @@ class _Round:
     announces: dict = field(default_factory=dict)
     sheets: dict = field(default_factory=dict)
     awards: dict = field(default_factory=dict)
-    acks: dict = field(default_factory=dict)
-    """Acks of this UAV's award, by winner (they may come before its matching)."""
+    ack: Ack | None = None
+    """The winner's ack of this UAV's award (it may come before this UAV's matching)."""
     # This UAV's auction.
     lots: dict = field(default_factory=dict)
     """contract -> the :class:`Lot` this UAV announced."""
@@ -516,11 +516,14 @@ class MarketAgent:
         r = self.session.round
         if r.phase != 'announce' or m.seller in r.announces:
             return
-        problem = self._announce_problem(m)
+        self._keep(r.announces, m.seller, m, self._announce_problem(m))
+
+    def _keep(self, gathered: dict, sender: int, message: Message, problem: str) -> None:
+        """Keep a message of the round, or drop it and count why."""
         if problem:
             self.dropped[problem] += 1
         else:
-            r.announces[m.seller] = m
+            gathered[sender] = message
 
     def _announce_problem(self, m: Announce) -> str:
         """Why an announcement cannot be what it says ('' when it can)."""
@@ -547,10 +550,8 @@ class MarketAgent:
         if r.phase not in ('announce', 'collect') or m.bidder in r.sheets:
             return
         lots = [(o.seller, o.contract) for o in m.offers]
-        if len(set(lots)) != len(lots) or any(seller == m.bidder for seller, _ in lots):
-            self.dropped['bid sheet with two offers for one lot'] += 1
-        else:
-            r.sheets[m.bidder] = m
+        twice = len(set(lots)) != len(lots) or any(seller == m.bidder for seller, _ in lots)
+        self._keep(r.sheets, m.bidder, m, 'bid sheet with two offers for one lot' if twice else '')
 
     def _on_award(self, m: Award, now: float) -> None:
         r = self.session.round
@@ -558,11 +559,7 @@ class MarketAgent:
             if m.winner == self.uav and (m.seller in r.answered or m.seller not in r.awards):
                 self._answer_late(m, now)   # again, or after this UAV matched the round
             return
-        problem = self._award_problem(m)
-        if problem:
-            self.dropped[problem] += 1
-        else:
-            r.awards[m.seller] = m
+        self._keep(r.awards, m.seller, m, self._award_problem(m))
 
     def _award_problem(self, m: Award) -> str:
         announced = self.session.round.announces.get(m.seller)
@@ -586,7 +583,7 @@ class MarketAgent:
                 award.auction, award.winner, award.contract, award.price, award.swap):
             self.dropped['ack that contradicts the award'] += 1
             return
-        r.acks[m.winner] = m
+        r.ack = m
         if r.phase == 'settle':
             self._close_sale(m.accepted)
 
@@ -594,10 +591,8 @@ class MarketAgent:
         s = self.session
         if s.round.phase != 'roll' or m.uav in s.claims:
             return
-        if not all(0 <= c < len(self.contract_pois) for c in m.contracts):
-            self.dropped['claim of a contract that does not exist'] += 1
-        else:
-            s.claims[m.uav] = m
+        known = all(0 <= c < len(self.contract_pois) for c in m.contracts)
+        self._keep(s.claims, m.uav, m, '' if known else 'claim of a contract that does not exist')
 
     # -- the round -------------------------------------------------------------------------
 
@@ -748,8 +743,8 @@ class MarketAgent:
                 else:
                     self._accept(award)
         self._set_phase('settle', now)
-        if r.sold is None and own.winner in r.acks:
-            self._close_sale(r.acks[own.winner].accepted)
+        if r.sold is None and r.ack is not None:
+            self._close_sale(r.ack.accepted)
 
     def _close_round(self, now: float) -> None:
         s, r = self.session, self.session.round
