@@ -22,14 +22,13 @@ def test_only_the_live_uavs_holdings_count():
 
 
 def test_counts_sessions_and_trades_once_whatever_is_resent():
-    audit = MarketAudit()
+    audit = MarketAudit(2)
     messages = (Announce('0:0', 0, 0, 0, (Lot(1, 0, 3.0, 2.0),)), Announce('0:1', 0, 1, 1),
                 Bids('0:1', 1, (Offer(0, 1, 5.0),)), Bids('0:0', 0, ()),
                 Award('0:0', 0, 1, 1, 5.0), Ack('0:0', 1, 0, 1, 5.0, True),
                 Announce('0:2', 0, 2, 0), Announce('0:3', 0, 3, 1))
     for message in messages + messages[1:6]:          # re-sent: counted once
         audit.hear(message)
-    audit.session_peers(0, 2)
     summary = audit.summary()
     assert summary['auctions'] == 1 and summary['turn_passes'] == 3
     assert summary['trades'] == 1 and summary['offers'] == 1 and summary['bid_sheets'] == 2
@@ -38,7 +37,7 @@ def test_counts_sessions_and_trades_once_whatever_is_resent():
 
 
 def test_a_swap_is_a_trade_and_counted_as_a_swap_once():
-    audit = MarketAudit()
+    audit = MarketAudit(2)
     messages = (Announce('0:0', 0, 0, 0, (Lot(1, 0, 9.0, 9.0),), stage=1),
                 Announce('0:1', 0, 1, 1, (Lot(2, 1, 6.0, 5.0),), stage=1),
                 Bids('0:1', 1, (Offer(0, 1, -2.0, 3, 8.0, 4.0),)), Award('0:0', 0, 1, 1, -2.0, 3),
@@ -50,11 +49,24 @@ def test_a_swap_is_a_trade_and_counted_as_a_swap_once():
 
 
 def test_a_roll_call_is_not_a_turn_pass():
-    audit = MarketAudit()
+    audit = MarketAudit(2)
     for message in (Announce('4:0', 4, 0, 0, roll=True), Claim('4:0', 1, 0, (2,)),
                     Announce('4:2', 4, 2, 0), Announce('4:3', 4, 3, 1)):
         audit.hear(message)
-    audit.session_peers(4, 2)
     summary = audit.summary()
     assert summary['roll_calls'] == 1 and summary['claims'] == 1
     assert summary['turn_passes'] == 2 and summary['converged_sessions'] == 1
+
+
+def test_a_session_whose_last_round_heard_traded_was_cut_off():
+    """The market ends a session after a round with nothing to trade; one whose last round
+    the world heard named a winner stopped before (the members' round cap)."""
+    audit = MarketAudit(2)
+    for message in (Announce('0:0', 0, 0, 0, (Lot(1, 0, 3.0, 2.0),)), Announce('0:1', 0, 1, 1),
+                    Bids('0:1', 1, (Offer(0, 1, 5.0),)), Award('0:0', 0, 1, 1, 5.0),
+                    Announce('1:0', 1, 0, 0, (Lot(1, 0, 3.0, 2.0),)),
+                    Bids('1:1', 1, (Offer(0, 1, 1.0),)), Award('1:0', 0, 1, None, 0.0),
+                    Award('0:0', 0, 1, 1, 5.0)):          # late, a re-send: changes nothing
+        audit.hear(message)
+    summary = audit.summary()
+    assert summary['sessions'] == 2 and summary['converged_sessions'] == 1

@@ -326,8 +326,7 @@ def test_bench_mission_refuses_sizes_it_has_no_run_for(sizes):
 def test_the_mission_benchmark_counts_a_process_clock_once_per_process():
     from replanner_uav.missionbench import Run, record, rows
     timing = {'uavs': 4, 'steps': 10, 'wall_seconds': 2.0, 'ticks_per_second': 5.0,
-              'auctions': 7, 'auction_ms_median': 3.0,
-              'auction_ms_p95': 9.0}
+              'rounds': 5, 'round_ms_median': 3.0, 'round_ms_p95': 9.0}
     stats = [{'pid': 11, 'process_cpu_seconds': 0.5, 'received': {'a': 30, 'b': 10}},
              {'pid': 11, 'process_cpu_seconds': 0.6, 'received': {'a': 20}},
              {'pid': 12, 'process_cpu_seconds': 0.2, 'received': {'a': 20}},
@@ -335,7 +334,7 @@ def test_the_mission_benchmark_counts_a_process_clock_once_per_process():
     result = {'gc': 100.0, 'messages': {'auctions': 11, 'turn_passes': 9}}
     r = record(Run('x.yaml', 2), timing, result, stats, True)
     assert r['received_per_uav_step'] == 3.0           # (40 + 20 + 20 + 40) / 4 / 10
-    assert r['market_rounds'] == 5                     # 20 announcements of 4 UAVs
+    assert r['market_rounds'] == 5 and r['auctions'] == 11
     assert r['received_per_uav_round'] == 6.0          # 30 / 5
     assert r['cpu_ms_per_uav_step'] == 20.0            # (0.6 + 0.2) s / (4 x 10)
     assert rows([r])[-1].endswith('| 3.0 | 6.0 | 20.0 | yes |')

@@ -1,6 +1,7 @@
 """The market's invariants, on tours costed from random geometry (no tables involved)."""
 import heapq
 import itertools
+from collections import defaultdict
 from dataclasses import replace
 
 import numpy as np
@@ -8,10 +9,13 @@ import pytest
 from hypothesis import example, given, settings, strategies as st
 
 from replanner_msgs_py.faults import FaultInjector, FaultModel
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Lot, Nudge, Offer
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Lot, Nudge, Offer,
+                                        parse_auction)
 from replanner_uav.config import MarketConfig
-from replanner_uav.invariants import double_holdings, money_problems, two_trades_in_a_round
-from replanner_uav.market import LocalBus, MarketAgent, Wallet, initial_deal, run_session
+from replanner_uav.invariants import (double_holdings, money_problems, stale_implied,
+                                      two_trades_in_a_round)
+from replanner_uav.market import (LocalBus, MarketAgent, Wallet, initial_deal, match,
+                                  run_session)
 from replanner_uav.qtable import Legs
 from replanner_uav.tour import CostModel, Tour, TourValuer, utility
 from replanner_world.reward import RewardConfig
@@ -111,7 +115,7 @@ def test_market_invariants(case):
     before = total_utility(agents)
     converged = run_session(agents, 0)
     assert_holdings_sound(agents, contracts, capital)
-    assert two_trades_in_a_round(agents) == []
+    assert two_trades_in_a_round(agents) == [] and stale_implied(agents) == []
     # The session converged, within the bound every trade's gain implies; a contract its
     # holder could not serve went to a UAV that can, at the value that UAV offered.
     trades = sum(a.trades for a in agents)
@@ -241,9 +245,10 @@ def test_a_seller_whose_bidders_never_send_their_sheets_decides_at_the_deadline(
     seller.tick(config.offer_timeout - 0.1)
     assert seller.session.round.phase == 'collect'
     seller.tick(config.offer_timeout + 0.1)     # UAV 1 alive, its sheet never coming
-    # No offer could clear: it sells nothing, says so to nobody, and goes on.
+    # No offer could clear: it sells nothing, says so to nobody, and goes on (with no trade
+    # in the round, the next has nothing to offer: on to the next stage).
     assert not [m for m in seller.bus.queue if isinstance(m, Award)]
-    assert seller.timeouts == 1 and not seller.escrow and seller.session.round.index == 1
+    assert seller.timeouts == 1 and not seller.escrow and seller.session.round.index >= 1
 
 
 def test_an_award_that_does_not_match_the_offer_is_refused_at_once():
@@ -663,7 +668,7 @@ class FaultyBus:
 
 def sound(bus, capital):
     problems = double_holdings(bus.live()) + money_problems(bus.agents, capital) \
-        + two_trades_in_a_round(bus.agents)
+        + two_trades_in_a_round(bus.agents) + (stale_implied(bus.agents) if not bus.dead else [])
     assert not problems, problems
 
 
@@ -896,3 +901,45 @@ def test_a_dropped_sheet_leaves_room_for_the_real_one():
     seller.on_message(sheet, 0.0)
     award, = [m for m in seller.bus.queue if isinstance(m, Award)]
     assert award.winner == 1 and seller.escrow == {0: 0}
+
+
+class RecordingBus(LocalBus):
+    """A :class:`LocalBus` that keeps every message published."""
+
+    def __init__(self):
+        super().__init__()
+        self.published = []
+
+    def publish(self, message):
+        self.published.append(message)
+        super().publish(message)
+
+
+@pytest.mark.parametrize('config', sorted(CONFIGS))
+def test_only_the_members_of_a_trade_announce_again_and_a_nudge_gets_the_rest(config):
+    """After the first round of a stage a member announces only if the last round's
+    matching gave it a trade; the others' lots are implied (and equal to what they would
+    have sent). A peer that asks anyway gets the implied announcement from the journal."""
+    n = 6
+    bus = RecordingBus()
+    agents = make_market(n, 14, [1] * 14, 90, 3, CONFIGS[config], bus)
+    assert run_session(agents, 0)
+    assert stale_implied(agents) == []
+    announcers, awards = defaultdict(set), defaultdict(list)
+    for m in bus.published:
+        if isinstance(m, Announce):
+            announcers[m.turn // n].add(m.seller)
+        elif isinstance(m, Award):
+            awards[parse_auction(m.auction)[1] // n].append(m)
+    rounds = agents[0].session.round.index + 1
+    assert announcers[0] == set(range(n))
+    for index in range(1, rounds):
+        traded = {u for a in match(awards[index - 1]).values() for u in (a.seller, a.winner)}
+        assert announcers[index] == set(range(n)) or announcers[index] <= traded, index
+    quiet = [(i, u) for i in range(1, rounds) for u in range(n) if u not in announcers[i]]
+    assert len(quiet) > n       # implied, not sent
+    index, uav = quiet[-1]
+    kept = agents[uav].journal[(f'0:{index * n + uav}', Announce)]
+    assert kept.seller == uav and not kept.trust
+    agents[uav].on_message(Nudge(kept.auction, (uav + 1) % n, uav), 1e6)
+    assert bus.published[-1] == kept

@@ -45,13 +45,15 @@ def test_economic_mission_is_complete_safe_and_its_market_consistent(small_scena
     # The sellers with an offer above a lot's reserve award; a winner acknowledges every
     # award to it (refusing those the matching gave to another trade).
     assert m['trades'] <= m['awards'] <= m['auctions'] and m['acks'] >= m['trades'] >= 1
-    # Every member announces in every round, and sends one bid sheet in every round with a
-    # sale: all but the last round of each stage (trading, then rebalancing).
+    # Every member sends one bid sheet in every round with a sale: all but the last round of
+    # each stage (trading, then rebalancing). Every member announces in the first round of a
+    # stage; after that only those the last round's matching gave a trade do (the others'
+    # announcements are implied), so fewer than one per member and round are sent.
     n = small_scenario.n_uavs
-    announced = m['auctions'] + m['turn_passes']
-    assert announced % n == 0
+    assert m['bid_sheets'] % n == 0
     stages = 2 if small_settings().market.rebalance_price > 0 else 1
-    assert m['bid_sheets'] == n * (announced // n - stages * m['sessions'])
+    every_round = n * (m['bid_sheets'] // n + stages * m['sessions'])
+    assert n * stages * m['sessions'] <= m['auctions'] + m['turn_passes'] < every_round
     assert m['roll_calls'] == 0 and m['claims'] == 0   # nobody lost: nothing to re-place
 
 

@@ -3,6 +3,10 @@
 - a contract is never held by two live UAVs (in their wallets or in trust; a contract in
   a seller's escrow is on its way to the winner);
 - no UAV buys or sells twice in one round of a session;
+- an announcement a UAV did not send, because the others tell it from the last round's
+  matching, is the one it would have sent (while no UAV is lost: a loss in the middle of
+  a round can leave the members with different matchings of it, and then the implied
+  lots, which every member goes by, may offer less);
 - money is conserved: the capital of every UAV, dead or alive, plus the payments in flight
   (paid by a winner, not yet received by its seller) is what the UAVs started with, and
   no seller ever received other than what its winner paid (a credit made twice shows in
@@ -64,6 +68,13 @@ def two_trades_in_a_round(markets) -> list[str]:
     return found
 
 
+def stale_implied(markets) -> list[str]:
+    """UAVs whose lots the others told from the last round (and did not hear) differ from
+    those the UAV itself would have announced."""
+    return [f'UAV {m.uav}: {m.stale_implied} implied announcements differ from its own'
+            for m in markets if m.stale_implied]
+
+
 def check_network(network) -> None:
     """Raise :class:`InvariantBroken` if the agents of a
     :class:`~replanner_uav.network.SimNetwork` break an invariant."""
@@ -74,6 +85,8 @@ def check_network(network) -> None:
     found = double_holdings(live_markets(agents, network.dead, network.world.alive))
     found += money_problems(markets, agents[0].settings.market.capital)
     found += two_trades_in_a_round(markets)
+    if not network.killed:
+        found += stale_implied(markets)
     if found:
         raise InvariantBroken(f'after delivery {network.deliveries} (step '
                               f'{network.step}): ' + '; '.join(found))

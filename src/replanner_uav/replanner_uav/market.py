@@ -7,7 +7,11 @@ are the turns ``r * N + seller``, N UAVs in the scenario):
 
 1. every member *announces* as *lots* the contracts it has not offered since the last
    trade (those in trust, if any, else its own), each with the steps at which its tour
-   would end with and without it; or it passes;
+   would end with and without it; or it passes. After the first round of a stage, only
+   the members the last round's matching gave a trade (and those that held contracts in
+   trust) send theirs: every member tells the others' from that round alone (the same
+   lots again after a round with a trade, since their tours did not change; nothing after
+   a round without one), so a round costs messages in proportion to its trades;
 2. with every announcement in, every member sends one *bid sheet*: its offer for each
    announced lot it would buy (its own marginal value, capped by its capital; with
    ``market.makespan_price`` this includes what the move brings the pair's later finish
@@ -127,7 +131,7 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     return held
 
 
-MARKET_RULES = 14
+MARKET_RULES = 15
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000
 """Messages kept waiting for their round at most (a flood of future ones cannot grow memory)."""
@@ -146,6 +150,8 @@ JOURNALED = (Announce, Bids, Award, Claim, Ack)
 class _Round:
     index: int
     phase: str = 'announce'
+    members: frozenset = frozenset()
+    """The session's members as the round began."""
     """'roll' (the caller gathers claims), 'announce', 'collect' (every member gathers the
     bid sheets), 'awards' (and the awards of the sellers that award), 'settle' (trades
     close)."""
@@ -259,6 +265,9 @@ class MarketAgent:
         self.placed_value = 0.0
         """What the contracts placed with this UAV changed its estimated utility by."""
         self.auctions = 0
+        self.stale_implied = 0
+        """Implied announcements that differed from what this UAV would have announced
+        (never, unless a member was lost mid-round)."""
         self.timeouts = 0
         self.resent = 0
 
@@ -474,20 +483,27 @@ class MarketAgent:
     def _on_nudge(self, m: Nudge, session: int, index: int, now: float) -> None:
         """A peer waits for what this UAV sent about an auction: send it again; or, when
         this UAV's session ended before that round (the peer saw it go on), pass the
-        round. A nudge about a round this UAV has not reached needs nothing: it will send
-        its part there."""
+        round. About a round this UAV has not reached, it sends again what it sent in its
+        own round: it will send its part there, and meanwhile the peer hears that it is
+        alive and behind (not silent: the peer keeps waiting for it)."""
         if m.auctioneer != self.uav:
             return
-        sent = [self.journal[key] for key in ((m.auction, kind) for kind in JOURNALED)
-                if key in self.journal]
+        sent = self._sent_about(m.auction)
         for message in sent:
             self._republish(message, now)
         s = self.session
+        if not sent and session == s.id and not s.done and index > s.round.index:
+            for message in self._sent_about(self._auction(s.round.index)):
+                self._republish(message, now)
         if not sent and session == s.id and s.done and index > s.round.index \
                 and parse_auction(m.auction)[1] % self.n_uavs == self.uav:
             turn = parse_auction(m.auction)[1]
             self._send_recorded(Announce(m.auction, session, turn, self.uav))
             self._send_recorded(Bids(m.auction, self.uav, ()))
+
+    def _sent_about(self, auction: str) -> list[Message]:
+        return [self.journal[key] for key in ((auction, kind) for kind in JOURNALED)
+                if key in self.journal]
 
     def _answer_late(self, message: Message, now: float) -> None:
         """An award to this UAV for a round it has closed: its ack again, or a refusal if it
@@ -514,7 +530,10 @@ class MarketAgent:
 
     def _on_announce(self, m: Announce, now: float) -> None:
         r = self.session.round
-        if r.phase != 'announce' or m.seller in r.announces:
+        known = r.announces.get(m.seller)
+        if known is not None and known != m:
+            self.dropped['announcement other than the one implied or heard'] += 1
+        if r.phase != 'announce' or known is not None:
             return
         self._keep(r.announces, m.seller, m, self._announce_problem(m))
 
@@ -638,9 +657,27 @@ class MarketAgent:
         if index >= self.config.max_rounds:
             self._end_session(converged=False)
             return
-        s.round = _Round(index)
+        previous, s.round = s.round, _Round(index, members=frozenset(s.members))
+        s.round.announces.update(self._implied(previous))
         self._set_phase('announce', now)
         self._announce()
+
+    def _implied(self, previous: _Round | None) -> dict[int, Announce]:
+        """The announcements of the new round that every member tells from the last one,
+        sent by nobody: a member in no trade of that round's matching, whose lots were its
+        own, offers again exactly what it offered (its tour did not change) after a round
+        with a trade, and nothing (it offered everything) after a round without one. Only
+        within a stage, and with the members unchanged."""
+        s = self.session
+        if previous is None or previous.phase != 'settle' or previous.members != s.members:
+            return {}
+        busy = {u for award in previous.matched.values() for u in (award.seller, award.winner)}
+        index = previous.index + 1
+        return {u: Announce(self._auction(index, u), s.id, self._turn(index, u), u,
+                            a.lots if previous.matched else (), False, False, s.stage)
+                for u, a in sorted(previous.announces.items())
+                if u in s.members and u not in busy and not a.trust and not a.roll
+                and a.stage == s.stage}
 
     def _close_roll(self, now: float) -> None:
         self._take_orphans()
@@ -790,22 +827,42 @@ class MarketAgent:
         contract of its own not offered since the last trade that can still move this stage
         (the matching may give one to a winner that never takes it: a seller does not offer
         it for ever); contracts in trust go for nothing, with no finish steps (bidders bid
-        their own gain)."""
+        their own gain). An announcement the others can tell (see ``_implied``) is not
+        sent, only kept for a peer that asks."""
         s, r = self.session, self.session.round
-        r.lots = {c: Lot(c, poi) for c, poi in sorted(self.trust.items()) if c not in s.tested}
-        r.trust = bool(r.lots)
-        if not r.trust:
-            for c, poi in sorted(self.wallet.contracts.items()):
-                if c not in s.tested and s.moves[c] < len(s.members):
-                    finish, without = (round(f, 6) for f in self.valuer.quote(poi))
-                    r.reserve[c] = round(float(self.valuer.reservation(poi)), 6)
-                    r.lots[c] = Lot(c, poi, finish, without, r.reserve[c])
+        implied = r.announces.get(self.uav)
+        r.lots, r.trust = self._lots()
         s.tested.update(r.lots)
         self.auctions += bool(r.lots)
         announcement = Announce(self._auction(r.index), s.id, self._turn(r.index), self.uav,
                                 tuple(r.lots.values()), r.trust, False, s.stage)
-        r.announces[self.uav] = announcement
-        self._send_recorded(announcement)
+        if implied is None:
+            r.announces[self.uav] = announcement
+            self._send_recorded(announcement)
+            return
+        if implied != announcement:
+            # Only after a member was lost mid-round, when the members' matchings of that
+            # round differed: the implied lots are what every member goes by, this UAV too.
+            self.stale_implied += 1
+            r.lots = {lot.contract: lot for lot in implied.lots}
+            r.trust = False
+        self.journal[(implied.auction, Announce)] = implied   # for a peer that nudges
+        r.reserve = {c: lot.reserve for c, lot in r.lots.items()}
+
+    def _lots(self) -> tuple[dict[int, Lot], bool]:
+        """What this UAV offers this round, and whether in trust: its contracts in trust
+        not offered since the last trade, or else its own such contracts that can still
+        move this stage."""
+        s, r = self.session, self.session.round
+        lots = {c: Lot(c, poi) for c, poi in sorted(self.trust.items()) if c not in s.tested}
+        if lots:
+            return lots, True
+        for c, poi in sorted(self.wallet.contracts.items()):
+            if c not in s.tested and s.moves[c] < len(s.members):
+                finish, without = (round(f, 6) for f in self.valuer.quote(poi))
+                r.reserve[c] = round(float(self.valuer.reservation(poi)), 6)
+                lots[c] = Lot(c, poi, finish, without, r.reserve[c])
+        return lots, False
 
     def _offer_fits(self, m: Offer) -> bool:
         """An offer to this UAV is possible: for a lot it announced, no price beyond all the

@@ -2,8 +2,8 @@
 
 Each row flies one mission with ``scripts/mission.sh`` (its own DDS domain, kept on this
 machine) and reads what the nodes wrote: the world's timing (wall, steps, the latency of
-every auction, from announcement to close) and each UAV node's stats (what it received and
-sent by topic, its process's CPU since the first tick). The same mission is then flown
+every market round it heard, from its first message to the next round's) and each UAV
+node's stats (what it received and sent by topic, its process's CPU since the first tick). The same mission is then flown
 in-process (``replanner fly``, the same cached tables) and the two results compared.
 """
 from __future__ import annotations
@@ -39,7 +39,7 @@ TIMEOUT = 3600
 """Seconds a mission may take (mission.sh --timeout)."""
 
 COLUMNS = ('UAVs', 'per process', 'signed', 'wall s', 'ticks/s', 'steps', 'GC %',
-           'market rounds', 'auctions', 'auction ms median', 'auction ms p95',
+           'market rounds', 'auctions', 'round ms median', 'round ms p95',
            'received per UAV-step', 'received per UAV-round', 'CPU ms per UAV-step',
            'same as fly')
 
@@ -78,17 +78,16 @@ def record(run: Run, timing: dict, result: dict, stats: list[dict], same: bool) 
     uavs, steps = timing['uavs'], max(timing['steps'], 1)
     received = [sum(s['received'].values()) for s in stats]
     market = result['messages']
-    # Every member announces once a round (a turn pass included), the caller of a roll too.
-    rounds = max(round((market['auctions'] + market['turn_passes']) / uavs), 1)
+    rounds = max(timing['rounds'], 1)
     cpu = defaultdict(float)
     for s in stats:             # the nodes of one process share its clock: count it once
         cpu[s['pid']] = max(cpu[s['pid']], s['process_cpu_seconds'])
     return {'uavs': uavs, 'per_process': run.per_process, 'signed': run.signed,
             'wall_seconds': timing['wall_seconds'], 'ticks_per_second': timing['ticks_per_second'],
             'steps': timing['steps'], 'gc': result['gc'], 'market_rounds': rounds,
-            'auctions': timing['auctions'],
-            'auction_ms_median': timing['auction_ms_median'],
-            'auction_ms_p95': timing['auction_ms_p95'],
+            'auctions': market['auctions'],
+            'round_ms_median': timing['round_ms_median'],
+            'round_ms_p95': timing['round_ms_p95'],
             'received_per_uav_step': round(sum(received) / max(len(received), 1) / steps, 1),
             'received_per_uav_round': round(sum(received) / max(len(received), 1) / rounds, 1),
             'cpu_ms_per_uav_step': round(1e3 * sum(cpu.values()) / (uavs * steps), 2),
@@ -102,7 +101,7 @@ def rows(records: list[dict]) -> list[str]:
     for r in records:
         cells = (r['uavs'], r['per_process'], 'yes' if r['signed'] else 'no',
                  r['wall_seconds'], r['ticks_per_second'], r['steps'], r['gc'],
-                 r['market_rounds'], r['auctions'], r['auction_ms_median'], r['auction_ms_p95'],
+                 r['market_rounds'], r['auctions'], r['round_ms_median'], r['round_ms_p95'],
                  r['received_per_uav_step'], r['received_per_uav_round'],
                  r['cpu_ms_per_uav_step'], 'yes' if r['same_as_fly'] else 'NO')
         lines.append('| ' + ' | '.join(str(c) for c in cells) + ' |')
@@ -110,7 +109,7 @@ def rows(records: list[dict]) -> list[str]:
 
 
 def plot(records: list[dict], path) -> None:
-    """Ticks/s, auction latency and messages received per UAV against the swarm size
+    """Ticks/s, market round latency and messages received per UAV against the swarm size
     (signed runs), on log axes."""
     from replanner_world.plot import figure, save_figure
 
@@ -118,7 +117,7 @@ def plot(records: list[dict], path) -> None:
     sizes = [r['uavs'] for r in signed]
     fig, axes = figure(1, 3, (4.2, 3.4))
     panels = (('ticks/s', [('ticks_per_second', 'ticks/s')]),
-              ('auction, ms', [('auction_ms_median', 'median'), ('auction_ms_p95', 'p95')]),
+              ('market round, ms', [('round_ms_median', 'median'), ('round_ms_p95', 'p95')]),
               ('per UAV', [('received_per_uav_step', 'received per step'),
                            ('received_per_uav_round', 'received per round'),
                            ('cpu_ms_per_uav_step', 'CPU ms per step')]))

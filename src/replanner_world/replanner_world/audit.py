@@ -1,8 +1,10 @@
 """What the world sees of the market: message counts, sessions, trades, and holdings.
 
 The world only listens. It counts every market message it hears once (a re-sent or
-duplicated message is the same message), tells converged sessions (the last turns all
-passed) from cut-off ones, and audits the holdings every UAV settles on with its action
+duplicated message is the same message; an announcement the members tell from the last
+round's matching is never sent, so not counted), tells converged sessions (the last round
+it heard of a session named no winner: nothing was left to trade) from cut-off ones, and
+audits the holdings every UAV settles on with its action
 report: a contract held by two live UAVs, or a POI needing more visits than the live UAVs
 hold contracts for, is a breach. The in-process engine feeds it the same messages, so both
 report alike.
@@ -11,7 +13,7 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim
+from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, parse_auction
 
 COUNTED = {Bids: 'bid_sheets', Award: 'awards', Claim: 'claims'}
 KEYS = ('auctions', 'lots', 'bid_sheets', 'offers', 'claims', 'awards', 'acks', 'turn_passes',
@@ -19,12 +21,13 @@ KEYS = ('auctions', 'lots', 'bid_sheets', 'offers', 'claims', 'awards', 'acks', 
 
 
 class MarketAudit:
-    def __init__(self):
+    def __init__(self, n_uavs: int):
+        self.n_uavs = n_uavs
+        """Round r of a session holds the turns r * n_uavs ... r * n_uavs + n_uavs - 1."""
         self.counts: Counter = Counter()
         self._heard: set = set()
-        self._turns: dict[int, dict[int, bool]] = defaultdict(dict)
-        """session -> turn -> the turn was passed."""
-        self._peers: dict[int, int] = {}
+        self._last: dict[int, list] = {}
+        """session -> [the last round heard of it, an award of that round named a winner]."""
 
     def hear(self, message) -> None:
         kind = type(message)
@@ -34,12 +37,12 @@ class MarketAudit:
         if key in self._heard:
             return
         self._heard.add(key)
+        self._follow(message)
         if kind is Announce:
             name = 'roll_calls' if message.roll else \
                 'auctions' if message.lots else 'turn_passes'
             self.counts[name] += 1
             self.counts['lots'] += len(message.lots)
-            self._turns[message.session][message.turn] = name == 'turn_passes'
         elif kind is Ack:
             self.counts['acks'] += 1
             self.counts['trades'] += message.accepted
@@ -49,18 +52,20 @@ class MarketAudit:
             if kind is Bids:
                 self.counts['offers'] += len(message.offers)
 
-    def session_peers(self, session: int, peers: int) -> None:
-        """How many UAVs took part in ``session`` (the world knows who was alive)."""
-        self._peers[session] = peers
+    def _follow(self, message) -> None:
+        """Keep the latest round of the message's session, and whether it had a trade."""
+        session, turn = parse_auction(message.auction)
+        last = self._last.setdefault(session, [-1, False])
+        if turn // self.n_uavs > last[0]:
+            last[:] = [turn // self.n_uavs, False]
+        if turn // self.n_uavs == last[0] and isinstance(message, Award) \
+                and message.winner is not None:
+            last[1] = True
 
     def summary(self) -> dict:
-        converged = 0
-        for session, turns in self._turns.items():
-            peers = self._peers.get(session, 1)
-            passed = [turns[t] for t in sorted(turns)]
-            converged += len(passed) >= peers and all(passed[-peers:])
         summary = {key: int(self.counts[key]) for key in KEYS}
-        summary.update(sessions=len(self._turns), converged_sessions=converged)
+        summary.update(sessions=len(self._last),
+                       converged_sessions=sum(not traded for _, traded in self._last.values()))
         return summary
 
     @staticmethod

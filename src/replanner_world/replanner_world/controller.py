@@ -19,8 +19,8 @@ from typing import ClassVar
 
 from replanner_msgs_py.auth import ReplayGuard
 from replanner_msgs_py.faults import parse_faults
-from replanner_msgs_py.messages import (MARKET_TYPES, OPERATOR, ActionReport, Ack, Announce,
-                                        Award, Control, Envelope, Heartbeat, Message)
+from replanner_msgs_py.messages import (MARKET_TYPES, OPERATOR, ActionReport, Control,
+                                        Envelope, Heartbeat, Message, parse_auction)
 from replanner_msgs_py.schema import InputError, require
 
 from .referee import Referee
@@ -111,10 +111,11 @@ class WorldController:
         self.started_at = now
         self.tick_sent_at = now
         self.stepped_at = -math.inf
-        self.auction_opened: dict[str, float] = {}
-        self.open_auction: dict[int, str] = {}
-        """Each seller's auction still open, by seller."""
-        self.auction_latency: list[float] = []
+        self.last_round = (-1, -1)
+        """The latest market round heard of: (session, round)."""
+        self.round_opened: float | None = None
+        """When it was first heard, until it closed."""
+        self.round_latency: list[float] = []
         self._outbox: list[Message] = []
 
     @property
@@ -236,7 +237,6 @@ class WorldController:
     def _send_tick(self, now: float) -> None:
         self.tick_sent_at = now
         tick = self.referee.tick()
-        self.referee.audit.session_peers(tick.step, sum(tick.alive))
         self._outbox.append(tick)
 
     def _finish(self, now: float) -> None:
@@ -302,43 +302,40 @@ class WorldController:
         require(-1 <= report.target < self.scenario.n_pois, 'target', 'no such POI')
         for contract in (*report.contracts, *report.trust):
             require(0 <= contract < n_contracts, 'contracts', f'no contract {contract}')
-        self._close_auction(self.open_auction.pop(report.uav, None), now)
+        self._close_round(now)
         if self.running and report.step == self.referee.step and self.alive[report.uav]:
             self.reports.setdefault(report.uav, report)
             self.admitted.discard(report.uav)
             self._maybe_step(now)
 
     def _on_market(self, message, now: float) -> None:
-        """Market messages are only counted and timed here. An auction runs from its
-        announcement to its close: a no-sale award, the winner's ack, or (a seller with no
-        offer that could clear awards nothing) the seller's next announcement or report."""
+        """Market messages are only counted and timed here. A round (every member's
+        auction at once) runs from the first message the world hears of it to the first of
+        a later round, or to the first report after its session."""
         self.referee.hear(message)
-        if isinstance(message, Announce):
-            self._close_auction(self.open_auction.pop(message.seller, None), now)
-            if message.lots and message.auction not in self.auction_opened:
-                self.auction_opened[message.auction] = now
-                self.open_auction[message.seller] = message.auction
-        elif (isinstance(message, Award) and message.winner in (None, message.seller)) \
-                or isinstance(message, Ack):
-            self._close_auction(message.auction, now)
+        session, turn = parse_auction(message.auction)
+        heard = (session, turn // self.scenario.n_uavs)
+        if heard > self.last_round:
+            self._close_round(now)
+            self.last_round, self.round_opened = heard, now
 
-    def _close_auction(self, auction: str | None, now: float) -> None:
-        opened = self.auction_opened.pop(auction, None)
-        if opened is not None:
-            self.auction_latency.append(now - opened)
+    def _close_round(self, now: float) -> None:
+        if self.round_opened is not None:
+            self.round_latency.append(now - self.round_opened)
+            self.round_opened = None
 
     # -- figures -----------------------------------------------------------------------------
 
     def timing(self) -> dict:
         """Wall-clock figures of the mission, kept out of the (reproducible) result."""
         seconds = self.finished_at - self.started_at if self.finished else 0.0
-        latency = sorted(self.auction_latency)
+        latency = sorted(self.round_latency)
         return {'uavs': self.scenario.n_uavs, 'steps': self.referee.step,
                 'wall_seconds': round(seconds, 3),
                 'ticks_per_second': round(self.referee.step / seconds, 2) if seconds else None,
-                'auctions': len(latency),
-                'auction_ms_median': _quantile_ms(latency, 0.5),
-                'auction_ms_p95': _quantile_ms(latency, 0.95)}
+                'rounds': len(latency),
+                'round_ms_median': _quantile_ms(latency, 0.5),
+                'round_ms_p95': _quantile_ms(latency, 0.95)}
 
 
 def _quantile_ms(ordered: list[float], q: float) -> float | None:

@@ -24,7 +24,7 @@ class Referee:
     def __init__(self, scenario: Scenario, reward: RewardConfig, gamma: float, planner: str):
         self.scenario = scenario
         self.planner = planner
-        self.audit = MarketAudit()
+        self.audit = MarketAudit(scenario.n_uavs)
         self.breaches: list[str] = []
         """Market audit findings, as ``step N: ...``."""
         self.reward = reward
