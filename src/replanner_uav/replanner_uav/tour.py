@@ -202,6 +202,10 @@ class Tour:
         return self.order[0] if self.order else None
 
 
+MEMO_LIMIT = 100_000
+"""Answers a valuer keeps (then starts again): a session needs far fewer."""
+
+
 class TourValuer:
     """The market's view of a UAV (see :class:`replanner_uav.market.Valuer`): what a contract's
     POI is worth to its tour, and the tour kept in step with what the wallet holds.
@@ -220,6 +224,9 @@ class TourValuer:
         when a UAV keeps what it cannot reach yet: that is what it must learn)."""
         self._bid_at: dict[tuple, int] = {}
         """Where each bid of the round would put its POI, by (POI, the seller's quote)."""
+        self._known: dict[tuple, object] = {}
+        self._known_for = None
+        """What :meth:`_memo` computed, for the cost model it was computed on."""
         self.shortest = False
         """The tour is kept in its shortest order (while a session rebalances)."""
 
@@ -231,9 +238,12 @@ class TourValuer:
         (without it, in the shortest order of the rest while the session rebalances)."""
         if not self.shortest:
             return self.tour.finish(), self.tour.finish_without(poi)
-        rest = Tour(self.tour.model, [p for p in self.tour.order if p != poi])
-        rest.shorten()
-        return self.tour.finish(), rest.finish()
+
+        def shortest_rest():
+            rest = Tour(self.tour.model, [p for p in self.tour.order if p != poi])
+            rest.shorten()
+            return self.tour.finish(), rest.finish()
+        return self._memo(('quote', poi), shortest_rest)
 
     def marginal(self, poi: int, quote: tuple[float, float] | None = None,
                  finish_price: float = 0.0) -> float:
@@ -244,7 +254,8 @@ class TourValuer:
 
             def bonus(finish):
                 return finish_price * (before - max(seller_without, finish))
-        gain, at = self.tour.insertion(poi, bonus)
+        gain, at = self._memo(('insertion', poi, quote, finish_price),
+                              lambda: self.tour.insertion(poi, bonus))
         self._bid_at[(poi, quote)] = at
         return gain
 
@@ -254,6 +265,10 @@ class TourValuer:
         tour ends at now and after: (POI, value, finish, finish after); None if no
         exchange brings the pair's later finish (seller's, from ``quote``, or this UAV's)
         forward."""
+        return self._memo(('swap', poi, quote, tuple(own)),
+                          lambda: self._best_swap(poi, quote, own))
+
+    def _best_swap(self, poi: int, quote: tuple[float, float], own) -> tuple | None:
         now, held = self.tour.finish(), self.tour.value()
         before = max(quote[0], now)
         best = None
@@ -303,6 +318,17 @@ class TourValuer:
         """The session is over: the UAV flies its tour as it stands (in its shortest order
         if the session rebalanced); the next session's trading values it by utility."""
         self.shortest = False
+
+    def _memo(self, question: tuple, answer):
+        """``answer()``, computed once per question and tour: in a session's rounds a bidder
+        whose tour did not change meets the same lots again (a member that did not trade
+        offers them again), and the answers depend on nothing else."""
+        if self._known_for is not self.tour.model or len(self._known) > MEMO_LIMIT:
+            self._known, self._known_for = {}, self.tour.model
+        key = (tuple(self.tour.order), self.shortest, *question)
+        if key not in self._known:
+            self._known[key] = answer()
+        return self._known[key]
 
     def _changed(self) -> None:
         """The tour changed: the places the bids found are stale."""
