@@ -11,7 +11,7 @@ Usage: scripts/mission.sh --scenario FILE --out DIR [--planner economic|qlearnin
 Makes sure the UAV tables are trained (the same cache as `replanner fly`), starts the world
 node and the UAV nodes on a DDS domain of its own (kept on this machine), waits for
 the mission to end, and writes DIR/result.json, DIR/result.png, DIR/scenario.json, the
-timing (DIR/timing.json: wall, ticks/s, auctions and their latency; DIR/stats: what each UAV node
+timing (DIR/timing.json: wall, ticks/s, market rounds and their latency; DIR/stats: what each UAV node
 received and sent, by topic, and its process's CPU) and the nodes' logs under DIR/logs.
 Every message is signed: the keys of the world, the operator and each UAV go to DIR/keys
 (replanner keys), each node gets its own private key and the roster; --unsigned runs

@@ -338,3 +338,12 @@ def test_the_mission_benchmark_counts_a_process_clock_once_per_process():
     assert r['received_per_uav_round'] == 6.0          # 30 / 5
     assert r['cpu_ms_per_uav_step'] == 20.0            # (0.6 + 0.2) s / (4 x 10)
     assert rows([r])[-1].endswith('| 3.0 | 6.0 | 20.0 | yes |')
+
+
+def test_the_dds_bench_measures_a_reliable_delivery_to_every_subscriber():
+    pytest.importorskip('rclpy')
+    from replanner_uav import ddsbench
+    record = ddsbench.run(2, messages=40, size=300)
+    assert record['delivered'] == 100.0 and record['subscribers'] == 2
+    assert record['receive_us'] > 0 and record['publish_us'] > 0
+    assert ddsbench.rows([record])[-1].startswith('| 2 | 300 | 40 | 100.0 | ')

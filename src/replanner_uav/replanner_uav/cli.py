@@ -207,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    '(scripts/mission.sh) with 3, 9 and 20 UAV processes, '
                                    'signed and (3, 9) unsigned, 50 UAVs ten to a process and '
                                    '100 UAV nodes in one process, and print wall time, '
-                                   'ticks/s, the latency of an auction round, messages '
+                                   'ticks/s, the latency of a market round, messages '
                                    'received and CPU per UAV per step, and whether the '
                                    'result is that of replanner fly. faults: fly the evaluation maps '
                                    'in-process with message loss, duplication, reordering '
@@ -215,9 +215,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    'allocation: economic against ssi-minimax and OR-Tools '
                                    'on 40x40 maps (3/6/9 UAVs x 15/20/25 POIs), tuning and '
                                    'held-out seeds: completion time against the best known '
-                                   'and a lower bound, per map.')
-    p.add_argument('target', nargs='?', choices=('train', 'mission', 'faults', 'allocation'),
-                   default='train')
+                                   'and a lower bound, per map. dds: what Fast DDS and '
+                                   'rclpy alone cost per message received and sent, with 1, '
+                                   '5 and 19 subscriber processes.')
+    p.add_argument('target', nargs='?',
+                   choices=('train', 'mission', 'faults', 'allocation', 'dds'), default='train')
     _common(p, scenario_required=False)
     p.add_argument('--planner', choices=PLANNERS + ('both',), default='both')
     p.add_argument('--seeds', type=_positive, default=2,
@@ -231,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help='allocation: improving solutions the OR-Tools reference may go '
                         f'through (default: {REFERENCE_SOLUTIONS})')
     p.add_argument('--out', metavar='FILE', default=None,
-                   help='allocation, mission: also write the table (markdown) here '
+                   help='allocation, mission, dds: also write the table (markdown) here '
                         '(mission: and the curve beside it, as FILE with .png)')
     p.add_argument('--sizes', type=_sizes, default=None, metavar='N,N,...',
                    help='mission: only the runs with these numbers of UAVs '
@@ -407,7 +409,7 @@ def cmd_evaluate(args) -> int:
 
 def cmd_bench(args) -> int:
     commands = {'mission': bench_mission, 'faults': bench_faults, 'train': bench_train,
-                'allocation': bench_allocation}
+                'allocation': bench_allocation, 'dds': bench_dds}
     return commands[args.target](args)
 
 
@@ -449,19 +451,42 @@ def bench_mission(args) -> int:
     planner = 'economic' if args.planner == 'both' else args.planner
     runs = [r for r in missionbench.RUNS
             if args.sizes is None or _uav_count(r.config) in args.sizes]
-    records = []
-    print('\n'.join(missionbench.rows([])))
-    for run in runs:
-        try:
-            records.append(missionbench.fly_mission(run, planner))
-        except RuntimeError as error:
-            print(error, file=sys.stderr)
-            return 1
-        print(missionbench.rows(records)[-1], flush=True)
+    records = _rows_as_they_come(missionbench.rows,
+                                 (lambda run=run: missionbench.fly_mission(run, planner)
+                                  for run in runs))
+    if records is None:
+        return 1
     if args.out:
         atomic_text(args.out, '\n'.join(missionbench.rows(records)) + '\n')
         missionbench.plot(records, Path(args.out).with_suffix('.png'))
     return 0
+
+
+def bench_dds(args) -> int:
+    from . import ddsbench
+
+    records = _rows_as_they_come(ddsbench.rows, (lambda n=n: ddsbench.run(n)
+                                                 for n in ddsbench.SUBSCRIBERS))
+    if records is None:
+        return 1
+    if args.out:
+        atomic_text(args.out, '\n'.join(ddsbench.rows(records)) + '\n')
+    return 0
+
+
+def _rows_as_they_come(rows, runs) -> list[dict] | None:
+    """Print the table's header, then each run's row as it finishes; None (the error on
+    stderr) if a run failed."""
+    records = []
+    print('\n'.join(rows([])))
+    for measure in runs:
+        try:
+            records.append(measure())
+        except RuntimeError as error:
+            print(error, file=sys.stderr)
+            return None
+        print(rows(records)[-1], flush=True)
+    return records
 
 
 def _uav_count(config: str) -> int:
