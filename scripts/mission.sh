@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Fly one mission as separate processes: the world node and one node per UAV.
 set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/args.sh"
 usage() {
   cat <<'USAGE'
 Usage: scripts/mission.sh --scenario FILE --out DIR [--planner economic|qlearning]
@@ -45,23 +46,23 @@ params=()
 while [ $# -gt 0 ]; do
   case "$1" in
     -h|--help) usage; exit 0 ;;
-    --scenario) scenario="${2:?--scenario needs a file}"; shift 2 ;;
-    --out) out="${2:?--out needs a directory}"; shift 2 ;;
-    --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
-    --timeout) timeout="${2:?--timeout needs seconds}"; shift 2 ;;
+    --scenario) scenario="$(value mission.sh --scenario "a file" "${@:2}")"; shift 2 ;;
+    --out) out="$(value mission.sh --out "a directory" "${@:2}")"; shift 2 ;;
+    --planner) planner="$(value mission.sh --planner "a name" "${@:2}")"; shift 2 ;;
+    --timeout) timeout="$(value mission.sh --timeout "seconds" "${@:2}")"; shift 2 ;;
     --unsigned) signed=false; shift ;;
     --allow-incomplete) allow=(--allow-incomplete); shift ;;
-    --uavs-per-process) per_process="${2:?--uavs-per-process needs a number}"; shift 2 ;;
-    --config) config="${2:?--config needs a file}"; shift 2 ;;
-    --param) params+=(--param "${2:?--param needs NAME:=VALUE}"); shift 2 ;;
+    --uavs-per-process) per_process="$(value mission.sh --uavs-per-process "a number" "${@:2}")"; shift 2 ;;
+    --config) config="$(value mission.sh --config "a file" "${@:2}")"; shift 2 ;;
+    --param) params+=(--param "$(value mission.sh --param "NAME:=VALUE" "${@:2}")"); shift 2 ;;
     --) shift; break ;;
     *) echo "mission.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
   esac
 done
 [ -n "$scenario" ] && [ -n "$out" ] || { echo "mission.sh: --scenario and --out are required" >&2; exit 2; }
 case "$planner" in economic|qlearning) ;; *) echo "mission.sh: --planner must be economic or qlearning" >&2; exit 2 ;; esac
-case "$timeout" in ''|*[!0-9]*) echo "mission.sh: --timeout must be whole seconds" >&2; exit 2 ;; esac
-case "$per_process" in ''|*[!0-9]*|0) echo "mission.sh: --uavs-per-process must be a positive whole number" >&2; exit 2 ;; esac
+timeout="$(whole mission.sh --timeout "$timeout" 1)"
+per_process="$(whole mission.sh --uavs-per-process "$per_process" 1)"
 # A domain of this run's own, so that parallel missions never hear each other.
 export REPLANNER_DEFAULT_DOMAIN=$(( $$ % 90 + 110 ))
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"

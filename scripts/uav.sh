@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Start one UAV node in the foreground.
 set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/args.sh"
 usage() {
   cat <<'USAGE'
 Usage: scripts/uav.sh --scenario FILE --id N --table FILE.npz [--planner NAME]
@@ -17,19 +18,19 @@ scenario='' id='' table='' planner=economic exit_on_done=false config='' params=
 while [ $# -gt 0 ]; do
   case "$1" in
     -h|--help) usage; exit 0 ;;
-    --scenario) scenario="${2:?--scenario needs a file}"; shift 2 ;;
-    --id) id="${2:?--id needs a number}"; shift 2 ;;
-    --table) table="${2:?--table needs a file}"; shift 2 ;;
-    --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
+    --scenario) scenario="$(value uav.sh --scenario "a file" "${@:2}")"; shift 2 ;;
+    --id) id="$(value uav.sh --id "a number" "${@:2}")"; shift 2 ;;
+    --table) table="$(value uav.sh --table "a file" "${@:2}")"; shift 2 ;;
+    --planner) planner="$(value uav.sh --planner "a name" "${@:2}")"; shift 2 ;;
     --exit-on-done) exit_on_done=true; shift ;;
-    --config) config="${2:?--config needs a file}"; shift 2 ;;
-    --param) params+=("${2:?--param needs NAME:=VALUE}"); shift 2 ;;
+    --config) config="$(value uav.sh --config "a file" "${@:2}")"; shift 2 ;;
+    --param) params+=("$(value uav.sh --param "NAME:=VALUE" "${@:2}")"); shift 2 ;;
     --) shift; break ;;
     *) echo "uav.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
   esac
 done
 [ -n "$scenario" ] && [ -n "$table" ] || { echo "uav.sh: --scenario and --table are required" >&2; exit 2; }
-case "$id" in ''|*[!0-9]*) echo "uav.sh: --id must be a non-negative integer" >&2; exit 2 ;; esac
+id="$(whole uav.sh --id "$id" 0)"
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
 need_file uav.sh --scenario "$scenario"
 need_file uav.sh --table "$table"

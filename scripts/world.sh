@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Start the world node (one mission, lock-step) in the foreground.
 set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/args.sh"
 usage() {
   cat <<'USAGE'
 Usage: scripts/world.sh --scenario FILE [--planner NAME] [--out DIR] [--exit-on-done]
@@ -20,12 +21,12 @@ scenario='' planner=economic out='' exit_on_done=false config='' params=()
 while [ $# -gt 0 ]; do
   case "$1" in
     -h|--help) usage; exit 0 ;;
-    --scenario) scenario="${2:?--scenario needs a file}"; shift 2 ;;
-    --planner) planner="${2:?--planner needs a name}"; shift 2 ;;
-    --out) out="${2:?--out needs a directory}"; shift 2 ;;
+    --scenario) scenario="$(value world.sh --scenario "a file" "${@:2}")"; shift 2 ;;
+    --planner) planner="$(value world.sh --planner "a name" "${@:2}")"; shift 2 ;;
+    --out) out="$(value world.sh --out "a directory" "${@:2}")"; shift 2 ;;
     --exit-on-done) exit_on_done=true; shift ;;
-    --config) config="${2:?--config needs a file}"; shift 2 ;;
-    --param) params+=("${2:?--param needs NAME:=VALUE}"); shift 2 ;;
+    --config) config="$(value world.sh --config "a file" "${@:2}")"; shift 2 ;;
+    --param) params+=("$(value world.sh --param "NAME:=VALUE" "${@:2}")"); shift 2 ;;
     --) shift; break ;;
     *) echo "world.sh: unknown argument: $1" >&2; usage >&2; exit 2 ;;
   esac

@@ -347,3 +347,12 @@ def test_the_dds_bench_measures_a_reliable_delivery_to_every_subscriber():
     assert record['delivered'] == 100.0 and record['subscribers'] == 2
     assert record['receive_us'] > 0 and record['publish_us'] > 0
     assert ddsbench.rows([record])[-1].startswith('| 2 | 300 | 40 | 100.0 | ')
+
+
+@pytest.mark.parametrize('target', ['dds', 'mission', 'allocation'])
+def test_a_bench_refuses_an_out_it_could_never_write_before_it_runs(tmp_path, target):
+    (tmp_path / 'file').write_text('')
+    done = run('bench', target, '--out', str(tmp_path / 'file' / 'table.md'))
+    assert done.returncode == 2 and '--out' in done.stderr
+    done = run('bench', target, '--out', str(tmp_path))
+    assert done.returncode == 2 and 'is a directory' in done.stderr

@@ -21,6 +21,13 @@ def test_every_script_has_help(name):
     ('mission', ['--scenario', 'a', '--out', 'o', '--timeout', 'soon'], '--timeout'),
     ('mission', ['--scenario', 'a', '--out', 'o', '--uavs-per-process', '0'],
      '--uavs-per-process'),
+    ('mission', ['--scenario', 'a', '--out', 'o', '--uavs-per-process', '00'],
+     '--uavs-per-process'),                    # zero however written: never a loop
+    ('mission', ['--scenario', 'a', '--out', 'o', '--timeout', '000'], '--timeout'),
+    ('mission', ['--scenario', 'a', '--out'], '--out needs'),
+    ('mission', ['--scenario', 'a', '--out', 'o', '--param'], '--param needs'),
+    ('world', ['--scenario'], '--scenario needs'),
+    ('uav', ['--scenario', 'a', '--table', 't', '--id'], '--id needs'),
     ('uav', ['--scenario', 'a', '--table', 't', '--id', 'one'], '--id'),
     ('world', ['--bogus'], 'unknown argument'),
     ('setup', ['--bogus'], 'unknown argument'),

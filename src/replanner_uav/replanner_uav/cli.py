@@ -410,7 +410,20 @@ def cmd_evaluate(args) -> int:
 def cmd_bench(args) -> int:
     commands = {'mission': bench_mission, 'faults': bench_faults, 'train': bench_train,
                 'allocation': bench_allocation, 'dds': bench_dds}
+    _check_out(args.out)
     return commands[args.target](args)
+
+
+def _check_out(path) -> None:
+    """Refuse at once an ``--out`` that could never be written (before a long run)."""
+    if path is None:
+        return
+    target = Path(path)
+    if target.is_dir():
+        raise InputError('--out', f'{path} is a directory')
+    parent = next(p for p in target.resolve().parents if p.exists())
+    if not parent.is_dir():
+        raise InputError('--out', f'{parent} is not a directory')
 
 
 def bench_faults(args) -> int:
