@@ -356,3 +356,10 @@ def test_a_bench_refuses_an_out_it_could_never_write_before_it_runs(tmp_path, ta
     assert done.returncode == 2 and '--out' in done.stderr
     done = run('bench', target, '--out', str(tmp_path))
     assert done.returncode == 2 and 'is a directory' in done.stderr
+
+
+def test_a_baseline_has_no_messages_to_record(tmp_path):
+    done = run('fly', '--scenario', ROOT / 'config' / 'case_study.yaml', '--planner', 'greedy',
+               '--out', tmp_path / 'r.json', '--record', tmp_path / 'm.mcap')
+    assert done.returncode == 2 and 'record' in done.stderr
+    assert not (tmp_path / 'm.mcap').exists() and not (tmp_path / 'r.json').exists()

@@ -116,3 +116,38 @@ def test_a_market_session_that_keeps_turning_is_not_a_stall(small_scenario, smal
         agent.poll = lambda now: []
     with pytest.raises(Stalled, match='no step and no market turn'):
         silent.run(stall_after=0.08)
+
+
+def test_a_recorded_mission_is_the_same_and_its_recording_opens_with_the_mcap_readers(
+        small_scenario, small_tables, tmp_path):
+    """Every transmission on its topic as std_msgs/String in CDR (the ros2 profile),
+    stamped in simulated time and in order, and recording changes nothing."""
+    from collections import Counter
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from replanner_msgs_py.messages import Tick, decode
+    path = tmp_path / 'rec' / 'mission.mcap'
+    plain = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
+    recorded = fly(small_scenario, small_tables['economic'], 'economic', small_settings(),
+                   record=path)
+    assert recorded == plain
+    topics, stamps, ticks = Counter(), [], []
+    with open(path, 'rb') as f:
+        read = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    for schema, channel, record, ros_msg in read:
+        assert (schema.name, schema.encoding, channel.message_encoding) == \
+            ('std_msgs/msg/String', 'ros2msg', 'cdr')
+        topics[channel.topic] += 1
+        stamps.append(record.log_time)
+        message = decode(ros_msg.data).message
+        if isinstance(message, Tick):
+            ticks.append(message.step)
+    assert stamps == sorted(stamps)
+    assert {'world/tick', 'world/action', 'market/auction', 'market/bid', 'market/award',
+            'market/ack'} <= set(topics)
+    m = plain['messages']
+    assert topics['market/bid'] >= m['bid_sheets'] and topics['market/ack'] >= m['acks']
+    assert sorted(set(ticks)) == list(range(plain['steps'] + 1))
+    assert not list(path.parent.glob('.*.tmp'))          # renamed into place, whole

@@ -136,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--kill', metavar='U@S[+M]', action='append', default=[],
                    help='UAV U dies for good at step S, after M deliveries of that step '
                         '(repeatable)')
+    p.add_argument('--record', metavar='FILE.mcap', default=None,
+                   help='also write every transmission of the mission (every topic, '
+                        'std_msgs/String, simulated time) as a ROS 2 MCAP recording')
     _allow_incomplete(p)
 
     p = sub.add_parser('tables', help='print the directory of the cached tables (training '
@@ -310,14 +313,15 @@ def cmd_fly(args) -> int:
             raise InputError('kill', f'UAV {kill.uav} is killed twice (a kill is for good)')
         killed.add(kill.uav)
     if args.planner in BASELINES:
-        if faults.active or kills:
-            raise InputError('faults', 'baselines fly without messages')
+        if faults.active or kills or args.record:
+            raise InputError('faults' if faults.active or kills else 'record',
+                             'baselines fly without messages')
         result = fly_baseline(scenario, args.planner, settings)
     else:
         tables = load_tables(args.tables, scenario) if args.tables else \
             cached_tables(scenario, settings, args.planner, args.cache)
         result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed,
-                     faults, args.fault_seed, kills)
+                     faults, args.fault_seed, kills, record=args.record)
     out = Path(args.out).resolve()
     png = Path(args.png).resolve() if args.png else out.with_suffix('.png')
     write_json(out, result)

@@ -42,19 +42,26 @@ def make_agents(scenario: Scenario, tables, planner: str, settings: Settings,
 
 def fly(scenario: Scenario, tables, planner: str, settings: Settings,
         seed: int | None = None, faults: FaultModel = FaultModel(), fault_seed: int = 0,
-        kills=(), observer=None) -> dict:
+        kills=(), observer=None, record=None) -> dict:
     """Fly one mission and return its ``replanner.result/1`` document.
 
     Exactly the protocol of the ROS nodes, in one process. With ``faults`` or ``kills``
     the result has a ``faults`` block with what was injected; ``observer(network)`` is
-    called after every delivery.
+    called after every delivery; ``record`` (a path) gets every transmission as an MCAP
+    recording (see :mod:`replanner_msgs_py.recording`), in simulated seconds.
     """
     seed = scenario.seed if seed is None else seed
     world = WorldController(scenario, settings.reward, settings.learning.gamma,
                             WorldParams(planner=planner))
     agents = make_agents(scenario, tables, planner, settings, seed)
-    network = SimNetwork(world, agents, faults, fault_seed, kills, observer)
-    network.run()
+    if record is None:
+        network = SimNetwork(world, agents, faults, fault_seed, kills, observer)
+        network.run()
+    else:
+        from replanner_msgs_py.recording import Recorder
+        with Recorder(record) as recorder:
+            network = SimNetwork(world, agents, faults, fault_seed, kills, observer, recorder)
+            network.run()
     result = world.result
     if faults.active or kills:
         result['faults'] = network.faults_block(faults, fault_seed, kills)

@@ -13,8 +13,8 @@ from collections import Counter
 from dataclasses import dataclass
 
 from replanner_msgs_py.faults import FaultInjector, FaultModel, Kill
-from replanner_msgs_py.messages import (ADDRESSED, MARKET_TYPES, WORLD, ActionReport,
-                                        Envelope, Heartbeat, Message, Tick)
+from replanner_msgs_py.messages import (ADDRESSED, MARKET_TYPES, TOPICS, WORLD, ActionReport,
+                                        Envelope, Heartbeat, Message, Tick, encode)
 
 LATENCY = 0.001
 """Simulated seconds a message takes to arrive."""
@@ -41,7 +41,7 @@ class SimNetwork:
     """Broadcast among the world (id -1) and the UAV agents, with faults and kills."""
 
     def __init__(self, world, agents, faults: FaultModel = FaultModel(), fault_seed: int = 0,
-                 kills=(), observer=None):
+                 kills=(), observer=None, recorder=None):
         self.world = world
         self.agents = {agent.uav: agent for agent in agents}
         self.injector = FaultInjector(faults, fault_seed)
@@ -51,6 +51,8 @@ class SimNetwork:
         """For each kill: the victim was in a market session."""
         self.observer = observer
         """Called with the network after every delivery (invariant checks)."""
+        self.recorder = recorder
+        """A :class:`~replanner_msgs_py.recording.Recorder` of every transmission, or None."""
         self.now = 0.0
         self.deliveries = 0
         self.step = -1
@@ -121,6 +123,8 @@ class SimNetwork:
                 self._check_kills()
             envelope = Envelope(epoch, self._seq[sender], message)
             self._seq[sender] += 1
+            if self.recorder is not None:
+                self.recorder.record(TOPICS[type(message)], encode(envelope), self.now)
             for receiver in self._receivers(sender, message):
                 for delay in self.injector.fate():
                     self._order += 1
