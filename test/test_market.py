@@ -943,3 +943,58 @@ def test_only_the_members_of_a_trade_announce_again_and_a_nudge_gets_the_rest(co
     assert kept.seller == uav and not kept.trust
     agents[uav].on_message(Nudge(kept.auction, (uav + 1) % n, uav), 1e6)
     assert bus.published[-1] == kept
+
+
+class SteppedBus(LocalBus):
+    """A :class:`LocalBus` that delivers one message at a time, for a test to stop in a
+    state it wants."""
+
+    def deliver_until(self, condition, now=0.0):
+        while self.queue:
+            self.deliver(self.queue.popleft(), now)
+            if condition():
+                return True
+        return False
+
+
+def stopped_at_an_implied_announcement():
+    """Six UAVs in a session, stopped where UAV 0 is in an announcement phase holding an
+    announcement it implied for another member: (agents, bus, that member)."""
+    bus = SteppedBus()
+    agents = make_market(6, 14, [1] * 14, 90, 3, TOUR_ONLY, bus)
+    for a in agents:
+        a.begin(0, range(6), 0.0)
+
+    def implied_at_0():
+        r = agents[0].session.round
+        return r.phase == 'announce' and r.index > 0 and any(
+            u != 0 and u in r.announces for u in range(6))
+    assert bus.deliver_until(implied_at_0)
+    r = agents[0].session.round
+    return agents, bus, min(u for u in r.announces if u != 0)
+
+
+def test_an_announcement_other_than_the_one_implied_is_dropped_and_the_implied_stands():
+    agents, bus, member = stopped_at_an_implied_announcement()
+    r = agents[0].session.round
+    implied = r.announces[member]
+    forged = replace(implied, lots=(Lot(0, agents[0].contract_pois[0], 1.0, 1.0, 0.0),))
+    agents[0].on_message(forged, 0.0)
+    assert agents[0].dropped['announcement other than the one implied or heard'] == 1
+    assert r.announces[member] is implied
+    agents[0].on_message(implied, 0.0)               # the same again: nothing to drop
+    assert agents[0].dropped['announcement other than the one implied or heard'] == 1
+
+
+def test_a_member_behind_answers_a_nudge_about_a_later_round_with_its_own_round():
+    """A peer that went on waits for this UAV's part of a round it has not reached: it
+    sends again what it sent in its own round, so that the peer hears it is alive."""
+    agents, bus, _ = stopped_at_an_implied_announcement()
+    behind = agents[0]
+    r = behind.session.round
+    own = behind._sent_about(behind._auction(r.index))
+    assert own                                   # it sent (or keeps) its announcement
+    bus.queue.clear()
+    later = behind._auction(r.index + 1)
+    behind.on_message(Nudge(later, 1, 0), 10.0)
+    assert list(bus.queue) == own

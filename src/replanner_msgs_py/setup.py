@@ -10,7 +10,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
     ],
-    install_requires=['setuptools', 'mcap', 'mcap-ros2-support'],
+    install_requires=['setuptools'],
     zip_safe=True,
     description='REPlanner market messages: typed dataclasses with a strict JSON codec.',
     license='Apache-2.0',

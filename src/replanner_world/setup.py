@@ -11,7 +11,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
     ],
     install_requires=['setuptools', 'numpy', 'numba', 'PyYAML', 'matplotlib', 'gymnasium',
-                      'pettingzoo', 'replanner_msgs_py'],
+                      'pettingzoo', 'mcap', 'mcap-ros2-support', 'replanner_msgs_py'],
     zip_safe=True,
     description='REPlanner world: grid rules, scenarios, metrics and the mission plot.',
     license='Apache-2.0',

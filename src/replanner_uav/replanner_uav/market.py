@@ -164,8 +164,6 @@ class _Round:
     lots: dict = field(default_factory=dict)
     """contract -> the :class:`Lot` this UAV announced."""
     trust: bool = False
-    reserve: dict = field(default_factory=dict)
-    """What each lot of its own is worth to this UAV (announced with the lot)."""
     award: Award | None = None
     sold: bool | None = None
     """Its award closed: sold (True) or not (False); None while the winner's ack is due."""
@@ -492,11 +490,12 @@ class MarketAgent:
         for message in sent:
             self._republish(message, now)
         s = self.session
-        if not sent and session == s.id and not s.done and index > s.round.index:
+        if sent or session != s.id or index <= s.round.index:
+            return
+        if not s.done:
             for message in self._sent_about(self._auction(s.round.index)):
                 self._republish(message, now)
-        if not sent and session == s.id and s.done and index > s.round.index \
-                and parse_auction(m.auction)[1] % self.n_uavs == self.uav:
+        elif parse_auction(m.auction)[1] % self.n_uavs == self.uav:
             turn = parse_auction(m.auction)[1]
             self._send_recorded(Announce(m.auction, session, turn, self.uav))
             self._send_recorded(Bids(m.auction, self.uav, ()))
@@ -847,21 +846,20 @@ class MarketAgent:
             r.lots = {lot.contract: lot for lot in implied.lots}
             r.trust = False
         self.journal[(implied.auction, Announce)] = implied   # for a peer that nudges
-        r.reserve = {c: lot.reserve for c, lot in r.lots.items()}
 
     def _lots(self) -> tuple[dict[int, Lot], bool]:
         """What this UAV offers this round, and whether in trust: its contracts in trust
         not offered since the last trade, or else its own such contracts that can still
         move this stage."""
-        s, r = self.session, self.session.round
+        s = self.session
         lots = {c: Lot(c, poi) for c, poi in sorted(self.trust.items()) if c not in s.tested}
         if lots:
             return lots, True
         for c, poi in sorted(self.wallet.contracts.items()):
             if c not in s.tested and s.moves[c] < len(s.members):
                 finish, without = (round(f, 6) for f in self.valuer.quote(poi))
-                r.reserve[c] = round(float(self.valuer.reservation(poi)), 6)
-                lots[c] = Lot(c, poi, finish, without, r.reserve[c])
+                reserve = round(float(self.valuer.reservation(poi)), 6)
+                lots[c] = Lot(c, poi, finish, without, reserve)
         return lots, False
 
     def _offer_fits(self, m: Offer) -> bool:
@@ -903,7 +901,7 @@ class MarketAgent:
         (None: a swap this UAV cannot take)."""
         r = self.session.round
         if m.swap is None:
-            return m.price - r.reserve[m.contract]
+            return m.price - r.lots[m.contract].reserve
         poi = self.contract_pois[m.swap]
         if self.wallet.holds_poi(poi) or not self.valuer.can_serve(poi) \
                 or self.wallet.capital < -m.price:
@@ -1122,12 +1120,14 @@ class LocalBus:
 
     def drain(self, now: float = 0.0) -> None:
         while self.queue:
-            message = self.queue.popleft()
-            for agent in self.agents:
-                if agent.uav != message.sender and (not isinstance(message, ADDRESSED)
-                                                    or agent.uav == message.auctioneer):
-                    agent.on_message(message, now)
-                    self.delivered += 1
+            self.deliver(self.queue.popleft(), now)
+
+    def deliver(self, message: Message, now: float = 0.0) -> None:
+        for agent in self.agents:
+            if agent.uav != message.sender and (not isinstance(message, ADDRESSED)
+                                                or agent.uav == message.auctioneer):
+                agent.on_message(message, now)
+                self.delivered += 1
 
 
 def run_session(agents, session: int, now: float = 0.0, remaining=()) -> bool:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from replanner_msgs_py.faults import FaultModel
 from replanner_world.controller import WorldController, WorldParams
+from replanner_world.fields import atomic_write
+from replanner_world.recording import Recorder
 from replanner_world.scenario import Scenario
 
 from .agent import UavAgent
@@ -48,20 +50,29 @@ def fly(scenario: Scenario, tables, planner: str, settings: Settings,
     Exactly the protocol of the ROS nodes, in one process. With ``faults`` or ``kills``
     the result has a ``faults`` block with what was injected; ``observer(network)`` is
     called after every delivery; ``record`` (a path) gets every transmission as an MCAP
-    recording (see :mod:`replanner_msgs_py.recording`), in simulated seconds.
+    recording (see :mod:`replanner_world.recording`), in simulated seconds.
     """
     seed = scenario.seed if seed is None else seed
     world = WorldController(scenario, settings.reward, settings.learning.gamma,
                             WorldParams(planner=planner))
     agents = make_agents(scenario, tables, planner, settings, seed)
-    if record is None:
-        network = SimNetwork(world, agents, faults, fault_seed, kills, observer)
+    def run(recorder=None) -> SimNetwork:
+        network = SimNetwork(world, agents, faults, fault_seed, kills, observer, recorder)
         network.run()
+        return network
+
+    if record is None:
+        network = run()
     else:
-        from replanner_msgs_py.recording import Recorder
-        with Recorder(record) as recorder:
-            network = SimNetwork(world, agents, faults, fault_seed, kills, observer, recorder)
-            network.run()
+        flown = []
+
+        def write(tmp):
+            with open(tmp, 'wb') as handle:
+                recorder = Recorder(handle)
+                flown.append(run(recorder))
+                recorder.finish()
+        atomic_write(record, write)
+        network, = flown
     result = world.result
     if faults.active or kills:
         result['faults'] = network.faults_block(faults, fault_seed, kills)

@@ -52,7 +52,7 @@ class SimNetwork:
         self.observer = observer
         """Called with the network after every delivery (invariant checks)."""
         self.recorder = recorder
-        """A :class:`~replanner_msgs_py.recording.Recorder` of every transmission, or None."""
+        """A :class:`~replanner_world.recording.Recorder` of every transmission, or None."""
         self.now = 0.0
         self.deliveries = 0
         self.step = -1

@@ -64,6 +64,7 @@ class ReplannerParallelEnv(ParallelEnv):
         self.gamma = gamma
         self.render_mode = None
         self.possible_agents = [f'uav_{u}' for u in range(scenario.n_uavs)]
+        self._index = {agent: u for u, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._world = World(scenario)
         self._dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
@@ -102,7 +103,7 @@ class ReplannerParallelEnv(ParallelEnv):
             raise RuntimeError('the episode is over: reset the environment')
         chosen = np.zeros(s.n_uavs, dtype=np.int64)
         for agent, action in actions.items():
-            chosen[self.possible_agents.index(agent)] = int(action)
+            chosen[self._index[agent]] = int(action)
         goals = ((w.remaining > 0) & ~w.visited)[None]
         old, moving = w.cells[None].copy(), w.alive[None].copy()
         out = w.step(chosen)
@@ -114,7 +115,7 @@ class ReplannerParallelEnv(ParallelEnv):
         self._rewards += step_rewards
         agents = self.agents
         observations = self._observations()
-        rewards = {a: float(step_rewards[self.possible_agents.index(a)]) for a in agents}
+        rewards = {a: float(step_rewards[self._index[a]]) for a in agents}
         terminations = {a: bool(w.terminated) for a in agents}
         truncations = {a: bool(w.truncated) for a in agents}
         infos = {a: {} for a in agents}
@@ -136,7 +137,7 @@ class ReplannerParallelEnv(ParallelEnv):
         refused = grid.refused[w.cells]
         out = {}
         for agent in self.agents:
-            u = self.possible_agents.index(agent)
+            u = self._index[agent]
             vector = np.concatenate([cells[u], [clock], cells.ravel(),
                                      np.column_stack([pois, w.visited[u]]).ravel()])
             out[agent] = {'observation': vector.astype(np.float32),
