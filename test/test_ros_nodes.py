@@ -3,6 +3,7 @@ import json
 import os
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +23,9 @@ from replanner_world.fields import write_json  # noqa: E402
 from replanner_world.world_node import WorldNode  # noqa: E402
 
 from conftest import small_settings  # noqa: E402
+from replanner_uav.config import Settings  # noqa: E402
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 DOMAIN = 100 + os.getpid() % 100
@@ -123,6 +127,36 @@ def test_world_and_uav_nodes_fly_the_same_mission_as_the_engine(context, files, 
     written = json.loads((tmp_path / 'result.json').read_text())
     assert written == expected and (tmp_path / 'result.png').exists()
     assert world.result['market_breaches'] == []
+    assert sum(world.link.bad.values()) == 0
+
+
+@pytest.fixture(scope='module')
+def live_case_study(tmp_path_factory):
+    """The case study with 4 POIs appearing and 3 moving between steps 10 and 60, and its
+    economic tables (trained on what is known at step 0), as the nodes read them."""
+    from replanner_uav.store import train_tables
+    from replanner_world.scenario import load_scenario
+    scenario = load_scenario(CONFIG / 'case_study_dynamic.yaml')
+    root = tmp_path_factory.mktemp('live')
+    write_json(root / 'scenario.json', scenario.to_json())
+    tables, _ = train_tables(scenario, Settings(), 'economic', root / 'economic',
+                             progress=False)
+    return scenario, root, [t.values for t in tables]
+
+
+def test_the_live_case_study_flies_the_same_over_ros_as_in_process(context, live_case_study,
+                                                                   tmp_path):
+    scenario, root, tables = live_case_study
+    settings = Settings()
+    expected = fly(scenario, tables, 'economic', settings)
+    assert expected['gc'] == 100.0 and expected['market_breaches'] == []
+    world, uavs, executor = start_swarm(context, root, 'economic', scenario.n_uavs, settings,
+                                        tmp_path)
+    try:
+        assert spin_until(executor, lambda: world.finished, timeout=120.0)
+    finally:
+        stop_swarm(executor, [world, *uavs])
+    assert world.result == expected
     assert sum(world.link.bad.values()) == 0
 
 

@@ -84,6 +84,14 @@ def test_impossible_scenario_is_refused():
     assert caught.value.field == 'scenario.nfz_fraction'
 
 
+def _free(data, nth=0):
+    """A free cell of the scenario document ``data`` (no start, POI or NFZ)."""
+    taken = {tuple(c) for key in ('uav_starts', 'pois', 'no_fly_zones') for c in data[key]}
+    free = [[x, y] for x in range(data['width']) for y in range(data['length'])
+            if (x, y) not in taken]
+    return free[nth]
+
+
 def _valid():
     return generate(ScenarioConfig(width=8, length=8, uav_count=2, poi_count=3,
                                    nfz_fraction=0.1, nfz_block_min=1, nfz_block_max=2)).to_json()
@@ -95,7 +103,23 @@ def _valid():
     (lambda d: d['pois'].__setitem__(0, [99, 0]), 'scenario.pois[0]'),
     (lambda d: d['uav_starts'].__setitem__(0, [1]), 'scenario.uav_starts[0]'),
     (lambda d: d.update(max_steps='many'), 'scenario.max_steps'),
-    (lambda d: d.update(poi_appear=[0, 0, 35]), 'scenario.poi_appear'),
+    (lambda d: d.update(poi_appear=[0, 35]), 'scenario.poi_appear'),
+    (lambda d: d.update(poi_appear=[0, 0, 999]), 'scenario.poi_appear[2]'),
+    (lambda d: d.update(poi_moves=[{'step': 0, 'poi': 1, 'to': _free(d)}]),
+     'scenario.poi_moves[0].step'),
+    (lambda d: d.update(poi_moves=[{'step': 9, 'poi': 1, 'to': _free(d)},
+                                   {'step': 5, 'poi': 0, 'to': _free(d, 1)}]),
+     'scenario.poi_moves[1].step'),
+    (lambda d: d.update(poi_moves=[{'step': 4, 'poi': 3, 'to': _free(d)}]),
+     'scenario.poi_moves[0].poi'),
+    (lambda d: d.update(poi_moves=[{'step': 4, 'poi': 0, 'to': d['uav_starts'][1]}]),
+     'scenario.poi_moves[0].to'),
+    (lambda d: d.update(poi_moves=[{'step': 4, 'poi': 0, 'to': d['no_fly_zones'][0]}]),
+     'scenario.poi_moves[0].to'),
+    (lambda d: d.update(poi_moves=[{'step': 4, 'poi': 0, 'to': d['pois'][1]}]),
+     'scenario.poi_moves[0].to'),
+    (lambda d: d.update(poi_moves=[{'step': 4, 'poi': 0, 'to': [2, 2], 'speed': 1}]),
+     'scenario.poi_moves[0].speed'),
     (lambda d: d.pop('width'), 'scenario.width'),
 ])
 def test_bad_scenario_json_names_the_field(mutate, field):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -199,12 +199,18 @@ class Tick:
     """Each UAV's cell ``[x, y]``."""
     alive: tuple[bool, ...]
     remaining: tuple[int, ...]
-    """Visits each POI still needs."""
+    """Visits each POI still needs (none yet for a POI that has not appeared)."""
     visited: tuple[tuple[int, ...], ...]
     """The POIs each UAV's visits have counted for."""
     idle: tuple[bool, ...]
     """Each UAV's report with its last action: it had nothing to fly to."""
     done: bool
+    pois: tuple[tuple[int, ...], ...] = ()
+    """Each POI's cell ``[x, y]`` at this step, ``[]`` for one that has not appeared: all
+    a UAV knows of the POIs (empty for a mission whose POIs never change)."""
+    board: int = 0
+    """The step at which a POI last appeared or moved: a market session, with a roll call,
+    runs at that step."""
 
     @property
     def sender(self) -> int:

@@ -24,7 +24,7 @@ from replanner_msgs_py.schema import InputError, require
 from replanner_world.scenario import Scenario
 
 from .config import Settings
-from .market import initial_deal
+from .market import initial_deal, radio_groups
 from .uav import UavBrain
 
 
@@ -159,9 +159,32 @@ class UavAgent:
         self.brain.observe_tick(tick)
         if self._market_due(tick):
             self.brain.prepare_market()
-            members = [u for u, alive in enumerate(tick.alive) if alive]
+            members, adopt = self._radio_group(tick)
             self.market.begin(tick.step, members, now, tick.remaining,
-                              roll=self._roll_due(tick))
+                              roll=self._roll_due(tick), adopt=adopt)
+
+    def _radio_group(self, tick: Tick) -> tuple[list[int], set | None]:
+        """The members of this UAV's session: every live UAV, or under ``market.comm_range``
+        its radio group (:func:`~replanner_uav.market.radio_groups`); and, for a group that
+        is not the whole swarm, the POIs whose contracts nobody holds it may take: those
+        that appeared at this step, nearest to one of its members (ties to the lower
+        UAV). A lost UAV's contracts are re-placed only by a roll call that reaches every
+        live UAV."""
+        live = [u for u, alive in enumerate(tick.alive) if alive]
+        comm_range = self.settings.market.comm_range
+        if comm_range <= 0:
+            return live, None
+        group = next(g for g in radio_groups(tick.cells, tick.alive, comm_range)
+                     if self.uav in g)
+        if len(group) == len(live):
+            return group, None
+        cells = np.array(tick.cells, dtype=float)
+        adopt = set()
+        for poi in self.brain.appeared:
+            gap = np.hypot(*(cells[live] - tick.pois[poi]).T)
+            if live[int(np.argmin(gap))] in group:
+                adopt.add(poi)
+        return group, adopt
 
     def _same_step(self, tick: Tick, now: float) -> None:
         """The world sent this step's tick again: a UAV was lost meanwhile (the set of
@@ -186,13 +209,15 @@ class UavAgent:
         period = self.settings.market.period
         return self.market is not None and (
             tick.step == 0 or (period > 0 and tick.step % period == 0)
-            or tick.roster == tick.step)
+            or tick.step in (tick.roster, tick.board))
 
     @staticmethod
     def _roll_due(tick: Tick) -> bool:
         """The set of live UAVs changed at this step (at step 0: a UAV never appeared, and
-        its share of the deal is nobody's)."""
-        return tick.roster == tick.step and (tick.step > 0 or not all(tick.alive))
+        its share of the deal is nobody's), or a POI appeared or moved: the contracts that
+        nobody holds (a new POI's) go to the caller, in trust, to be placed."""
+        return (tick.roster == tick.step and (tick.step > 0 or not all(tick.alive))) \
+            or tick.board == tick.step > 0
 
     def _join(self, tick: Tick) -> None:
         """The first tick this UAV flies in. From step 0 it takes its share of the initial
@@ -202,7 +227,7 @@ class UavAgent:
         if self.market is None or tick.step > 0:
             return
         deal = initial_deal(self.scenario.redundancy, range(self.scenario.n_uavs),
-                            self.deal_seed)
+                            self.deal_seed, present=[r > 0 for r in tick.remaining])
         self.brain.deal(deal[self.uav])
 
     def _left_out(self) -> None:
@@ -253,3 +278,9 @@ class UavAgent:
                     'tick.cells', 'off the grid')
         for pois in tick.visited:
             require(all(0 <= p < s.n_pois for p in pois), 'tick.visited', 'no such POI')
+        require(len(tick.pois) == (s.n_pois if s.dynamic else 0), 'tick.pois',
+                'not one per POI of a mission whose POIs change (none otherwise)')
+        for cell in tick.pois:
+            require(cell == () or (len(cell) == 2 and 0 <= cell[0] < s.width
+                                   and 0 <= cell[1] < s.length), 'tick.pois', 'off the grid')
+        require(0 <= tick.board <= tick.step, 'tick.board', 'not a step of the mission')

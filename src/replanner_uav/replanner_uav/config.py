@@ -100,9 +100,14 @@ class MarketConfig:
     """The same, in a session's second stage: once its trades have converged, every member
     offers its contracts again with a step of the pair's later finish worth this much, so
     that work moves off the UAVs that would finish last (0: no second stage)."""
+    comm_range: float = 0.0
+    """Radio range in cells (straight-line distance between cells, at the tick): a UAV
+    trades only with UAVs it hears, in the group the tick's positions put it in, every
+    member within range of every other (no relay); 0: unlimited."""
 
     def __post_init__(self):
         require(self.capital >= 0, 'market.capital', 'must be non-negative')
+        require(self.comm_range >= 0, 'market.comm_range', 'must be non-negative (0: unlimited)')
         require(self.min_gain > 0, 'market.min_gain', 'must be positive')
         require(self.period >= 0, 'market.period', 'must be non-negative')
         require(self.max_rounds >= 1, 'market.max_rounds', 'must be at least 1')

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from replanner_world.reward import euclidean_to
-from replanner_world.rules import HOVER, collisions_of
+from replanner_world.rules import HOVER, N_ACTIONS, collisions_of, shortest_steps
 from replanner_world.scenario import Scenario
 
 from .config import Settings
@@ -24,9 +24,18 @@ class GoalUpdate:
     def __init__(self, scenario: Scenario, settings: Settings):
         self.scenario = scenario
         self.settings = settings
-        self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
-        self.poi_of_cell = np.full(scenario.grid.n_cells, -1, dtype=np.int64)
-        self.poi_of_cell[scenario.poi_cells] = np.arange(scenario.n_pois)
+        self.place(scenario.board(0))
+
+    def place(self, board: np.ndarray) -> None:
+        """Learn towards the POIs where ``board`` (flat cells, -1: not known) has them; a
+        goal not known yet learns nothing of where it will be."""
+        s = self.scenario
+        board = np.asarray(board, dtype=np.int64)
+        known = board >= 0
+        self.board = board.copy()
+        self.dist = euclidean_to(s.width, s.length, np.where(known, board, 0)) * known
+        self.poi_of_cell = np.full(s.grid.n_cells, -1, dtype=np.int64)
+        self.poi_of_cell[board[known]] = np.flatnonzero(known)
 
     def __call__(self, q, old, actions, new, moving, travel, violations, collisions,
                  goals: np.ndarray | None = None, targets: np.ndarray | None = None):
@@ -62,6 +71,10 @@ class OnlineLearner:
     def learn(self, before, action: int, after) -> None:
         """``before``/``after``: the ticks around the UAV's ``action``."""
         grid = self.scenario.grid
+        if after.pois:
+            board = tick_board(grid, after.pois)
+            if not np.array_equal(board, self.update.board):
+                self.update.place(board)
         old = np.array([grid.index(c) for c in before.cells])
         new = np.array([grid.index(c) for c in after.cells])
         alive = np.array(before.alive) & np.array(after.alive)
@@ -71,3 +84,49 @@ class OnlineLearner:
             old[me], action, new[me], True, grid.travel[old[me], action],
             grid.refused[old[me], action], collisions[0, me])))
         self.transitions += 1
+
+
+def tick_board(grid, pois) -> np.ndarray:
+    """A tick's POIs as flat cells, -1 for one not there yet."""
+    return np.array([grid.index(c) if c else -1 for c in pois], dtype=np.int64)
+
+
+PLANNING_SWEEPS = 200
+"""Sweeps at most of :func:`learn_goal` (a sweep in order of distance from the goal carries
+values along every shortest route at once, so it converges in a handful)."""
+
+
+def learn_goal(values: np.ndarray, scenario: Scenario, settings: Settings, goal: int,
+               cell: int, tolerance: float = 1e-4) -> int:
+    """A POI appeared at, or moved to, flat ``cell``: learn goal ``goal``'s column of one
+    UAV's (cells, goals, actions) table, in place, before flying there.
+
+    It is the very update of :class:`GoalUpdate`, applied to every move of the UAV's own
+    model of the map (the map and the move rules are public; collisions are not
+    foreseeable and count nothing) with a learning rate of 1, which a deterministic model
+    allows: Q-learning in the UAV's head, swept until no value changes by ``tolerance``.
+    Cells that cannot reach ``cell`` keep their values. Returns the sweeps it took.
+    """
+    grid, reward = scenario.grid, settings.reward
+    steps = shortest_steps(grid, int(cell))
+    near = np.flatnonzero(steps > 0)
+    order = near[np.argsort(steps[near], kind='stable')]
+    old = np.repeat(order, N_ACTIONS)[:, None]
+    actions = np.tile(np.arange(N_ACTIONS), order.size)[:, None]
+    new = grid.next_cell[old, actions]
+    shared = (reward.base(grid.travel[old, actions], grid.refused[old, actions], 0)
+              - reward.time_cost(scenario.max_steps)).astype(np.float32)
+    dist = euclidean_to(scenario.width, scenario.length, np.array([cell]))
+    reached = np.where(new == cell, 0, -1)
+    q = np.ascontiguousarray(values[:, goal, :])[None, :, :, None]
+    none = np.empty((0, 0), dtype=np.int64)
+    for sweep in range(1, PLANNING_SWEEPS + 1):
+        before = q[0, order, :, 0].copy()
+        q_update(q, old, actions, new, np.ones(old.shape, dtype=bool), shared, dist, reached,
+                 np.float32(reward.poi_reward), np.float32(settings.learning.gamma),
+                 np.float32(reward.alpha), np.float32(1.0), np.empty((0, 0, 0), dtype=bool),
+                 none, none, HOVER)
+        if np.abs(q[0, order, :, 0] - before).max() < tolerance:
+            break
+    values[:, goal, :] = q[0, :, :, 0]
+    return sweep

@@ -112,12 +112,14 @@ class Wallet:
         return poi in self.contracts.values()
 
 
-def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
+def initial_deal(redundancy, uavs, seed: int, present=None) -> dict[int, dict[int, int]]:
     """Deal every contract at random and evenly, never two contracts of one POI to one UAV.
 
     POIs come in random order and each gives its contracts to that many of the least-loaded
     UAVs, so holdings never differ by more than one. A pure function of the scenario seed and
-    the UAV set, so that every UAV computes the same deal on its own.
+    the UAV set, so that every UAV computes the same deal on its own. With ``present`` (a
+    flag per POI), only the contracts of the POIs present at the start are dealt; the others
+    enter the market when their POI appears.
     """
     rng = np.random.default_rng([seed, 0x5EED])
     uavs = sorted(uavs)
@@ -125,10 +127,30 @@ def initial_deal(redundancy, uavs, seed: int) -> dict[int, dict[int, int]]:
     first = np.cumsum([0] + list(redundancy))
     held: dict[int, dict[int, int]] = {u: {} for u in uavs}
     for poi in rng.permutation(len(redundancy)).tolist():
+        if present is not None and not present[poi]:
+            continue
         takers = sorted(uavs, key=lambda u: (len(held[u]), rank[u]))[:redundancy[poi]]
         for copy, uav in enumerate(takers):
             held[uav][int(first[poi]) + copy] = poi
     return held
+
+
+def radio_groups(cells, alive, comm_range: float) -> list[list[int]]:
+    """The live UAVs in groups whose members all hear each other: in id order, each UAV not
+    yet grouped founds a group, which every later one within ``comm_range`` of all its
+    members joins. A pure function of the tick, so every UAV finds the same groups."""
+    cells = np.asarray(cells, dtype=float)
+    near = np.hypot(*(cells[:, None, :] - cells[None, :, :]).transpose(2, 0, 1)) <= comm_range
+    left = [u for u, a in enumerate(alive) if a]
+    groups = []
+    while left:
+        group = [left.pop(0)]
+        for u in list(left):
+            if near[u, group].all():
+                group.append(u)
+                left.remove(u)
+        groups.append(group)
+    return groups
 
 
 MARKET_RULES = 15
@@ -201,6 +223,8 @@ class _Session:
     """When the current phase began."""
     retry_at: float = 0.0
     retry_gap: float = 0.0
+    adopt: frozenset | None = None
+    """The POIs whose contracts nobody holds a roll call may take (None: all)."""
     heard: dict = field(default_factory=dict)
     """When this UAV last heard each member say anything about this session."""
 
@@ -271,8 +295,13 @@ class MarketAgent:
 
     # -- session control -------------------------------------------------------------------
 
-    def begin(self, session: int, members, now: float, remaining=(), roll: bool = False) -> None:
-        s = self.session = _Session(session, set(members) | {self.uav}, tuple(remaining))
+    def begin(self, session: int, members, now: float, remaining=(), roll: bool = False,
+              adopt=None) -> None:
+        """Start session ``session`` among ``members``; with ``roll``, the caller takes the
+        contracts nobody holds into trust (of the POIs ``adopt`` only, when given: a group
+        that is not the whole swarm knows only that nobody held a new POI's)."""
+        s = self.session = _Session(session, set(members) | {self.uav}, tuple(remaining),
+                                    adopt=None if adopt is None else frozenset(adopt))
         self._entrust_unservable()
         self._forget_before(session - 1)
         if not roll:
@@ -1001,6 +1030,8 @@ class MarketAgent:
         count = Counter(self.contract_pois[c] for c in held)
         orphans = {}
         for poi, need in enumerate(s.remaining):
+            if s.adopt is not None and poi not in s.adopt:
+                continue
             free = [c for c in self.contracts_of[poi] if c not in held]
             orphans.update({c: poi for c in free[:max(need - count[poi], 0)]})
         if orphans:

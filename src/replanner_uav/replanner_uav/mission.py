@@ -38,7 +38,10 @@ def allocate(scenario: Scenario, tables, settings: Settings, seed: int) -> list[
 
 def make_agents(scenario: Scenario, tables, planner: str, settings: Settings,
                 seed: int) -> list[UavAgent]:
-    return [UavAgent(u, scenario, tables[u], planner, settings, seed)
+    """The agents, on copies of the tables when POIs change (a UAV learns each new POI as
+    a goal: the caller's tables stay as trained)."""
+    own = (lambda values: values.copy()) if scenario.dynamic else (lambda values: values)
+    return [UavAgent(u, scenario, own(tables[u]), planner, settings, seed)
             for u in range(scenario.n_uavs)]
 
 

@@ -42,6 +42,18 @@ class QTable:
         meta = {'format': FORMAT, 'scenario': scenario.digest, 'uav': uav, 'episodes': 0}
         return cls(values, meta)
 
+    def widened(self, scenario: Scenario, columns: np.ndarray) -> 'QTable':
+        """This table, trained on ``scenario.start_view()``, as a table of ``scenario``: its
+        goals become the POIs ``columns``; the goals of POIs that appear later are blank
+        (a UAV learns each when it appears, see :func:`replanner_uav.learning.learn_goal`)."""
+        values = np.zeros((scenario.grid.n_cells, scenario.n_pois, N_ACTIONS), np.float32)
+        values[:, columns, :] = self.values
+        return QTable(values, {**self.meta, 'scenario': scenario.digest})
+
+    def narrowed(self, columns: np.ndarray) -> 'QTable':
+        """The inverse of :meth:`widened`: the goals ``columns`` only (to train on)."""
+        return QTable(np.ascontiguousarray(self.values[:, columns, :]), dict(self.meta))
+
     def save(self, path) -> None:
         def dump(tmp):
             with open(tmp, 'wb') as handle:
@@ -110,17 +122,20 @@ class Legs:
 
 
 def greedy_legs(values: np.ndarray, scenario: Scenario, sources: np.ndarray,
-                horizon: int) -> Legs:
+                horizon: int, goal_cells: np.ndarray | None = None) -> Legs:
     """Fly the greedy policy from each source cell towards each goal POI for ``horizon`` steps.
 
-    ``values`` is one UAV's (cells, goals, actions) table; the result is (sources, goals).
+    ``values`` is one UAV's (cells, goals, actions) table; ``goal_cells`` where the POIs are
+    (default: the scenario's cells; -1: unknown, never reached); the result is
+    (sources, goals).
     """
     grid = scenario.grid
     sources = np.asarray(sources, dtype=np.int64).reshape(-1)
+    goal_cells = scenario.poi_cells if goal_cells is None else goal_cells
     shape = (len(sources), scenario.n_pois)
     steps, distance = np.full(shape, np.inf), np.full(shape, np.inf)
-    _fly_legs(values, grid.next_cell, grid.travel, scenario.poi_cells, sources, int(horizon),
-              steps, distance)
+    _fly_legs(values, grid.next_cell, grid.travel, np.asarray(goal_cells, dtype=np.int64),
+              sources, int(horizon), steps, distance)
     return Legs(steps, distance)
 
 
@@ -134,6 +149,8 @@ def _fly_legs(values, next_cell, travel, goal_cells, sources, horizon, steps, di
     for r in range(sources.shape[0]):
         for g in range(goal_cells.shape[0]):
             cell, flown = sources[r], 0.0
+            if goal_cells[g] < 0:
+                continue
             if cell == goal_cells[g]:
                 steps[r, g] = distance[r, g] = 0.0
                 continue

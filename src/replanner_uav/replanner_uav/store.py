@@ -59,15 +59,23 @@ def write_curve(path, stats: TrainStats, first_episode: int = 0) -> None:
 def train_tables(scenario: Scenario, settings: Settings, planner: str, directory,
                  episodes: int | None = None, progress: bool = True,
                  resume: bool = False) -> tuple[list[QTable], TrainStats]:
-    """Train (or, with ``resume``, continue) the tables, save them and the curve."""
+    """Train (or, with ``resume``, continue) the tables, save them and the curve.
+
+    A mission whose POIs change trains on what is known at its start (no UAV may know a
+    POI before it appears): the POIs present at step 0, where they are then."""
     episodes = settings.learning.episodes if episodes is None else episodes
     tables = load_tables(directory, scenario) if resume else None
-    trainer = Trainer(scenario, settings, planner, tables)
+    view, known = scenario.start_view() if scenario.dynamic else (scenario, None)
+    if tables is not None and known is not None:
+        tables = [t.narrowed(known) for t in tables]
+    trainer = Trainer(view, settings, planner, tables)
     first = trainer.episodes_done
     stats = _train_with_bar(trainer, episodes, progress, f'train {planner}')
-    save_tables(directory, scenario, trainer.tables)
+    tables = trainer.tables if known is None else \
+        [t.widened(scenario, known) for t in trainer.tables]
+    save_tables(directory, scenario, tables)
     write_curve(Path(directory) / 'curve.csv', stats, first)
-    return trainer.tables, stats
+    return tables, stats
 
 
 def _train_with_bar(trainer: Trainer, episodes: int, progress: bool, label: str) -> TrainStats:

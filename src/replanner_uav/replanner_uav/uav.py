@@ -13,6 +13,7 @@ from replanner_world.rules import HOVER
 from replanner_world.scenario import Scenario
 
 from .config import PLANNERS, Settings
+from .learning import learn_goal, tick_board
 from .market import Bus, MarketAgent, Wallet
 from .qtable import Legs, greedy_legs
 from .tour import CostModel, Tour, TourValuer
@@ -36,6 +37,10 @@ class UavBrain:
         self.step = 0
         self.remaining = np.array(scenario.redundancy, dtype=np.int64)
         self.visited = np.zeros(scenario.n_pois, dtype=bool)
+        self.poi_cells = scenario.board(0)
+        """Where this UAV knows the POIs are (-1: not known): the start's, then the ticks'."""
+        self.appeared: set[int] = set()
+        """The POIs the latest tick showed for the first time."""
         self._legs: Legs | None = None
         self.wallet = Wallet(capital=settings.market.capital)
         self.valuer = TourValuer(Tour(self._model()), self.can_serve,
@@ -51,9 +56,17 @@ class UavBrain:
     def legs(self) -> Legs:
         """POI-to-POI legs of this UAV's greedy policy; computed once per table."""
         if self._legs is None:
-            self._legs = greedy_legs(self.values, self.scenario, self.scenario.poi_cells,
-                                     self.scenario.max_steps)
+            known = self.poi_cells[self.poi_cells >= 0]
+            legs = greedy_legs(self.values, self.scenario, known, self.scenario.max_steps,
+                               self.poi_cells)
+            self._legs = Legs(*(self._from_known(a) for a in (legs.steps, legs.distance)))
         return self._legs
+
+    def _from_known(self, rows: np.ndarray) -> np.ndarray:
+        """(known POIs, POIs) legs as (POIs, POIs): none from a POI not known."""
+        out = np.full((self.scenario.n_pois, rows.shape[1]), np.inf)
+        out[self.poi_cells >= 0] = rows
+        return out
 
     def forget_legs(self) -> None:
         """The table has learned since; recompute the legs when next needed."""
@@ -61,7 +74,7 @@ class UavBrain:
 
     def _model(self) -> CostModel:
         lead = greedy_legs(self.values, self.scenario, np.array([self.cell]),
-                           max(self.scenario.max_steps - self.step, 0))
+                           max(self.scenario.max_steps - self.step, 0), self.poi_cells)
         return CostModel(Legs(lead.steps[0], lead.distance[0]), self.legs, self.step,
                          self.scenario.max_steps, self.settings.reward,
                          self.settings.market.latency_price)
@@ -86,6 +99,18 @@ class UavBrain:
         for contract, poi in list(trust.items()):
             if self.remaining[poi] == 0:
                 del trust[contract]
+
+    def _follow_pois(self, board: np.ndarray) -> None:
+        """The POIs as the world's tick shows them: a POI that appeared or moved is first
+        learned as a goal (:func:`~replanner_uav.learning.learn_goal`), then costed."""
+        changed = np.flatnonzero(board != self.poi_cells)
+        self.appeared = {int(j) for j in changed if self.poi_cells[j] < 0}
+        for poi in changed:
+            if board[poi] >= 0:
+                learn_goal(self.values, self.scenario, self.settings, int(poi), int(board[poi]))
+        if changed.size:
+            self.poi_cells = board
+            self.forget_legs()
 
     def release(self) -> None:
         """The world counts this UAV lost: it lets everything go (the others re-place it)."""
@@ -128,6 +153,9 @@ class UavBrain:
         return int(goals[np.argmax(best)])
 
     def observe_tick(self, tick: Tick) -> None:
+        self.appeared = set()
+        if tick.pois:
+            self._follow_pois(tick_board(self.scenario.grid, tick.pois))
         visited = np.zeros(self.scenario.n_pois, dtype=bool)
         visited[list(tick.visited[self.uav])] = True
         cell = self.scenario.grid.index(tick.cells[self.uav])

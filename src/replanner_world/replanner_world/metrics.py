@@ -76,9 +76,10 @@ def replay(result: dict) -> dict:
     visited = set()
     visits = []
     collisions = 0
-    poi_at = {tuple(p): j for j, p in enumerate(scenario.pois)}
     steps = max(len(p) for p in paths) - 1
     for t in range(1, steps + 1):
+        if t == 1 or t in scenario.change_steps:
+            poi_at = _pois_at(scenario, t)
         live = [u for u, p in enumerate(paths) if len(p) > t]
         for u in live:
             j = poi_at.get(paths[u][t])
@@ -95,6 +96,11 @@ def replay(result: dict) -> dict:
         'ttr': visits[-1]['step'] if complete and visits else None,
         'collisions': collisions,
     }
+
+
+def _pois_at(scenario: Scenario, step: int) -> dict[tuple[int, int], int]:
+    """POI id by cell, of the POIs there at ``step``."""
+    return {scenario.grid.cell(c): j for j, c in enumerate(scenario.board(step)) if c >= 0}
 
 
 def _check_moves(scenario: Scenario, paths) -> None:

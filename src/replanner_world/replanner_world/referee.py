@@ -30,7 +30,9 @@ class Referee:
         self.reward = reward
         self.gamma = gamma
         self.world = World(scenario)
-        self.dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
+        self.board = 0
+        """The step at which a POI last appeared or moved."""
+        self.dist = self._distances()
         self.rewards = np.zeros(scenario.n_uavs)
         self.roster = 0
         """The step from which the current set of live UAVs holds."""
@@ -50,17 +52,35 @@ class Referee:
         """A market message or heartbeat the world overheard."""
         self.audit.hear(message)
 
+    def _distances(self) -> np.ndarray:
+        """Straight-line distance from every cell to each POI where it is now (the
+        reward's shaping; a POI not there yet is at its first cell, never a goal)."""
+        s = self.scenario
+        board = s.board(self.step)
+        return euclidean_to(s.width, s.length, np.where(board >= 0, board, s.poi_cells))
+
+    @property
+    def remaining(self) -> np.ndarray:
+        """Visits each POI still needs, as the UAVs may know it: none yet for a POI that
+        has not appeared."""
+        w = self.world
+        return np.where(self.scenario.appear_steps <= w.step_count, w.remaining, 0)
+
     def tick(self) -> Tick:
-        w, grid = self.world, self.scenario.grid
+        w, grid, s = self.world, self.scenario.grid, self.scenario
+        pois = tuple(grid.cell(c) if c >= 0 else () for c in s.board(w.step_count)) \
+            if s.dynamic else ()
         return Tick(
             step=w.step_count,
             roster=self.roster,
             cells=tuple(grid.cell(c) for c in w.cells),
             alive=tuple(bool(a) for a in w.alive),
-            remaining=tuple(int(r) for r in w.remaining),
+            remaining=tuple(int(r) for r in self.remaining),
             visited=tuple(tuple(int(j) for j in np.flatnonzero(row)) for row in w.visited),
             idle=tuple(bool(i) for i in self.idle),
             done=w.done,
+            pois=pois,
+            board=self.board,
         )
 
     def lose(self, uav: int, ticked: bool = True) -> None:
@@ -95,6 +115,8 @@ class Referee:
         out = w.step(actions)
         visited = out.visited[0]
         rewarded = (visited >= 0) & goals[0, np.arange(s.n_uavs), np.maximum(visited, 0)]
+        if w.step_count in s.change_steps:
+            self.board, self.dist = w.step_count, self._distances()
         self.rewards += step_reward(self.reward, self.gamma, s.max_steps, w.step_count,
                                     self.dist, old, out, targets, goals, rewarded[None],
                                     alive)[0]
@@ -108,7 +130,7 @@ class Referee:
             return goals
         if self.planner != 'economic':
             for uav in reports:
-                goals[0, uav] = (w.remaining > 0) & ~w.visited[uav]
+                goals[0, uav] = (self.remaining > 0) & ~w.visited[uav]
             return goals
         claims = Counter(c for r in reports.values() for c in {*r.contracts, *r.trust})
         for uav, report in reports.items():
@@ -124,7 +146,7 @@ class Referee:
             return   # a UAV was lost during this step: the next step's roll call re-places
         holdings = {u: tuple({*r.contracts, *r.trust}) for u, r in reports.items()
                     if w.alive[u]}
-        found = self.audit.breaches(holdings, w.remaining, self.scenario.contract_pois)
+        found = self.audit.breaches(holdings, self.remaining, self.scenario.contract_pois)
         self.breaches.extend(f'step {w.step_count}: {b}' for b in found)
 
     def result(self) -> dict:

@@ -1,6 +1,7 @@
 """Scenarios: a config resolves, deterministically from its seed, to ``replanner.scenario/1``."""
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -43,6 +44,13 @@ class ScenarioConfig:
     """Step limit of a mission."""
     seed: int = 7
     """Seed of everything random in the scenario."""
+    appear_count: int = 0
+    """POIs (of ``poi_count``) unknown at the start, each appearing at a step of
+    ``change_window``."""
+    move_count: int = 0
+    """POIs that move once, at a step of ``change_window``, to a free cell."""
+    change_window: tuple[int, ...] = (10, 60)
+    """First and last step at which POIs appear or move."""
 
     def __post_init__(self):
         require(1 <= self.width <= 1000, 'scenario.width', 'must be in 1..1000')
@@ -60,6 +68,15 @@ class ScenarioConfig:
                     f'must be in 1..uav_count ({self.uav_count})')
         require(self.max_steps >= 1, 'scenario.max_steps', 'must be at least 1')
         require(self.seed >= 0, 'scenario.seed', 'must be non-negative')
+        require(0 <= self.appear_count < self.poi_count, 'scenario.appear_count',
+                'must be in 0..poi_count - 1 (a mission starts with a POI known)')
+        require(0 <= self.move_count <= self.poi_count, 'scenario.move_count',
+                'must be in 0..poi_count')
+        window = self.change_window
+        require(len(window) == 2, 'scenario.change_window', 'give [first, last]')
+        if self.appear_count or self.move_count:
+            require(1 <= window[0] <= window[1] <= self.max_steps, 'scenario.change_window',
+                    'must have 1 <= first <= last <= max_steps')
 
 
 @dataclass(frozen=True)
@@ -75,6 +92,10 @@ class Scenario:
     pois: tuple[Cell, ...]
     redundancy: tuple[int, ...]
     no_fly_zones: tuple[Cell, ...]
+    poi_appear: tuple[int, ...] = ()
+    """Step from which each POI exists (empty: every POI from step 0)."""
+    poi_moves: tuple[PoiMove, ...] = ()
+    """Moves of POIs, in step order."""
 
     @functools.cached_property
     def grid(self) -> Grid:
@@ -110,7 +131,49 @@ class Scenario:
     def total_visits(self) -> int:
         return int(sum(self.redundancy))
 
+    @property
+    def dynamic(self) -> bool:
+        """POIs appear or move during the mission."""
+        return any(self.poi_appear) or bool(self.poi_moves)
+
+    @functools.cached_property
+    def appear_steps(self) -> np.ndarray:
+        return np.array(self.poi_appear or [0] * self.n_pois, dtype=np.int64)
+
+    @functools.cached_property
+    def change_steps(self) -> frozenset[int]:
+        """Steps at which some POI appears or moves."""
+        return frozenset(int(t) for t in self.appear_steps if t > 0) | \
+            frozenset(m.step for m in self.poi_moves)
+
+    def board(self, step: int) -> np.ndarray:
+        """Each POI's flat cell at ``step``, -1 for a POI that has not appeared yet."""
+        cells = self.poi_cells.copy()
+        for move in self.poi_moves:
+            if move.step <= step:
+                cells[move.poi] = self.grid.index(move.to)
+        cells[self.appear_steps > step] = -1
+        return cells
+
+    def start_view(self) -> tuple['Scenario', np.ndarray]:
+        """The static scenario of what is known at step 0 (the POIs present then, where
+        they are then), and the ids those POIs have here: what a UAV may train on."""
+        known = np.flatnonzero(self.appear_steps == 0)
+        if known.size == 0:
+            raise InputError('scenario.poi_appear', 'no POI is known at step 0: a UAV has '
+                                                    'nothing to train on')
+        view = dataclasses.replace(
+            self, pois=tuple(self.pois[j] for j in known),
+            redundancy=tuple(self.redundancy[j] for j in known), poi_appear=(), poi_moves=())
+        return view, known
+
     def to_json(self) -> dict:
+        changes = {}
+        if self.poi_appear:
+            changes['poi_appear'] = list(self.poi_appear)
+        if self.poi_moves:
+            changes['poi_moves'] = [{'step': m.step, 'poi': m.poi, 'to': list(m.to)}
+                                    for m in self.poi_moves]
         return {
             'format': FORMAT,
             'name': self.name,
@@ -122,6 +185,7 @@ class Scenario:
             'pois': [list(c) for c in self.pois],
             'redundancy': list(self.redundancy),
             'no_fly_zones': [list(c) for c in self.no_fly_zones],
+            **changes,
         }
 
     @functools.cached_property
@@ -131,10 +195,17 @@ class Scenario:
         return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
 
 
+@dataclass(frozen=True)
+class PoiMove:
+    """From ``step`` on, POI ``poi`` is at ``to``."""
+
+    step: int
+    poi: int
+    to: Cell
+
+
 KNOWN_FIELDS = {'format', 'name', 'seed', 'width', 'length', 'max_steps', 'uav_starts', 'pois',
-                'redundancy', 'no_fly_zones'}
-UNSUPPORTED = ('poi_appear', 'poi_moves')
-"""Fields of the format this reader knows but cannot honour (refused, never ignored)."""
+                'redundancy', 'no_fly_zones', 'poi_appear', 'poi_moves'}
 
 
 def scenario_from_json(data: dict, field: str = 'scenario') -> Scenario:
@@ -142,12 +213,11 @@ def scenario_from_json(data: dict, field: str = 'scenario') -> Scenario:
     if not isinstance(data, dict):
         raise InputError(field, 'expected a JSON object')
     require(data.get('format') == FORMAT, f'{field}.format', f'must be "{FORMAT}"')
-    for key in UNSUPPORTED:
-        require(key not in data, f'{field}.{key}', 'dynamic POIs are not supported by this '
-                'version: it would fly a different mission than the file describes')
     body = ignore_unknown(data, KNOWN_FIELDS, field)
     body.pop('format')
     body.setdefault('redundancy', [1] * len(body.get('pois', [])))
+    body.setdefault('poi_appear', [])
+    body.setdefault('poi_moves', [])
     scenario = from_mapping(_ScenarioFields, body, field, partial=False)
     scenario = Scenario(
         name=scenario.name, seed=scenario.seed, width=scenario.width, length=scenario.length,
@@ -156,9 +226,19 @@ def scenario_from_json(data: dict, field: str = 'scenario') -> Scenario:
         pois=_cells(scenario.pois, f'{field}.pois'),
         redundancy=scenario.redundancy,
         no_fly_zones=_cells(scenario.no_fly_zones, f'{field}.no_fly_zones'),
+        poi_appear=scenario.poi_appear,
+        poi_moves=tuple(PoiMove(m.step, m.poi, _cells([m.to], f'{field}.poi_moves[{i}].to')[0])
+                        for i, m in enumerate(scenario.poi_moves)),
     )
     validate(scenario, field)
     return scenario
+
+
+@dataclass(frozen=True)
+class _MoveFields:
+    step: int
+    poi: int
+    to: tuple[int, ...]
 
 
 @dataclass(frozen=True)
@@ -172,6 +252,8 @@ class _ScenarioFields:
     pois: tuple[tuple[int, ...], ...]
     redundancy: tuple[int, ...]
     no_fly_zones: tuple[tuple[int, ...], ...]
+    poi_appear: tuple[int, ...] = ()
+    poi_moves: tuple[_MoveFields, ...] = ()
 
 
 def _cells(items, field: str) -> tuple[Cell, ...]:
@@ -198,11 +280,39 @@ def validate(s: Scenario, field: str = 'scenario') -> None:
             require(0 <= x < s.width and 0 <= y < s.length, name, 'outside the grid')
             require((x, y) not in seen, name, f'coincides with {seen.get((x, y))}')
             seen[(x, y)] = name
-    for u, start in enumerate(s.uav_starts):
-        reach = shortest_steps(s.grid, s.grid.index(start))
+    reaches = [shortest_steps(s.grid, s.grid.index(start)) for start in s.uav_starts]
+    for u, reach in enumerate(reaches):
         for j, poi in enumerate(s.pois):
             require(reach[s.grid.index(poi)] >= 0, f'{field}.pois[{j}]',
                     f'unreachable from uav_starts[{u}]')
+    _validate_changes(s, field, reaches)
+
+
+def _validate_changes(s: Scenario, field: str, reaches) -> None:
+    """``poi_appear`` and ``poi_moves``: steps of the mission, in order, and every move to a
+    free cell that every start reaches and no other POI occupies then."""
+    if s.poi_appear:
+        require(len(s.poi_appear) == s.n_pois, f'{field}.poi_appear', 'needs one step per POI')
+        for j, step in enumerate(s.poi_appear):
+            require(0 <= step <= s.max_steps, f'{field}.poi_appear[{j}]',
+                    'must be a step of the mission (0..max_steps)')
+    at = list(s.pois)
+    starts = set(s.uav_starts)
+    last = 1
+    for i, m in enumerate(s.poi_moves):
+        name = f'{field}.poi_moves[{i}]'
+        require(last <= m.step <= s.max_steps, f'{name}.step',
+                f'must be in {last}..max_steps (moves come in step order, from step 1)')
+        require(0 <= m.poi < s.n_pois, f'{name}.poi', 'no such POI')
+        x, y = m.to
+        require(0 <= x < s.width and 0 <= y < s.length, f'{name}.to', 'outside the grid')
+        require(not s.grid.nfz[x, y], f'{name}.to', 'is a no-fly-zone cell')
+        require(m.to not in starts, f'{name}.to', 'is a UAV start')
+        require(all(r[s.grid.index(m.to)] >= 0 for r in reaches), f'{name}.to',
+                'unreachable from some UAV start')
+        require(m.to not in at[:m.poi] + at[m.poi + 1:], f'{name}.to',
+                'another POI is there at that step')
+        at[m.poi], last = m.to, m.step
 
 
 def generate(config: ScenarioConfig) -> Scenario:
@@ -228,8 +338,30 @@ def generate(config: ScenarioConfig) -> Scenario:
         redundancy=tuple(redundancy),
         no_fly_zones=tuple(grid.cell(c) for c in np.flatnonzero(grid.nfz.reshape(-1))),
     )
+    if config.appear_count or config.move_count:
+        scenario = _with_changes(scenario, config, [c for c in region if c not in chosen])
     validate(scenario)
     return scenario
+
+
+def _with_changes(scenario: Scenario, config: ScenarioConfig, free) -> Scenario:
+    """Draw which POIs appear late and which move, when and where to, within the change
+    window (from a stream of its own: the static part stays what it was without them)."""
+    rng = np.random.default_rng([config.seed, 0xD1CE])
+    first, last = config.change_window
+    appear = [0] * config.poi_count
+    for j in rng.choice(config.poi_count, size=config.appear_count, replace=False):
+        appear[int(j)] = int(rng.integers(first, last + 1))
+    if len(free) < config.move_count:
+        raise InputError('scenario.move_count', f'only {len(free)} free cells to move POIs to')
+    targets = rng.choice(np.array(free, dtype=np.int64), size=config.move_count, replace=False)
+    movers = rng.choice(config.poi_count, size=config.move_count, replace=False)
+    moves = sorted((PoiMove(int(rng.integers(max(first, appear[int(j)] + 1), last + 1))
+                            if appear[int(j)] < last else last, int(j),
+                            scenario.grid.cell(int(c)))
+                    for j, c in zip(movers, targets)), key=lambda m: (m.step, m.poi))
+    return dataclasses.replace(scenario, poi_appear=tuple(appear) if any(appear) else (),
+                               poi_moves=tuple(moves))
 
 
 def _lay_blocks(config: ScenarioConfig, rng: np.random.Generator) -> np.ndarray:

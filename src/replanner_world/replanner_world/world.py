@@ -36,9 +36,14 @@ class BatchWorld:
     def __init__(self, scenario: Scenario, n: int):
         self.scenario = scenario
         self.n = n
-        self._poi_of_cell = np.full(scenario.grid.n_cells, -1, dtype=np.int64)
-        self._poi_of_cell[scenario.poi_cells] = np.arange(scenario.n_pois)
         self.reset()
+
+    def _place_pois(self, step: int) -> None:
+        """Where each POI is at ``step`` (those not there yet are nowhere)."""
+        board = self.scenario.board(step)
+        self._poi_of_cell = np.full(self.scenario.grid.n_cells, -1, dtype=np.int64)
+        present = board >= 0
+        self._poi_of_cell[board[present]] = np.flatnonzero(present)
 
     def reset(self, starts: np.ndarray | None = None) -> None:
         """Start every world afresh, from the scenario's starts or from ``starts`` (worlds,
@@ -51,6 +56,7 @@ class BatchWorld:
         self.visited = np.zeros((n, s.n_uavs, s.n_pois), dtype=bool)
         self.running = np.ones(n, dtype=bool)
         self.step_count = 0
+        self._place_pois(0)
 
     def select(self, rows: np.ndarray) -> None:
         """Keep only the worlds ``rows`` (in that order): a batch sheds finished worlds."""
@@ -61,6 +67,8 @@ class BatchWorld:
     def step(self, actions: np.ndarray) -> BatchStep:
         """Move every live UAV of every running world; finished worlds stay frozen."""
         grid = self.scenario.grid
+        if self.step_count + 1 in self.scenario.change_steps:
+            self._place_pois(self.step_count + 1)
         shape = self.cells.shape
         out = BatchStep(np.empty(shape, dtype=np.int64), np.empty(shape, dtype=np.int64),
                         np.empty(shape), np.empty(shape, dtype=np.int64),

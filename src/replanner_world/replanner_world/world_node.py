@@ -213,8 +213,11 @@ class WorldNode(Node):
         nfz = _marker(header, 'nfz', 0, Marker.CUBE_LIST, 0, 0, (0.5, 0.5, 0.5))
         nfz.points = [Point(x=float(x), y=float(y)) for x, y in self.scenario.no_fly_zones]
         markers.markers.append(nfz)
-        for j, (x, y) in enumerate(self.scenario.pois):
-            done = tick.remaining[j] == 0
+        grid = self.scenario.grid
+        for j, cell in enumerate(self.scenario.board(tick.step)):
+            if cell < 0:
+                continue    # not there yet
+            (x, y), done = grid.cell(cell), tick.remaining[j] == 0
             markers.markers.append(_marker(header, 'pois', j, Marker.SPHERE, x, y,
                                            (0.2, 0.8, 0.2) if done else (1.0, 0.8, 0.0)))
         for u, (x, y) in enumerate(tick.cells):
