@@ -7,7 +7,7 @@ usage() {
 Usage: scripts/mission.sh --scenario FILE --out DIR [--planner economic|qlearning]
                           [--config FILE] [--param NAME:=VALUE]... [--timeout SECONDS]
                           [--unsigned] [--allow-incomplete] [--uavs-per-process K]
-                          [-- REPLANNER_ARGS...]
+                          [--record] [-- REPLANNER_ARGS...]
 
 Makes sure the UAV tables are trained (the same cache as `replanner fly`), starts the world
 node and the UAV nodes on a DDS domain of its own (kept on this machine), waits for
@@ -23,6 +23,10 @@ started, by PID.
 composition does; default 1): each is still a node of its own, with its own table, wallet
 and key, and talks to the others only over the topics. The per-node parameters go to
 DIR/uav_nodes.yaml, one block per node (uav_0, uav_1, ...).
+
+--record writes DIR/mission.mcap: every message the world node sends and hears, on every
+topic of the mission with its ROS 2 type, as `ros2 bag`, Foxglove and the mcap/rosbags
+readers open it (`replanner check DIR/mission.mcap` recomputes the metrics from it).
 
 --config FILE is a ROS 2 parameter file over config/replanner.yaml (learning, reward,
 market and world blocks, the file `replanner --config` takes); --param NAME:=VALUE sets one
@@ -42,7 +46,7 @@ breaches.
 USAGE
 }
 scenario='' out='' planner=economic timeout=300 signed=true config='' allow=() per_process=1
-params=()
+params=() record=false
 while [ $# -gt 0 ]; do
   case "$1" in
     -h|--help) usage; exit 0 ;;
@@ -52,6 +56,7 @@ while [ $# -gt 0 ]; do
     --timeout) timeout="$(value mission.sh --timeout "seconds" "${@:2}")"; shift 2 ;;
     --unsigned) signed=false; shift ;;
     --allow-incomplete) allow=(--allow-incomplete); shift ;;
+    --record) record=true; shift ;;
     --uavs-per-process) per_process="$(value mission.sh --uavs-per-process "a number" "${@:2}")"; shift 2 ;;
     --config) config="$(value mission.sh --config "a file" "${@:2}")"; shift 2 ;;
     --param) params+=(--param "$(value mission.sh --param "NAME:=VALUE" "${@:2}")"); shift 2 ;;
@@ -68,7 +73,7 @@ export REPLANNER_DEFAULT_DOMAIN=$(( $$ % 90 + 110 ))
 source "$(dirname "${BASH_SOURCE[0]}")/ros_env.sh"
 
 own_settings mission.sh world.scenario_file world.planner world.out_dir world.exit_on_done \
-  world.key_file world.roster_file uav_id planner table scenario_file exit_on_done key_file \
+  world.key_file world.roster_file world.record uav_id planner table scenario_file exit_on_done key_file \
   roster_file stats_file -- "${params[@]}"
 # Check the parameters and the scenario before anything is made or started.
 staged="$(mktemp -d)"
@@ -87,13 +92,14 @@ rm -rf "$out/tables"
 cp -r "$cache" "$out/tables"
 tables="$out/tables"
 uavs="$("$venv_bin/python" -c 'import json,sys; print(len(json.load(open(sys.argv[1]))["uav_starts"]))' "$out/scenario.json")"
-rm -f "$out/result.json" "$out/result.png"
+rm -f "$out/result.json" "$out/result.png" "$out/mission.mcap"
 rm -rf "$out/stats"
 world_keys=()
 if $signed; then
   "$venv_bin/replanner" keys --scenario "$out/scenario.json" --out "$out/keys" >/dev/null
   world_keys=(-p "world.key_file:=$out/keys/world.key" -p "world.roster_file:=$out/keys/roster.json")
 fi
+$record && world_keys+=(-p "world.record:=$out/mission.mcap")
 
 pids=()
 cleanup() {

@@ -229,8 +229,8 @@ def test_online_learning_updates_the_table_as_training_would():
     batch = table.transpose(0, 2, 1)[None].copy()           # the trainer's layout
     learner = OnlineLearner(0, table, WALL, settings)
     grid = WALL.grid
-    before = SimpleNamespace(cells=[(3, 1)], alive=[True])
-    after = SimpleNamespace(cells=[(3, 2)], alive=[True])
+    before = SimpleNamespace(cells=[(3, 1)], alive=[True], pois=())
+    after = SimpleNamespace(cells=[(3, 2)], alive=[True], pois=())
     action = 1                                              # N: (3, 1) -> (3, 2)
     learner.learn(before, action, after)
     old, new = grid.index((3, 1)), grid.index((3, 2))

@@ -150,14 +150,34 @@ def test_the_live_case_study_flies_the_same_over_ros_as_in_process(context, live
     settings = Settings()
     expected = fly(scenario, tables, 'economic', settings)
     assert expected['gc'] == 100.0 and expected['market_breaches'] == []
+    recording = tmp_path / 'mission.mcap'
     world, uavs, executor = start_swarm(context, root, 'economic', scenario.n_uavs, settings,
-                                        tmp_path)
+                                        tmp_path, world_extra={'world.record': str(recording)})
     try:
         assert spin_until(executor, lambda: world.finished, timeout=120.0)
     finally:
         stop_swarm(executor, [world, *uavs])
     assert world.result == expected
     assert sum(world.link.bad.values()) == 0
+    # The recording: every topic with its ROS 2 type, read by the standard MCAP reader and
+    # its ROS 2 decoder, and the metrics recomputed from it alone.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from replanner_world.recording import check_recording
+    with open(recording, 'rb') as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        types = {channel.topic: schema.name for schema, channel, _, _ in
+                 reader.iter_decoded_messages()}
+    assert types['/map'] == 'nav_msgs/msg/OccupancyGrid'
+    assert types['/world/markers'] == 'visualization_msgs/msg/MarkerArray'
+    assert types['/uav_0/path'] == 'nav_msgs/msg/Path'
+    for topic in ('/world/tick', '/world/action', '/world/result', '/market/auction',
+                  '/market/bid', '/market/award', '/market/ack', '/market/heartbeat'):
+        assert types[topic] == 'std_msgs/msg/String', topic
+    result, again = check_recording(recording)
+    assert result == expected
+    for key in ('paths', 'visits', 'gc', 'ttr', 'dt', 'collisions', 'nfz_violations'):
+        assert again[key] == expected[key], key
 
 
 def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, files,
@@ -197,10 +217,11 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                'seq': seqs[sender], **body})
         meaningless = {
             'world/tick': [wire('tick', -1, step=1, roster=0, cells=[[0, 0]], alive=[True],
-                                remaining=[1], visited=[[]], idle=[False], done=False),
+                                remaining=[1], visited=[[]], idle=[False], done=False,
+                                pois=[], board=0),
                            wire('tick', -1, step=1, roster=0, cells=[[99, 99]] * 3,
                                 alive=[True] * 3, remaining=[1] * 6, visited=[[]] * 3,
-                                idle=[False] * 3, done=False)],
+                                idle=[False] * 3, done=False, pois=[], board=0)],
             'world/action': [wire('action', 0, uav=0, step=0, action=42, target=-1,
                                   contracts=[], trust=[], idle=True),
                              wire('action', 99, uav=99, step=0, action=0, target=-1,

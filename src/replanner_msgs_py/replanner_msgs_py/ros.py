@@ -5,6 +5,8 @@ import copy
 import ctypes
 import functools
 import logging
+import os
+import re
 import sys
 import time
 from collections import Counter, OrderedDict, deque
@@ -19,6 +21,56 @@ from .schema import InputError
 QOS_OF_TOPIC = {topic: (qos.HEARTBEAT if cls is Heartbeat else
                         qos.CONTROL if topic.startswith('world/') else qos.MARKET)
                 for cls, topic in TOPICS.items()}
+
+
+PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
+              'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
+SEPARATOR = '=' * 80
+
+
+def type_name(msg_class) -> str:
+    """``pkg/msg/Type`` of a ROS 2 message class."""
+    return f"{msg_class.__module__.split('.')[0]}/msg/{msg_class.__name__}"
+
+
+@functools.lru_cache(maxsize=None)
+def message_definition(name: str) -> str:
+    """The definition of message type ``pkg/msg/Type`` as rosbag2 stores it in a
+    recording: its ``.msg`` text, then each message type it uses (once, depth first) after a
+    separator line and ``MSG: pkg/Type``, from the installed interface files."""
+    texts, order = {}, []
+
+    def visit(pkg: str, kind: str) -> None:
+        if (pkg, kind) in texts:
+            return
+        texts[(pkg, kind)] = text = _msg_file(pkg, kind)
+        order.append((pkg, kind))
+        for line in text.splitlines():
+            field = line.split('#', 1)[0].split()
+            if len(field) < 2 or '=' in field[1]:
+                continue                # blank, comment or constant
+            base = re.split(r'[\[<]', field[0], maxsplit=1)[0]
+            if base in PRIMITIVES:
+                continue
+            parts = base.split('/')
+            visit(parts[0] if len(parts) > 1 else pkg, parts[-1])
+
+    pkg, _, kind = name.split('/')
+    visit(pkg, kind)
+    head, *used = order
+    return '\n'.join([texts[head].rstrip('\n')] + [
+        f'{SEPARATOR}\nMSG: {p}/{k}\n{texts[(p, k)].rstrip()}' for p, k in used]) + '\n'
+
+
+def _msg_file(pkg: str, kind: str) -> str:
+    prefixes = [*filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)),
+                sys.prefix]
+    for prefix in prefixes:
+        path = os.path.join(prefix, 'share', pkg, 'msg', f'{kind}.msg')
+        if os.path.exists(path):
+            with open(path, encoding='utf-8') as handle:
+                return handle.read()
+    raise FileNotFoundError(f'no interface file for {pkg}/msg/{kind} under {prefixes}')
 
 
 SIGNED_PARAMETERS = ('this node is signed: its parameters cannot change through the '
@@ -64,6 +116,9 @@ class MessageLink:
             t: node.create_subscription(String, t, self._callback(t),
                                         _deeper(QOS_OF_TOPIC[t], depth))
             for t in subscribe}
+        self.tap = None
+        """Called with (topic, String) for every message sent and every one received (a
+        recording of the link)."""
         self.filtered = address is not None and all(
             filter_addressed(self._subscriptions[t], address)
             for t in sorted(ADDRESSED_TOPICS & set(subscribe)))
@@ -75,7 +130,10 @@ class MessageLink:
         topic = TOPICS[type(message)]
         self.published[topic] += 1
         self._remember_own(text)
-        self._publishers[topic].publish(String(data=text))
+        msg = String(data=text)
+        self._publishers[topic].publish(msg)
+        if self.tap is not None:
+            self.tap(topic, msg)
 
     def _remember_own(self, text: str) -> None:
         """DDS delivers a node's own messages back to it: it knows them without decoding."""
@@ -98,6 +156,8 @@ class MessageLink:
     def _callback(self, topic: str):
         def receive(msg: String) -> None:
             self.received[topic] += 1
+            if self.tap is not None:
+                self.tap(topic, msg)
             if msg.data in self._own_texts:
                 return
             try:

@@ -172,10 +172,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--scenario', required=True, metavar='FILE', help='config YAML or JSON')
     p.add_argument('--out', required=True, metavar='DIR', help='where the keys go')
 
-    p = sub.add_parser('check', help="replay a result's paths under the rules and compare",
+    p = sub.add_parser('check', help="replay a result's paths, or a recording, under the "
+                                     'rules and compare',
                        description='Recompute dt, gc, ttr, visits and collisions from the '
-                                   'paths of a replanner.result/1 JSON; exit 1 on mismatch.')
-    p.add_argument('result', metavar='RESULT', help='result JSON')
+                                   'paths of a replanner.result/1 JSON, or, from a mission '
+                                   'recording (.mcap) alone, its paths (from the ticks), those '
+                                   'and its NFZ violations (from the action reports), and '
+                                   'compare them with the result it holds; exit 1 on '
+                                   'mismatch.')
+    p.add_argument('result', metavar='RESULT', help='result JSON, or a recording (.mcap)')
 
     p = sub.add_parser('outcome', help='say whether a result is a successful mission '
                                        '(exit 0, 3 or 4)',
@@ -385,13 +390,21 @@ def cmd_keys(args) -> int:
 
 
 def cmd_check(args) -> int:
-    result = read_result(args.result)
-    again = _of_result(args.result, lambda: replay(result))
-    bad = [k for k in ('dt', 'gc', 'ttr', 'collisions', 'visits') if again[k] != result.get(k)]
+    if args.result.endswith('.mcap'):
+        from replanner_world.recording import check_recording
+        result, again = _of_result(args.result, lambda: check_recording(args.result))
+        source, keys = 'the recording', ('paths', 'dt', 'gc', 'ttr', 'collisions',
+                                         'nfz_violations', 'visits')
+    else:
+        result = read_result(args.result)
+        again = _of_result(args.result, lambda: replay(result))
+        source, keys = 'its paths', ('dt', 'gc', 'ttr', 'collisions', 'visits')
+    bad = [k for k in keys if again[k] != result.get(k)]
     for key in bad:
         print(f'{key}: result says {json.dumps(result.get(key))}, '
-              f'the paths give {json.dumps(again[key])}')
-    print(f'{Path(args.result).resolve()}: ' + ('consistent with its paths' if not bad else 'MISMATCH'))
+              f'{source} gives {json.dumps(again[key])}')
+    print(f'{Path(args.result).resolve()}: ' +
+          (f'consistent with {source}' if not bad else 'MISMATCH'))
     return 1 if bad else 0
 
 

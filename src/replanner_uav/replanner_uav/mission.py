@@ -7,10 +7,12 @@ which can lose, duplicate and reorder them and kill UAVs, deterministically from
 """
 from __future__ import annotations
 
+import json
+
 from replanner_msgs_py.faults import FaultModel
 from replanner_world.controller import WorldController, WorldParams
 from replanner_world.fields import atomic_write
-from replanner_world.recording import Recorder
+from replanner_world.recording import RESULT_TOPIC, Recorder
 from replanner_world.scenario import Scenario
 
 from .agent import UavAgent
@@ -59,24 +61,25 @@ def fly(scenario: Scenario, tables, planner: str, settings: Settings,
     world = WorldController(scenario, settings.reward, settings.learning.gamma,
                             WorldParams(planner=planner))
     agents = make_agents(scenario, tables, planner, settings, seed)
-    def run(recorder=None) -> SimNetwork:
+
+    def mission(recorder=None) -> dict:
         network = SimNetwork(world, agents, faults, fault_seed, kills, observer, recorder)
         network.run()
-        return network
+        result = world.result
+        if faults.active or kills:
+            result['faults'] = network.faults_block(faults, fault_seed, kills)
+        if recorder is not None:
+            recorder.record(RESULT_TOPIC, json.dumps(result), network.now)
+        return result
 
     if record is None:
-        network = run()
-    else:
-        flown = []
+        return mission()
+    results = []
 
-        def write(tmp):
-            with open(tmp, 'wb') as handle:
-                recorder = Recorder(handle)
-                flown.append(run(recorder))
-                recorder.finish()
-        atomic_write(record, write)
-        network, = flown
-    result = world.result
-    if faults.active or kills:
-        result['faults'] = network.faults_block(faults, fault_seed, kills)
-    return result
+    def write(tmp):
+        with open(tmp, 'wb') as handle:
+            recorder = Recorder(handle)
+            results.append(mission(recorder))
+            recorder.finish()
+    atomic_write(record, write)
+    return results[0]

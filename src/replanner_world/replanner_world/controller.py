@@ -62,6 +62,10 @@ class WorldParams:
     signed, every message received must be signed by its sender, and only the operator's
     signed control messages start or reset a mission."""
     roster_file: str = ''
+    record: str = ''
+    """Record the mission into this MCAP file (``ros2 bag`` layout): every message the world
+    sends and hears, on every topic with its ROS 2 type, until the mission ends; written
+    under a temporary name, renamed into place then (empty: no recording)."""
     LIVE: ClassVar[tuple[str, ...]] = ('rate', 'tick_resend', 'lost_after')
     """The parameters that may change during a mission (``ros2 param set``); the others are
     read-only."""

@@ -61,21 +61,37 @@ def ros_parameters(data: dict, path) -> dict:
     return params
 
 
+class Staged:
+    """A file written under a temporary sibling name (``tmp``) and renamed over ``path`` by
+    :meth:`commit`, whole; :meth:`abandon` deletes it. A crash leaves the old file (or
+    nothing) at ``path``, never half a file."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, self.tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f'.{self.path.name}.',
+                                        suffix='.tmp')
+        os.close(fd)
+
+    def commit(self) -> None:
+        os.chmod(self.tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
+        os.replace(self.tmp, self.path)
+
+    def abandon(self) -> None:
+        Path(self.tmp).unlink(missing_ok=True)
+
+
 def atomic_write(path, write) -> None:
     """Write through ``write(file_path)`` into a temporary sibling, then rename over ``path``.
 
     A crash or an error leaves the old file (or nothing) in place, never half a file.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.', suffix='.tmp')
-    os.close(fd)
+    staged = Staged(path)
     try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        os.replace(tmp, path)
+        write(staged.tmp)
+        staged.commit()
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        staged.abandon()
         raise
 
 

@@ -1,15 +1,29 @@
 """A mission's messages as a ROS 2 MCAP recording.
 
-Every transmission on its topic, as ``std_msgs/msg/String`` in CDR with its ``ros2msg``
-schema (the ``ros2`` profile of MCAP, as rosbag2 writes it), stamped with the mission's
-clock: what ``ros2 bag``, Foxglove and the ``mcap`` / ``rosbags`` readers open. Written by
-the ``mcap-ros2-support`` library; the caller writes it whole or not at all
-(:func:`~replanner_world.fields.atomic_write`).
+Every message on its topic, with its ROS 2 type and that type's definition (the ``ros2msg``
+schema and CDR of the ``ros2`` profile of MCAP, as rosbag2 writes them), stamped with the
+mission's clock: what ``ros2 bag``, Foxglove and the ``mcap`` / ``rosbags`` readers open.
+The swarm's own topics carry ``std_msgs/msg/String`` (the JSON of one transmission, see
+``messages.encode``). Written by the ``mcap-ros2-support`` library into a
+:class:`~replanner_world.fields.Staged` file: a recording is whole or not there.
+
+:func:`read_recording` reads one back with the same library; :func:`check_recording`
+recomputes a mission's metrics from it alone.
 """
 from __future__ import annotations
 
+import json
+
+from replanner_msgs_py.messages import ActionReport, Tick, decode
+from replanner_msgs_py.schema import InputError
+
+from .metrics import replay
+from .rules import N_ACTIONS
+from .scenario import scenario_from_json
+
 STRING = ('std_msgs/msg/String', 'string data')
-"""The type of every topic: the JSON text of one transmission (see messages.encode)."""
+"""The type of the swarm's topics and its definition."""
+RESULT_TOPIC = '/world/result'
 
 
 class Recorder:
@@ -19,14 +33,118 @@ class Recorder:
         from mcap_ros2.writer import Writer
 
         self._writer = Writer(handle)
-        self._schema = self._writer.register_msgdef(*STRING)
+        self._schemas = {}
         self.messages = 0
 
     def record(self, topic: str, text: str, seconds: float) -> None:
-        stamp = round(seconds * 1e9)
-        self._writer.write_message(topic, self._schema, {'data': text}, log_time=stamp,
-                                   publish_time=stamp, sequence=self.messages)
+        """One transmission of the swarm (a JSON text) at ``seconds`` on the mission clock."""
+        self.record_message(topic, *STRING, {'data': text}, round(seconds * 1e9))
+
+    def record_message(self, topic: str, type_name: str, definition: str, message,
+                       stamp_ns: int) -> None:
+        """Any message (a mapping, or a ROS message object) of type ``type_name``."""
+        topic = '/' + topic.lstrip('/')     # names as rosbag2 records them
+        schema = self._schemas.get(type_name)
+        if schema is None:
+            schema = self._schemas[type_name] = self._writer.register_msgdef(type_name,
+                                                                             definition)
+        self._writer.write_message(topic, schema, message, log_time=stamp_ns,
+                                   publish_time=stamp_ns, sequence=self.messages)
         self.messages += 1
 
     def finish(self) -> None:
         self._writer.finish()
+
+
+def read_recording(path, topics) -> list[tuple[str, str]]:
+    """(topic, text) of every ``std_msgs/String`` message on ``topics`` in the recording, in
+    log-time order, read by the ``mcap`` reader with its ROS 2 decoder."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    try:
+        with open(path, 'rb') as handle:
+            reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+            return [(channel.topic, decoded.data) for _, channel, _, decoded in
+                    reader.iter_decoded_messages(topics=list(topics), log_time_order=True)]
+    except FileNotFoundError:
+        raise InputError(str(path), 'no such recording') from None
+    except (McapError, OSError, ValueError, KeyError, AttributeError) as error:
+        raise InputError(str(path), f'not a readable MCAP recording: {error}') from None
+
+
+def check_recording(path) -> tuple[dict, dict]:
+    """The result a recording holds, and what its ticks and action reports give under the
+    rules, from the recording alone: paths, visits, GC, TTR, DT, collisions and NFZ
+    violations (EAR needs the reward settings, which a recording does not carry)."""
+    texts = read_recording(path, (RESULT_TOPIC, '/world/tick', '/world/action'))
+    results = [json.loads(text) for topic, text in texts if topic == RESULT_TOPIC]
+    if not results:
+        raise InputError(f'{path}: {RESULT_TOPIC}', 'no result: the mission did not end while '
+                                                    'it was recorded')
+    result = results[-1]
+    scenario = scenario_from_json(result['scenario'], f'{path}: result.scenario')
+    ticks, reports = _mission_messages(texts, path)
+    paths = _paths(scenario, ticks)
+    again = replay({'scenario': result['scenario'], 'paths': paths})
+    again['paths'] = paths
+    again['nfz_violations'] = _violations(scenario, paths, ticks, reports)
+    return result, again
+
+
+def _mission_messages(texts, path):
+    """The ticks of the mission that ended (its epoch's: a recording may hold others) and
+    the first report of each UAV for each step (the one the world applies)."""
+    envelopes = []
+    for topic, text in texts:
+        if topic == RESULT_TOPIC:
+            continue
+        try:
+            envelopes.append(decode(text))
+        except InputError:
+            continue        # a malformed message was on the wire; the world dropped it too
+    ended = [e.epoch for e in envelopes if isinstance(e.message, Tick) and e.message.done]
+    if not ended:
+        raise InputError(f'{path}: /world/tick', 'no tick ends the mission')
+    ticks, reports = [], {}
+    for envelope in envelopes:
+        m = envelope.message
+        if envelope.epoch != ended[-1]:
+            continue
+        if isinstance(m, Tick):
+            ticks.append(m)
+        elif isinstance(m, ActionReport):
+            reports.setdefault((m.uav, m.step), m.action)
+    return ticks, reports
+
+
+def _paths(scenario, ticks) -> list[list[list[int]]]:
+    """Each UAV's path: its cell at every step at whose first tick it was alive (a UAV
+    back from being lost holds its cell for the steps it missed)."""
+    paths = [[list(c)] for c in scenario.uav_starts]
+    first = {}
+    for tick in ticks:
+        first.setdefault(tick.step, tick)
+    for step in sorted(first):
+        if step == 0:
+            continue
+        for u, (cell, alive) in enumerate(zip(first[step].cells, first[step].alive)):
+            if alive:
+                path = paths[u]
+                path.extend([path[-1]] * (step - len(path)))
+                path.append(list(cell))
+    return paths
+
+
+def _violations(scenario, paths, ticks, reports) -> int:
+    """Moves the rules refused, of the reports the world applied: a UAV's report for step
+    ``t`` counts when its path goes on to step ``t + 1``."""
+    grid = scenario.grid
+    count = 0
+    for u, path in enumerate(paths):
+        for t in range(len(path) - 1):
+            action = reports.get((u, t))
+            if action is not None and 0 <= action < N_ACTIONS:
+                count += bool(grid.refused[grid.index(path[t]), action])
+    return count

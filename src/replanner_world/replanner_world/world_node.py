@@ -23,12 +23,13 @@ from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.messages import MARKET_TOPICS
 from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
-                                   descriptor, load_keys, log_events, overrides,
-                                   refuse_parameter_changes, refuse_undeclared, run_node,
-                                   watch_dataclass)
+                                   descriptor, load_keys, log_events, message_definition,
+                                   overrides, refuse_parameter_changes, refuse_undeclared,
+                                   run_node, type_name, watch_dataclass)
 
 from .controller import WorldController, WorldParams
-from .fields import write_json
+from .fields import Staged, write_json
+from .recording import Recorder
 from .reward import RewardConfig
 from .scenario import ScenarioConfig, generate, load_scenario
 
@@ -36,6 +37,29 @@ LOOP_PERIOD = 0.02
 STATUS_PERIOD = 1.0
 """Seconds between two world/state messages while no step is made (the operator reads the
 epoch from them)."""
+
+
+class Recording:
+    """``world.record``: every message the world node sends and hears, on its topic with
+    its ROS 2 type, stamped with the node's clock, into a staged MCAP file that the end of
+    the mission renames into place."""
+
+    def __init__(self, path: str, clock):
+        self._staged = Staged(path)
+        self._handle = open(self._staged.tmp, 'wb')
+        self._recorder = Recorder(self._handle)
+        self._clock = clock
+        self.path = self._staged.path
+
+    def add(self, topic: str, message) -> None:
+        name = type_name(type(message))
+        self._recorder.record_message(topic, name, message_definition(name), message,
+                                      self._clock.now().nanoseconds)
+
+    def close(self) -> None:
+        self._recorder.finish()
+        self._handle.close()
+        self._staged.commit()
 
 
 class WorldNode(Node):
@@ -66,6 +90,10 @@ class WorldNode(Node):
             self.get_logger().warning('messages are not signed: anyone on this ROS domain '
                                       'can forge them (give world.key_file and '
                                       'world.roster_file)')
+        self.recording = Recording(self.params.record, self.get_clock()) \
+            if self.params.record else None
+        if self.recording is not None:
+            self.link.tap = self.recording.add
         refuse_parameter_changes(self, SIGNED_PARAMETERS if signed else '',
                                  [f'world.{name}' for name in live])
         self.map_pub = self.create_publisher(OccupancyGrid, 'map', qos.STATIC)
@@ -81,7 +109,7 @@ class WorldNode(Node):
         self._cpu_epoch, self._cpu_start = None, time.process_time()
         """The CPU clock when this epoch's mission started (timing.json)."""
         self._stamped_epoch, self._step_stamps = None, []
-        self.map_pub.publish(self._occupancy())
+        self._publish(self.map_pub, self._occupancy())
         self.create_timer(LOOP_PERIOD, self._loop)
         self.create_timer(STATUS_PERIOD, self._publish_status)
 
@@ -123,6 +151,18 @@ class WorldNode(Node):
             self._written = c.epoch
             self._finish()
 
+    def _publish(self, publisher, message) -> None:
+        publisher.publish(message)
+        if self.recording is not None:
+            self.recording.add(publisher.topic_name, message)
+
+    def _close_recording(self) -> None:
+        """The first mission is over: its recording goes into place."""
+        if self.recording is not None:
+            self.link.tap, recording, self.recording = None, self.recording, None
+            recording.close()
+            self.get_logger().info(f'mission recorded in {recording.path}')
+
     def _set_params(self, params: WorldParams) -> None:
         self.params = self.controller.params = params
         self.get_logger().info(f'parameters now: rate {params.rate}, tick_resend '
@@ -155,7 +195,7 @@ class WorldNode(Node):
     def _publish_status(self) -> None:
         c = self.controller
         tick = c.referee.tick()
-        self.state_pub.publish(String(data=json.dumps({
+        self._publish(self.state_pub, String(data=json.dumps({
             'epoch': c.epoch, 'running': c.running, 'finished': c.finished,
             'heard': sorted(c.last_heard), 'step': tick.step, 'cells': tick.cells, 'alive': tick.alive,
             'remaining': tick.remaining, 'rewards': c.referee.rewards.round(3).tolist(),
@@ -172,7 +212,8 @@ class WorldNode(Node):
             write_json(out / 'result.json', result)
             write_json(out / 'timing.json', timing)
             plot_result(result, out / 'result.png')
-        self.result_pub.publish(String(data=json.dumps(result)))
+        self._publish(self.result_pub, String(data=json.dumps(result)))
+        self._close_recording()
         self.get_logger().info(f"mission over at step {result['steps']}: GC {result['gc']}% "
                                f"TTR {result['ttr']} DT {result['dt']}")
 
@@ -204,9 +245,9 @@ class WorldNode(Node):
         header = self._header()
         steps = max(len(path) for path in self.referee.world.paths)
         self._step_stamps += [header.stamp] * (steps - len(self._step_stamps))
-        self.marker_pub.publish(self._markers(self.referee.tick(), header))
+        self._publish(self.marker_pub, self._markers(self.referee.tick(), header))
         for uav, pub in enumerate(self.path_pubs):
-            pub.publish(self._path(uav, header))
+            self._publish(pub, self._path(uav, header))
 
     def _markers(self, tick, header: Header) -> MarkerArray:
         markers = MarkerArray()
