@@ -363,3 +363,20 @@ def test_a_baseline_has_no_messages_to_record(tmp_path):
                '--out', tmp_path / 'r.json', '--record', tmp_path / 'm.mcap')
     assert done.returncode == 2 and 'record' in done.stderr
     assert not (tmp_path / 'm.mcap').exists() and not (tmp_path / 'r.json').exists()
+
+
+def test_check_recomputes_a_faulty_mission_from_its_recording_alone(tmp_path, small_yaml):
+    """Loss, duplicates, reordering and a UAV lost mid-mission: the recording still gives
+    the result's paths (the lost UAV's ends early) and metrics."""
+    recording = tmp_path / 'mission.mcap'
+    done = run('fly', '--scenario', small_yaml, '--planner', 'economic', '--episodes', 600,
+               '--out', tmp_path / 'r.json', '--cache', tmp_path / 'cache', '--faults',
+               'loss=0.2,duplicate=0.1,reorder=0.2', '--kill', '1@0+40', '--record', recording)
+    assert done.returncode == 0, done.stderr
+    done = run('check', recording)
+    assert done.returncode == 0 and 'consistent with the recording' in done.stdout, done.stdout
+    (tmp_path / 'junk.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\0' * 64)
+    done = run('check', tmp_path / 'junk.mcap')
+    assert done.returncode == 2 and 'junk.mcap' in done.stderr, done.stderr
+    done = run('check', tmp_path / 'none.mcap')
+    assert done.returncode == 2 and 'no such recording' in done.stderr

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from replanner_msgs_py.faults import FaultModel
+from replanner_uav.config import Settings
 from replanner_uav.learning import learn_goal
+from replanner_uav.market import initial_deal, radio_groups
 from replanner_uav.mission import fly, make_agents
 from replanner_uav.network import SimNetwork
 from replanner_uav.qtable import greedy_legs
@@ -183,3 +185,51 @@ def test_a_moved_poi_is_revalued_and_traded_to_the_uav_now_nearer():
     assert result['gc'] == 100.0 and result['market_breaches'] == []
     assert result['paths'][0][1] == [1, 0]           # UAV 0 set off for POI 0 ...
     assert visits[0] == 1                            # ... and sold it once it moved
+
+
+def test_radio_groups_hold_only_uavs_that_all_hear_each_other():
+    cells = [(0, 0), (10, 0), (20, 0), (5, 0), (5, 5)]
+    assert radio_groups(cells, [True] * 5, 10.0) == [[0, 1, 3, 4], [2]]
+    assert radio_groups(cells, [True, False, True, True, True], 10.0) == [[0, 3, 4], [2]]
+    assert radio_groups(cells, [True] * 5, 0.5) == [[0], [1], [2], [3], [4]]
+    assert radio_groups(cells, [True] * 5, 100.0) == [[0, 1, 2, 3, 4]]
+
+
+def with_range(settings, comm_range):
+    return dataclasses.replace(settings, market=dataclasses.replace(settings.market,
+                                                                    comm_range=comm_range))
+
+
+def test_out_of_everyones_range_a_uav_keeps_what_it_holds_and_new_pois_go_to_the_nearest(
+        dynamic):
+    scenario, tables, settings = dynamic
+    held = [set() for _ in range(scenario.n_uavs)]     # every POI a UAV ever held
+
+    def watch(network):
+        for u, agent in network.agents.items():
+            held[u].update(agent.brain.wallet.contracts.values())
+    alone = fly(scenario, tables, 'economic', with_range(settings, 0.5), observer=watch)
+    assert alone['gc'] == 100.0 and alone['market_breaches'] == []
+    assert alone['messages']['trades'] == alone['messages']['swaps'] == 0
+    deal = initial_deal(scenario.redundancy, range(scenario.n_uavs), scenario.seed,
+                        present=scenario.appear_steps == 0)
+    expected = [set(deal[u].values()) for u in range(scenario.n_uavs)]
+    for poi in np.flatnonzero(scenario.appear_steps > 0):
+        step = scenario.appear_steps[poi]
+        cells = np.array([alone['paths'][u][step] for u in range(scenario.n_uavs)], float)
+        where = np.array(scenario.grid.cell(int(scenario.board(step)[poi])), float)
+        expected[int(np.argmin(np.hypot(*(cells - where).T)))].add(int(poi))
+    assert held == expected
+    unlimited = fly(scenario, tables, 'economic', settings)
+    assert unlimited['messages']['trades'] > 0 and unlimited != alone
+
+
+def test_the_live_case_study_completes_within_a_radio_range_of_15(tmp_path):
+    scenario = load_scenario(CONFIG / 'case_study_dynamic.yaml')
+    settings = Settings()
+    tables, _ = train_tables(scenario, settings, 'economic', tmp_path, progress=False)
+    values = [t.values for t in tables]
+    result = fly(scenario, values, 'economic', with_range(settings, 15.0))
+    assert result['gc'] == 100.0 and result['market_breaches'] == []
+    assert result['collisions'] == 0 and result['nfz_violations'] == 0
+    assert result != fly(scenario, values, 'economic', settings)

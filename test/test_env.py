@@ -19,6 +19,32 @@ def test_the_environment_passes_the_pettingzoo_parallel_api_test(small_scenario)
         parallel_api_test(parallel_env(small_scenario.to_json()), num_cycles=300)
 
 
+def test_a_live_mission_passes_the_api_test_and_shows_no_poi_before_it_appears(
+        small_scenario):
+    import dataclasses
+
+    from replanner_world.scenario import generate
+
+    from conftest import SMALL
+    scenario = generate(dataclasses.replace(SMALL, appear_count=2, move_count=2,
+                                            change_window=(3, 6)))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        parallel_api_test(parallel_env(scenario), num_cycles=100)
+    env = parallel_env(scenario)
+    observations, _ = env.reset()
+    late = np.flatnonzero(scenario.appear_steps > 0)
+    pois = observations['uav_0']['observation'][3 + 2 * scenario.n_uavs:].reshape(-1, 4)
+    assert (pois[late] == 0).all() and (pois[scenario.appear_steps == 0, 2] == 1).all()
+    for _ in range(6):
+        observations, *_ = env.step({a: 0 for a in env.agents})
+    pois = observations['uav_0']['observation'][3 + 2 * scenario.n_uavs:].reshape(-1, 4)
+    scale = np.array([scenario.width - 1, scenario.length - 1])
+    board = scenario.board(6)
+    for j in range(scenario.n_pois):
+        assert np.allclose(pois[j, :2] * scale, scenario.grid.cell(int(board[j])))
+
+
 def test_a_scenario_file_makes_the_same_environment(tmp_path, small_scenario):
     from replanner_world.fields import write_json
     write_json(tmp_path / 's.json', small_scenario.to_json())

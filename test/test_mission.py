@@ -141,13 +141,59 @@ def test_a_recorded_mission_is_the_same_and_its_recording_opens_with_the_mcap_re
             ('std_msgs/msg/String', 'ros2msg', 'cdr')
         topics[channel.topic] += 1
         stamps.append(record.log_time)
+        if channel.topic == '/world/result':
+            assert json.loads(ros_msg.data) == plain
+            continue
         message = decode(ros_msg.data).message
         if isinstance(message, Tick):
             ticks.append(message.step)
     assert stamps == sorted(stamps)
-    assert {'world/tick', 'world/action', 'market/auction', 'market/bid', 'market/award',
-            'market/ack'} <= set(topics)
+    assert {'/world/tick', '/world/action', '/market/auction', '/market/bid', '/market/award',
+            '/market/ack'} <= set(topics) and topics['/world/result'] == 1
     m = plain['messages']
-    assert topics['market/bid'] >= m['bid_sheets'] and topics['market/ack'] >= m['acks']
+    assert topics['/market/bid'] >= m['bid_sheets'] and topics['/market/ack'] >= m['acks']
     assert sorted(set(ticks)) == list(range(plain['steps'] + 1))
     assert not list(path.parent.glob('.*.tmp'))          # renamed into place, whole
+
+
+def rewrite(source, target, change):
+    """A copy of a recording with ``change(topic, text)`` applied to each message."""
+    from replanner_world.recording import Recorder, read_recording
+    texts = read_recording(source, ('/world/tick', '/world/action', '/world/result'))
+    with open(target, 'wb') as handle:
+        recorder = Recorder(handle)
+        for i, (topic, text) in enumerate(texts):
+            recorder.record(topic, change(topic, text), i * 1e-3)
+        recorder.finish()
+
+
+def test_a_recording_alone_gives_the_metrics_and_a_tampered_one_is_caught(
+        small_scenario, small_tables, tmp_path):
+    from replanner_world.recording import check_recording
+    path = tmp_path / 'mission.mcap'
+    result = fly(small_scenario, small_tables['economic'], 'economic', small_settings(),
+                 record=path)
+    held, again = check_recording(path)
+    assert held == result
+    for key in ('paths', 'visits', 'gc', 'ttr', 'dt', 'collisions', 'nfz_violations'):
+        assert again[key] == result[key], key
+
+    # A report changed to a move the rules refuse, where the path shows none.
+    grid, path0 = small_scenario.grid, result['paths'][0]
+    step = next(t for t, c in enumerate(path0[:-1]) if grid.refused[grid.index(c)].any())
+    refused = int(grid.refused[grid.index(path0[step])].argmax())
+
+    def refuse(topic, text):
+        data = json.loads(text) if topic == '/world/action' else None
+        if data is None or (data['uav'], data['step']) != (0, step):
+            return text
+        return json.dumps({**data, 'action': refused})
+    rewrite(path, tmp_path / 'refused.mcap', refuse)
+    _, tampered = check_recording(tmp_path / 'refused.mcap')
+    assert tampered['paths'] == result['paths']
+    assert tampered['nfz_violations'] == result['nfz_violations'] + 1
+    # A result that does not match its own ticks.
+    rewrite(path, tmp_path / 'result.mcap', lambda topic, text: json.dumps(
+        {**json.loads(text), 'dt': 1.0}) if topic == '/world/result' else text)
+    held, again = check_recording(tmp_path / 'result.mcap')
+    assert held['dt'] == 1.0 and again['dt'] == result['dt']

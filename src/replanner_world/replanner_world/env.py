@@ -10,7 +10,8 @@ no market: each UAV's goals are the open POIs it has not visited yet (the uncoor
 - observation: a dict of ``observation``, float32 in [0, 1]: the UAV's own cell (x, y
   scaled to the grid), the step as a share of ``max_steps``, then every UAV's cell, and
   every POI's cell, the share of its visits still needed and whether this UAV has visited
-  it; and ``action_mask`` (int8): 1 for every action the rules do not refuse from here (a
+  it (a POI that has not appeared yet shows as cell (0, 0) needing nothing: no agent knows
+  of it; one that moved shows where it is now); and ``action_mask`` (int8): 1 for every action the rules do not refuse from here (a
   move into a no-fly zone or off the grid is refused: the UAV stays and pays
   ``nfz_penalty``).
 - the episode ends (terminations) when every POI has had its visits, or is cut off
@@ -29,7 +30,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from .metrics import build_result
-from .reward import RewardConfig, euclidean_to, step_reward
+from .reward import RewardConfig, step_reward
 from .rules import N_ACTIONS
 from .scenario import Scenario, load_scenario, scenario_from_json
 from .world import World
@@ -67,10 +68,9 @@ class ReplannerParallelEnv(ParallelEnv):
         self._index = {agent: u for u, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._world = World(scenario)
-        self._dist = euclidean_to(scenario.width, scenario.length, scenario.poi_cells)
+        self._dist = self._world.poi_distances()
         grid = scenario.grid
         self._scale = np.array([max(grid.width - 1, 1), max(grid.length - 1, 1)], np.float32)
-        self._poi_xy = np.array(scenario.pois, dtype=np.float32) / self._scale
         self._needed = np.array(scenario.redundancy, dtype=np.float32)
         self._rewards = np.zeros(scenario.n_uavs)
 
@@ -90,6 +90,7 @@ class ReplannerParallelEnv(ParallelEnv):
         """A new episode from the scenario's starts (the world is deterministic: ``seed``
         only seeds the action spaces' sampling)."""
         self._world.reset()
+        self._dist = self._world.poi_distances()
         self._rewards[:] = 0.0
         self.agents = list(self.possible_agents)
         if seed is not None:
@@ -104,9 +105,11 @@ class ReplannerParallelEnv(ParallelEnv):
         chosen = np.zeros(s.n_uavs, dtype=np.int64)
         for agent, action in actions.items():
             chosen[self._index[agent]] = int(action)
-        goals = ((w.remaining > 0) & ~w.visited)[None]
+        goals = ((w.known_remaining > 0) & ~w.visited)[None]
         old, moving = w.cells[None].copy(), w.alive[None].copy()
         out = w.step(chosen)
+        if w.step_count in s.change_steps:
+            self._dist = w.poi_distances()
         visited = out.visited[0]
         rewarded = (visited >= 0) & goals[0, np.arange(s.n_uavs), np.maximum(visited, 0)]
         step_rewards = step_reward(self.reward_config, self.gamma, s.max_steps, w.step_count,
@@ -132,7 +135,9 @@ class ReplannerParallelEnv(ParallelEnv):
         w, s = self._world, self.scenario
         grid = s.grid
         cells = np.array([grid.cell(c) for c in w.cells], dtype=np.float32) / self._scale
-        pois = np.column_stack([self._poi_xy, w.remaining / self._needed])
+        board = s.board(w.step_count)
+        where = np.array([grid.cell(c) if c >= 0 else (0, 0) for c in board], np.float32)
+        pois = np.column_stack([where / self._scale, w.known_remaining / self._needed])
         clock = np.float32(min(w.step_count / s.max_steps, 1.0))
         refused = grid.refused[w.cells]
         out = {}

@@ -12,7 +12,7 @@ from replanner_msgs_py.messages import ActionReport, Tick
 
 from .audit import MarketAudit
 from .metrics import build_result
-from .reward import RewardConfig, euclidean_to, step_reward
+from .reward import RewardConfig, step_reward
 from .rules import HOVER
 from .scenario import Scenario
 from .world import World
@@ -32,7 +32,7 @@ class Referee:
         self.world = World(scenario)
         self.board = 0
         """The step at which a POI last appeared or moved."""
-        self.dist = self._distances()
+        self.dist = self.world.poi_distances()
         self.rewards = np.zeros(scenario.n_uavs)
         self.roster = 0
         """The step from which the current set of live UAVs holds."""
@@ -52,20 +52,6 @@ class Referee:
         """A market message or heartbeat the world overheard."""
         self.audit.hear(message)
 
-    def _distances(self) -> np.ndarray:
-        """Straight-line distance from every cell to each POI where it is now (the
-        reward's shaping; a POI not there yet is at its first cell, never a goal)."""
-        s = self.scenario
-        board = s.board(self.step)
-        return euclidean_to(s.width, s.length, np.where(board >= 0, board, s.poi_cells))
-
-    @property
-    def remaining(self) -> np.ndarray:
-        """Visits each POI still needs, as the UAVs may know it: none yet for a POI that
-        has not appeared."""
-        w = self.world
-        return np.where(self.scenario.appear_steps <= w.step_count, w.remaining, 0)
-
     def tick(self) -> Tick:
         w, grid, s = self.world, self.scenario.grid, self.scenario
         pois = tuple(grid.cell(c) if c >= 0 else () for c in s.board(w.step_count)) \
@@ -75,7 +61,7 @@ class Referee:
             roster=self.roster,
             cells=tuple(grid.cell(c) for c in w.cells),
             alive=tuple(bool(a) for a in w.alive),
-            remaining=tuple(int(r) for r in self.remaining),
+            remaining=tuple(int(r) for r in self.world.known_remaining),
             visited=tuple(tuple(int(j) for j in np.flatnonzero(row)) for row in w.visited),
             idle=tuple(bool(i) for i in self.idle),
             done=w.done,
@@ -116,7 +102,7 @@ class Referee:
         visited = out.visited[0]
         rewarded = (visited >= 0) & goals[0, np.arange(s.n_uavs), np.maximum(visited, 0)]
         if w.step_count in s.change_steps:
-            self.board, self.dist = w.step_count, self._distances()
+            self.board, self.dist = w.step_count, w.poi_distances()
         self.rewards += step_reward(self.reward, self.gamma, s.max_steps, w.step_count,
                                     self.dist, old, out, targets, goals, rewarded[None],
                                     alive)[0]
@@ -130,7 +116,7 @@ class Referee:
             return goals
         if self.planner != 'economic':
             for uav in reports:
-                goals[0, uav] = (self.remaining > 0) & ~w.visited[uav]
+                goals[0, uav] = (self.world.known_remaining > 0) & ~w.visited[uav]
             return goals
         claims = Counter(c for r in reports.values() for c in {*r.contracts, *r.trust})
         for uav, report in reports.items():
@@ -146,7 +132,7 @@ class Referee:
             return   # a UAV was lost during this step: the next step's roll call re-places
         holdings = {u: tuple({*r.contracts, *r.trust}) for u, r in reports.items()
                     if w.alive[u]}
-        found = self.audit.breaches(holdings, self.remaining, self.scenario.contract_pois)
+        found = self.audit.breaches(holdings, w.known_remaining, self.scenario.contract_pois)
         self.breaches.extend(f'step {w.step_count}: {b}' for b in found)
 
     def result(self) -> dict:

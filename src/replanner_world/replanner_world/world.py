@@ -14,6 +14,7 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
+from .reward import euclidean_to
 from .rules import HOVER
 from .scenario import Scenario
 
@@ -204,6 +205,19 @@ class World:
     @property
     def step_count(self) -> int:
         return self._batch.step_count
+
+    @property
+    def known_remaining(self) -> np.ndarray:
+        """Visits each POI still needs as the UAVs may know it: none yet for a POI that has
+        not appeared."""
+        return np.where(self.scenario.appear_steps <= self.step_count, self.remaining, 0)
+
+    def poi_distances(self) -> np.ndarray:
+        """Straight-line distance from every cell to each POI where it is now, (cells, POIs)
+        (the reward's shaping; a POI not there yet, never a goal, counts at its first cell)."""
+        s = self.scenario
+        board = s.board(self.step_count)
+        return euclidean_to(s.width, s.length, np.where(board >= 0, board, s.poi_cells))
 
     @property
     def terminated(self) -> bool:
