@@ -33,3 +33,4 @@
       latency_price: 1.0
       makespan_price: 5.0
       rebalance_price: 50.0
+      comm_range: 0.0          # radio range in cells; 0: every UAV hears every other

@@ -225,9 +225,13 @@ def build_parser() -> argparse.ArgumentParser:
                                    'held-out seeds: completion time against the best known '
                                    'and a lower bound, per map. dds: what Fast DDS and '
                                    'rclpy alone cost per message received and sent, with 1, '
-                                   '5 and 19 subscriber processes.')
+                                   '5 and 19 subscriber processes. range: live missions '
+                                   '(the live case study at 5 seeds, with 3 and 6 UAVs) '
+                                   'flown in-process at radio ranges of 5-30 cells against '
+                                   'unlimited range: TTR and DT ratios.')
     p.add_argument('target', nargs='?',
-                   choices=('train', 'mission', 'faults', 'allocation', 'dds'), default='train')
+                   choices=('train', 'mission', 'faults', 'allocation', 'dds', 'range'),
+                   default='train')
     _common(p, scenario_required=False)
     p.add_argument('--planner', choices=PLANNERS + ('both',), default='both')
     p.add_argument('--seeds', type=_positive, default=2,
@@ -426,7 +430,7 @@ def cmd_evaluate(args) -> int:
 
 def cmd_bench(args) -> int:
     commands = {'mission': bench_mission, 'faults': bench_faults, 'train': bench_train,
-                'allocation': bench_allocation, 'dds': bench_dds}
+                'allocation': bench_allocation, 'dds': bench_dds, 'range': bench_range}
     _check_out(args.out)
     return commands[args.target](args)
 
@@ -472,6 +476,22 @@ def bench_allocation(args) -> int:
     if args.out:
         atomic_text(args.out, '\n'.join(table + [''] + [f'- {line}' for line in summary])
                     + '\n')
+    return 0
+
+
+def bench_range(args) -> int:
+    from . import rangebench
+    settings, records = _settings(args), []
+    for scenario in rangebench.maps():
+        records += rangebench.fly_ranges(scenario, settings)
+        print(f'{scenario.name}: ' + ', '.join(
+            f"{r['range']:g}: TTR {r['ttr']} DT {r['dt']:.1f}" for r in records[-len(
+                rangebench.RANGES):]), flush=True)
+    table = rangebench.rows(records)
+    print('\n'.join(table))
+    if args.out:
+        atomic_text(args.out, '\n'.join(table) + '\n')
+        rangebench.plot(records, Path(args.out).with_suffix('.png'))
     return 0
 
 

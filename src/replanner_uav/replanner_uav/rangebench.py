@@ -1,0 +1,96 @@
+"""What a radio range costs: live missions flown in-process at several ``market.comm_range``
+values against unlimited range, TTR and DT per map and their median ratio (``replanner bench
+range``).
+
+The maps are the live case study (config/case_study_dynamic.yaml: 40x40, 3 UAVs, 20 POIs of
+which 4 appear and 3 move between steps 10 and 60) at its own seed and at other seeds, and
+the same with 6 UAVs; nothing is tuned on them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import statistics
+
+from replanner_world.plot import figure, save_figure
+from replanner_world.scenario import generate, load_scenario_config
+
+from .config import Settings
+from .mission import fly
+from .paths import ROOT
+from .store import DEFAULT_CACHE, cached_tables
+
+LIVE_CASE_STUDY = ROOT / 'config' / 'case_study_dynamic.yaml'
+RANGES = (5.0, 10.0, 15.0, 20.0, 30.0, 0.0)
+"""Radio ranges in cells; 0 is unlimited (the reference)."""
+SEEDS = (7, 1, 2, 3, 4)
+UAVS = (3, 6)
+
+
+def maps() -> list:
+    base = load_scenario_config(LIVE_CASE_STUDY)
+    return [generate(dataclasses.replace(base, seed=seed, uav_count=uavs,
+                                         name=f'live-{uavs}uav-s{seed}'))
+            for uavs in UAVS for seed in SEEDS]
+
+
+def fly_ranges(scenario, settings: Settings, cache=DEFAULT_CACHE) -> list[dict]:
+    """One record per range: the mission's TTR, DT, GC and trades."""
+    values = [t.values for t in cached_tables(scenario, settings, 'economic', cache,
+                                              progress=False)]
+    out = []
+    for comm_range in RANGES:
+        market = dataclasses.replace(settings.market, comm_range=comm_range)
+        result = fly(scenario, values, 'economic', dataclasses.replace(settings, market=market))
+        out.append({'map': scenario.name, 'uavs': scenario.n_uavs, 'range': comm_range,
+                    'ttr': result['ttr'], 'dt': result['dt'], 'gc': result['gc'],
+                    'trades': result['messages']['trades'] + result['messages']['swaps'],
+                    'breaches': len(result['market_breaches'])})
+    return out
+
+
+def _time(record: dict, max_steps: int = 200) -> int:
+    """TTR, or for a mission left incomplete the whole step limit and one."""
+    return record['ttr'] if record['ttr'] is not None else max_steps + 1
+
+
+def rows(records: list[dict]) -> list[str]:
+    """Per range and swarm size: missions complete, median TTR and DT over unlimited."""
+    out = ['| UAVs | range (cells) | complete | TTR / unlimited (median, max) | '
+           'DT / unlimited (median, max) | trades (median) | breaches |',
+           '|---|---|---|---|---|---|---|']
+    reference = {r['map']: r for r in records if r['range'] == 0}
+    for uavs in sorted({r['uavs'] for r in records}):
+        for comm_range in RANGES:
+            chosen = [r for r in records if r['uavs'] == uavs and r['range'] == comm_range]
+            if not chosen:
+                continue
+            ttr = [_time(r) / _time(reference[r['map']]) for r in chosen]
+            dt = [r['dt'] / reference[r['map']]['dt'] for r in chosen]
+            label = f'{comm_range:g}' if comm_range else 'unlimited'
+            out.append(f"| {uavs} | {label} | "
+                       f"{sum(r['gc'] == 100.0 for r in chosen)}/{len(chosen)} | "
+                       f"{statistics.median(ttr):.2f}, {max(ttr):.2f} | "
+                       f"{statistics.median(dt):.2f}, {max(dt):.2f} | "
+                       f"{statistics.median(r['trades'] for r in chosen):g} | "
+                       f"{sum(r['breaches'] for r in chosen)} |")
+    return out
+
+
+def plot(records: list[dict], path) -> None:
+    """Median TTR and DT ratio against range, one line per swarm size."""
+    fig, axes = figure(1, 2, (4.5, 3.5))
+    reference = {r['map']: r for r in records if r['range'] == 0}
+    limited = [c for c in RANGES if c > 0]
+    for uavs in sorted({r['uavs'] for r in records}):
+        for ax, key in zip(axes[0], ('ttr', 'dt')):
+            ratio = [statistics.median(
+                (_time(r) / _time(reference[r['map']])) if key == 'ttr'
+                else r['dt'] / reference[r['map']]['dt']
+                for r in records if r['uavs'] == uavs and r['range'] == c) for c in limited]
+            ax.plot(limited, ratio, 'o-', label=f'{uavs} UAVs')
+    for ax, name in zip(axes[0], ('TTR', 'DT')):
+        ax.axhline(1.0, color='grey', lw=0.8, ls=':')
+        ax.set_xlabel('market.comm_range (cells)')
+        ax.set_ylabel(f'{name} / {name} at unlimited range (median)')
+        ax.legend(fontsize=8)
+    save_figure(fig, path)
