@@ -96,6 +96,10 @@ PLANNING_SWEEPS = 200
 values along every shortest route at once, so it converges in a handful)."""
 
 
+PESSIMISTIC = np.float32(-1e6)
+"""Below any return a move can have: where :func:`learn_goal` starts a column."""
+
+
 def learn_goal(values: np.ndarray, scenario: Scenario, settings: Settings, goal: int,
                cell: int, tolerance: float = 1e-4) -> int:
     """A POI appeared at, or moved to, flat ``cell``: learn goal ``goal``'s column of one
@@ -105,7 +109,8 @@ def learn_goal(values: np.ndarray, scenario: Scenario, settings: Settings, goal:
     model of the map (the map and the move rules are public; collisions are not
     foreseeable and count nothing) with a learning rate of 1, which a deterministic model
     allows: Q-learning in the UAV's head, swept until no value changes by ``tolerance``.
-    Cells that cannot reach ``cell`` keep their values. Returns the sweeps it took.
+    Values start from below any return, so they only rise. Cells that cannot reach ``cell``
+    keep their values. Returns the sweeps it took.
     """
     grid, reward = scenario.grid, settings.reward
     steps = shortest_steps(grid, int(cell))
@@ -119,6 +124,9 @@ def learn_goal(values: np.ndarray, scenario: Scenario, settings: Settings, goal:
     dist = euclidean_to(scenario.width, scenario.length, np.array([cell]))
     reached = np.where(new == cell, 0, -1)
     q = np.ascontiguousarray(values[:, goal, :])[None, :, :, None]
+    # From below: values only rise, each sweep nearest first settles them (what the column
+    # knew of another cell would take hundreds of sweeps to unlearn, bounded by gamma).
+    q[0, order] = PESSIMISTIC
     none = np.empty((0, 0), dtype=np.int64)
     for sweep in range(1, PLANNING_SWEEPS + 1):
         before = q[0, order, :, 0].copy()
