@@ -174,6 +174,12 @@ def test_the_live_case_study_flies_the_same_over_ros_as_in_process(context, live
     for topic in ('/world/tick', '/world/action', '/world/result', '/market/auction',
                   '/market/bid', '/market/award', '/market/ack', '/market/heartbeat'):
         assert types[topic] == 'std_msgs/msg/String', topic
+    # And rosbags, an independent reader, deserializes every message of every topic.
+    from rosbags.highlevel import AnyReader
+    with AnyReader([recording]) as bag:
+        read = Counter(connection.topic for connection, _, raw in bag.messages()
+                       if bag.deserialize(raw, connection.msgtype) is not None)
+    assert set(read) == set(types) and read['/world/result'] == 1
     result, again = check_recording(recording)
     assert result == expected
     for key in ('paths', 'visits', 'gc', 'ttr', 'dt', 'collisions', 'nfz_violations'):

@@ -40,7 +40,7 @@ class UavBrain:
         self.poi_cells = scenario.board(0)
         """Where this UAV knows the POIs are (-1: not known): the start's, then the ticks'."""
         self.appeared: set[int] = set()
-        """The POIs the latest tick showed for the first time."""
+        """The POIs that appeared at the latest tick's step (this UAV saw the step before)."""
         self._legs: Legs | None = None
         self.wallet = Wallet(capital=settings.market.capital)
         self.valuer = TourValuer(Tour(self._model()), self.can_serve,
@@ -156,6 +156,8 @@ class UavBrain:
         self.appeared = set()
         if tick.pois:
             self._follow_pois(tick_board(self.scenario.grid, tick.pois))
+        if tick.step != self.step + 1:
+            self.appeared = set()   # it missed steps (it just joined): new to it, not new
         visited = np.zeros(self.scenario.n_pois, dtype=bool)
         visited[list(tick.visited[self.uav])] = True
         cell = self.scenario.grid.index(tick.cells[self.uav])
