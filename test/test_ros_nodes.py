@@ -708,3 +708,14 @@ def test_a_bad_list_of_nodes_is_refused(argv):
     from replanner_uav.uav_node import node_names
     with pytest.raises(InputError):
         node_names(argv)
+
+
+def test_a_world_that_ends_before_its_mission_leaves_no_recording(context, files, tmp_path):
+    root, _ = files
+    recording = tmp_path / 'rec' / 'mission.mcap'
+    world = WorldNode(context=context, parameter_overrides=overrides({
+        'world.scenario_file': str(root / 'scenario.json'), 'world.autostart': False,
+        'world.record': str(recording)}))
+    assert list(recording.parent.glob('.mission.mcap.*.tmp'))      # recording under way
+    world.destroy_node()
+    assert not recording.exists() and not list(recording.parent.iterdir())

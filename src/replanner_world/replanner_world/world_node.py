@@ -61,6 +61,11 @@ class Recording:
         self._handle.close()
         self._staged.commit()
 
+    def abandon(self) -> None:
+        """The node ends before its mission: no recording, rather than half of one."""
+        self._handle.close()
+        self._staged.abandon()
+
 
 class WorldNode(Node):
     def __init__(self, **kwargs):
@@ -162,6 +167,12 @@ class WorldNode(Node):
             self.link.tap, recording, self.recording = None, self.recording, None
             recording.close()
             self.get_logger().info(f'mission recorded in {recording.path}')
+
+    def destroy_node(self):
+        if self.recording is not None:
+            self.recording.abandon()
+            self.recording = None
+        return super().destroy_node()
 
     def _set_params(self, params: WorldParams) -> None:
         self.params = self.controller.params = params
