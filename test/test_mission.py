@@ -157,13 +157,15 @@ def test_a_recorded_mission_is_the_same_and_its_recording_opens_with_the_mcap_re
 
 
 def rewrite(source, target, change):
-    """A copy of a recording with ``change(topic, text)`` applied to each message."""
+    """A copy of a recording with ``change(topic, text)`` applied to each message (None:
+    left out)."""
     from replanner_world.recording import Recorder, read_recording
     texts = read_recording(source, ('/world/tick', '/world/action', '/world/result'))
     with open(target, 'wb') as handle:
         recorder = Recorder(handle)
         for i, (topic, text) in enumerate(texts):
-            recorder.record(topic, change(topic, text), i * 1e-3)
+            if change(topic, text) is not None:
+                recorder.record(topic, change(topic, text), i * 1e-3)
         recorder.finish()
 
 
@@ -173,8 +175,8 @@ def test_a_recording_alone_gives_the_metrics_and_a_tampered_one_is_caught(
     path = tmp_path / 'mission.mcap'
     result = fly(small_scenario, small_tables['economic'], 'economic', small_settings(),
                  record=path)
-    held, again = check_recording(path)
-    assert held == result
+    held, again, problems = check_recording(path)
+    assert held == result and problems == []
     for key in ('paths', 'visits', 'gc', 'ttr', 'dt', 'collisions', 'nfz_violations'):
         assert again[key] == result[key], key
 
@@ -189,11 +191,40 @@ def test_a_recording_alone_gives_the_metrics_and_a_tampered_one_is_caught(
             return text
         return json.dumps({**data, 'action': refused})
     rewrite(path, tmp_path / 'refused.mcap', refuse)
-    _, tampered = check_recording(tmp_path / 'refused.mcap')
-    assert tampered['paths'] == result['paths']
+    _, tampered, problems = check_recording(tmp_path / 'refused.mcap')
+    assert tampered['paths'] == result['paths'] and problems == []
     assert tampered['nfz_violations'] == result['nfz_violations'] + 1
     # A result that does not match its own ticks.
     rewrite(path, tmp_path / 'result.mcap', lambda topic, text: json.dumps(
         {**json.loads(text), 'dt': 1.0}) if topic == '/world/result' else text)
-    held, again = check_recording(tmp_path / 'result.mcap')
+    held, again, _ = check_recording(tmp_path / 'result.mcap')
     assert held['dt'] == 1.0 and again['dt'] == result['dt']
+    # Ticks that break the rules, and moves that no report made: the recording
+    # contradicts itself.
+    def jump(topic, text):
+        data = json.loads(text) if topic == '/world/tick' else None
+        if data is None or data['step'] != step + 1:
+            return text
+        data['cells'][0] = list(small_scenario.uav_starts[1])
+        return json.dumps(data)
+    rewrite(path, tmp_path / 'jump.mcap', jump)
+    _, _, problems = check_recording(tmp_path / 'jump.mcap')
+    assert any('the rules forbid' in p for p in problems), problems
+    rewrite(path, tmp_path / 'silent.mcap', lambda topic, text: None
+            if topic == '/world/action' and json.loads(text)['uav'] == 2 else text)
+    _, _, problems = check_recording(tmp_path / 'silent.mcap')
+    assert any('no action report of UAV 2' in p for p in problems), problems
+
+
+def test_a_damaged_recording_is_refused_with_one_error(small_scenario, small_tables,
+                                                       tmp_path):
+    from replanner_msgs_py.schema import InputError
+    from replanner_world.recording import check_recording
+    path = tmp_path / 'mission.mcap'
+    fly(small_scenario, small_tables['economic'], 'economic', small_settings(), record=path)
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x10                     # one bit, inside a compressed chunk
+    (tmp_path / 'flipped.mcap').write_bytes(bytes(data))
+    with pytest.raises(InputError) as caught:
+        check_recording(tmp_path / 'flipped.mcap')
+    assert caught.value.field == str(tmp_path / 'flipped.mcap')

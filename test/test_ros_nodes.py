@@ -180,8 +180,8 @@ def test_the_live_case_study_flies_the_same_over_ros_as_in_process(context, live
         read = Counter(connection.topic for connection, _, raw in bag.messages()
                        if bag.deserialize(raw, connection.msgtype) is not None)
     assert set(read) == set(types) and read['/world/result'] == 1
-    result, again = check_recording(recording)
-    assert result == expected
+    result, again, problems = check_recording(recording)
+    assert result == expected and problems == []
     for key in ('paths', 'visits', 'gc', 'ttr', 'dt', 'collisions', 'nfz_violations'):
         assert again[key] == expected[key], key
 

@@ -394,22 +394,26 @@ def cmd_keys(args) -> int:
 
 
 def cmd_check(args) -> int:
+    problems = []
     if args.result.endswith('.mcap'):
         from replanner_world.recording import check_recording
-        result, again = _of_result(args.result, lambda: check_recording(args.result))
+        result, again, problems = check_recording(args.result)
         source, keys = 'the recording', ('paths', 'dt', 'gc', 'ttr', 'collisions',
                                          'nfz_violations', 'visits')
     else:
         result = read_result(args.result)
         again = _of_result(args.result, lambda: replay(result))
         source, keys = 'its paths', ('dt', 'gc', 'ttr', 'collisions', 'visits')
-    bad = [k for k in keys if again[k] != result.get(k)]
+    bad = [k for k in keys if k in again and again[k] != result.get(k)]
     for key in bad:
         print(f'{key}: result says {json.dumps(result.get(key))}, '
               f'{source} gives {json.dumps(again[key])}')
+    for problem in problems:
+        print(f'recording: {problem}')
+    consistent = not bad and not problems
     print(f'{Path(args.result).resolve()}: ' +
-          (f'consistent with {source}' if not bad else 'MISMATCH'))
-    return 1 if bad else 0
+          (f'consistent with {source}' if consistent else 'MISMATCH'))
+    return 0 if consistent else 1
 
 
 def cmd_evaluate(args) -> int:

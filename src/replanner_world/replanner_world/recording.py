@@ -58,41 +58,54 @@ class Recorder:
 
 def read_recording(path, topics) -> list[tuple[str, str]]:
     """(topic, text) of every ``std_msgs/String`` message on ``topics`` in the recording, in
-    log-time order, read by the ``mcap`` reader with its ROS 2 decoder."""
-    from mcap.exceptions import McapError
+    log-time order, read by the ``mcap`` reader with its ROS 2 decoder, every chunk's CRC
+    checked."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     try:
         with open(path, 'rb') as handle:
-            reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+            reader = make_reader(handle, validate_crcs=True,
+                                 decoder_factories=[DecoderFactory()])
             return [(channel.topic, decoded.data) for _, channel, _, decoded in
                     reader.iter_decoded_messages(topics=list(topics), log_time_order=True)]
     except FileNotFoundError:
         raise InputError(str(path), 'no such recording') from None
-    except (McapError, OSError, ValueError, KeyError, AttributeError) as error:
-        raise InputError(str(path), f'not a readable MCAP recording: {error}') from None
+    except Exception as error:  # noqa: BLE001 - whatever a damaged file makes the readers raise
+        why = str(error) or type(error).__name__
+        raise InputError(str(path), f'not a readable MCAP recording: {why}') from None
 
 
-def check_recording(path) -> tuple[dict, dict]:
-    """The result a recording holds, and what its ticks and action reports give under the
-    rules, from the recording alone: paths, visits, GC, TTR, DT, collisions and NFZ
-    violations (EAR needs the reward settings, which a recording does not carry)."""
+def check_recording(path) -> tuple[dict, dict, list[str]]:
+    """The result a recording holds; what its ticks and action reports give under the
+    rules, from the recording alone (paths, visits, GC, TTR, DT, collisions and NFZ
+    violations; EAR needs the reward settings, which a recording does not carry); and
+    where the recording contradicts itself (ticks that break the rules or show the POIs
+    elsewhere than the scenario has them, moves without a report)."""
     texts = read_recording(path, (RESULT_TOPIC, '/world/tick', '/world/action'))
-    results = [json.loads(text) for topic, text in texts if topic == RESULT_TOPIC]
+    results = [text for topic, text in texts if topic == RESULT_TOPIC]
     if not results:
         raise InputError(f'{path}: {RESULT_TOPIC}', 'no result: the mission did not end while '
                                                     'it was recorded')
-    result = results[-1]
-    scenario = scenario_from_json(result['scenario'], f'{path}: result.scenario')
+    try:
+        result = json.loads(results[-1])
+        scenario = scenario_from_json(result['scenario'], f'{path}: result.scenario')
+    except (ValueError, TypeError, KeyError) as error:
+        if isinstance(error, InputError):
+            raise
+        raise InputError(f'{path}: {RESULT_TOPIC}', f'not a result document: {error}') from None
     ticks, reports = _mission_messages(texts, path)
-    paths = _paths(scenario, ticks)
-    again = replay({'scenario': result['scenario'], 'paths': paths})
+    paths, missed = _paths(scenario, ticks)
+    problems = _tick_problems(scenario, ticks) + _unreported(paths, reports, missed)
+    try:
+        again = replay({'scenario': result['scenario'], 'paths': paths})
+    except InputError as error:
+        problems.append(f'the ticks make a move the rules forbid: {error.problem} '
+                        f'({error.field.replace("result.", "")})')
+        again = {}
     again['paths'] = paths
-    again['nfz_violations'] = _violations(scenario, paths, ticks, reports)
-    return result, again
-
-
+    again['nfz_violations'] = _violations(scenario, paths, reports)
+    return result, again, problems
 def _mission_messages(texts, path):
     """The ticks of the mission that ended (its epoch's: a recording may hold others) and
     the first report of each UAV for each step (the one the world applies)."""
@@ -119,10 +132,12 @@ def _mission_messages(texts, path):
     return ticks, reports
 
 
-def _paths(scenario, ticks) -> list[list[list[int]]]:
+def _paths(scenario, ticks) -> tuple[list[list[list[int]]], set]:
     """Each UAV's path: its cell at every step at whose first tick it was alive (a UAV
-    back from being lost holds its cell for the steps it missed)."""
+    back from being lost holds its cell for the steps it missed); and those steps it
+    missed, as (UAV, step) pairs."""
     paths = [[list(c)] for c in scenario.uav_starts]
+    missed = set()
     first = {}
     for tick in ticks:
         first.setdefault(tick.step, tick)
@@ -132,12 +147,35 @@ def _paths(scenario, ticks) -> list[list[list[int]]]:
         for u, (cell, alive) in enumerate(zip(first[step].cells, first[step].alive)):
             if alive:
                 path = paths[u]
+                if len(path) < step:        # back from being lost
+                    missed.update((u, t) for t in range(len(path) - 1, step))
                 path.extend([path[-1]] * (step - len(path)))
                 path.append(list(cell))
-    return paths
+    return paths, missed
 
 
-def _violations(scenario, paths, ticks, reports) -> int:
+def _tick_problems(scenario, ticks) -> list[str]:
+    """Ticks whose POIs are not where the scenario has them at that step."""
+    grid, out = scenario.grid, []
+    for tick in ticks:
+        if not scenario.dynamic and not tick.pois:
+            continue
+        board = tuple(grid.cell(c) if c >= 0 else () for c in scenario.board(tick.step))
+        if tuple(tick.pois) != board:
+            out.append(f'the tick of step {tick.step} shows the POIs elsewhere than the '
+                       'scenario has them')
+    return out[:5]
+
+
+def _unreported(paths, reports, missed) -> list[str]:
+    """Steps a UAV made (not those it missed while lost) with no action report of it."""
+    missing = [(u, t) for u, path in enumerate(paths) for t in range(len(path) - 1)
+               if (u, t) not in reports and (u, t) not in missed]
+    return [f'no action report of UAV {u} for step {t}' for u, t in missing[:5]] + \
+        ([f'... and {len(missing) - 5} more steps without one'] if len(missing) > 5 else [])
+
+
+def _violations(scenario, paths, reports) -> int:
     """Moves the rules refused, of the reports the world applied: a UAV's report for step
     ``t`` counts when its path goes on to step ``t + 1``."""
     grid = scenario.grid
