@@ -115,3 +115,16 @@ def test_a_visit_earns_the_poi_reward_once(small_scenario):
     lowest_poi_reward = RewardConfig().poi_value(s.max_steps, s.max_steps)   # 50
     assert rewards['uav_0'] > lowest_poi_reward - 10            # less a step's costs
     assert all(r < 0 for a, r in rewards.items() if a != 'uav_0')
+
+
+@pytest.mark.parametrize('action', [9, -1, 1000, 1.7, 'N', None])
+def test_an_action_outside_the_space_is_refused_and_changes_nothing(small_scenario, action):
+    env = parallel_env(small_scenario)
+    env.reset()
+    with pytest.raises(ValueError, match="actions\\['uav_0'\\]"):
+        env.step({'uav_0': action})
+    with pytest.raises(ValueError, match='no such agent'):
+        env.step({'uav_9': 0})
+    assert env.result()['steps'] == 0 and env.result()['dt'] == 0.0
+    env.step({'uav_1': np.int64(HOVER)})          # the others hover
+    assert env.result()['steps'] == 1

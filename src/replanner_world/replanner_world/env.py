@@ -6,7 +6,9 @@ no market: each UAV's goals are the open POIs it has not visited yet (the uncoor
 ``qlearning`` setting of the paper), its shaping target the nearest of them.
 
 - ``possible_agents``: ``uav_0`` ... ``uav_{n-1}``; a lost UAV is never lost here.
-- action: ``Discrete(9)``, hover then the king moves N, NE, E, SE, S, SW, W, NW.
+- action: ``Discrete(9)``, hover then the king moves N, NE, E, SE, S, SW, W, NW; an agent
+  left out of ``step``'s actions hovers, and an action outside the space (or an unknown
+  agent) raises ``ValueError``.
 - observation: a dict of ``observation``, float32 in [0, 1]: the UAV's own cell (x, y
   scaled to the grid), the step as a share of ``max_steps``, then every UAV's cell, and
   every POI's cell, the share of its visits still needed and whether this UAV has visited
@@ -102,8 +104,14 @@ class ReplannerParallelEnv(ParallelEnv):
         s, w = self.scenario, self._world
         if not self.agents:
             raise RuntimeError('the episode is over: reset the environment')
-        chosen = np.zeros(s.n_uavs, dtype=np.int64)
+        chosen = np.zeros(s.n_uavs, dtype=np.int64)     # an agent not in actions hovers
         for agent, action in actions.items():
+            if agent not in self.agents:
+                raise ValueError(f'actions[{agent!r}]: no such agent in this episode '
+                                 f'(agents: {", ".join(self.agents)})')
+            if not self.action_space(agent).contains(action):
+                raise ValueError(f'actions[{agent!r}]: {action!r} is not an action of '
+                                 f'{self.action_space(agent)} (0 hovers, 1-8 move)')
             chosen[self._index[agent]] = int(action)
         goals = ((w.known_remaining > 0) & ~w.visited)[None]
         old, moving = w.cells[None].copy(), w.alive[None].copy()
