@@ -68,6 +68,11 @@ def test_presets_are_the_papers_settings():
     ({'redundancy': [1, 1]}, 'scenario.redundancy'),
     ({'colour': 'red'}, 'scenario.colour'),
     ({'seed': 1.5}, 'scenario.seed'),
+    ({'appear_count': 5}, 'scenario.appear_count'),
+    ({'move_count': 6}, 'scenario.move_count'),
+    ({'appear_count': 2, 'change_window': [10, 200]}, 'scenario.change_window'),
+    ({'move_count': 1, 'change_window': [0, 9]}, 'scenario.change_window'),
+    ({'move_count': 1, 'change_window': [9]}, 'scenario.change_window'),
 ])
 def test_bad_configs_name_the_field(tmp_path, change, field):
     body = {'width': 10, 'length': 10, 'uav_count': 3, 'poi_count': 5, **change}
@@ -105,6 +110,16 @@ def _valid():
     (lambda d: d.update(max_steps='many'), 'scenario.max_steps'),
     (lambda d: d.update(poi_appear=[0, 35]), 'scenario.poi_appear'),
     (lambda d: d.update(poi_appear=[0, 0, 999]), 'scenario.poi_appear[2]'),
+    (lambda d: d.update(poi_appear=[0, 0, d['max_steps']]), 'scenario.poi_appear[2]'),
+    (lambda d: d.update(poi_appear=[3, 4, 5]), 'scenario.poi_appear'),
+    (lambda d: d.update(poi_appear=[0, 9, 0], poi_moves=[{'step': 5, 'poi': 1,
+                                                          'to': _free(d)}]),
+     'scenario.poi_moves[0].step'),
+    (lambda d: d.update(poi_moves=[{'step': 5, 'poi': 1, 'to': _free(d)},
+                                   {'step': 5, 'poi': 1, 'to': _free(d, 1)}]),
+     'scenario.poi_moves[1]'),
+    (lambda d: d.update(poi_moves=[{'step': 5, 'poi': 1, 'to': d['pois'][1]}]),
+     'scenario.poi_moves[0].to'),
     (lambda d: d.update(poi_moves=[{'step': 0, 'poi': 1, 'to': _free(d)}]),
      'scenario.poi_moves[0].step'),
     (lambda d: d.update(poi_moves=[{'step': 9, 'poi': 1, 'to': _free(d)},

@@ -50,7 +50,7 @@ class ScenarioConfig:
     move_count: int = 0
     """POIs that move once, at a step of ``change_window``, to a free cell."""
     change_window: tuple[int, ...] = (10, 60)
-    """First and last step at which POIs appear or move."""
+    """First and last step at which POIs appear or move (used only with a count above)."""
 
     def __post_init__(self):
         require(1 <= self.width <= 1000, 'scenario.width', 'must be in 1..1000')
@@ -75,8 +75,8 @@ class ScenarioConfig:
         window = self.change_window
         require(len(window) == 2, 'scenario.change_window', 'give [first, last]')
         if self.appear_count or self.move_count:
-            require(1 <= window[0] <= window[1] <= self.max_steps, 'scenario.change_window',
-                    'must have 1 <= first <= last <= max_steps')
+            require(1 <= window[0] <= window[1] < self.max_steps, 'scenario.change_window',
+                    'must have 1 <= first <= last < max_steps')
 
 
 @dataclass(frozen=True)
@@ -294,16 +294,23 @@ def _validate_changes(s: Scenario, field: str, reaches) -> None:
     if s.poi_appear:
         require(len(s.poi_appear) == s.n_pois, f'{field}.poi_appear', 'needs one step per POI')
         for j, step in enumerate(s.poi_appear):
-            require(0 <= step <= s.max_steps, f'{field}.poi_appear[{j}]',
-                    'must be a step of the mission (0..max_steps)')
+            require(0 <= step < s.max_steps, f'{field}.poi_appear[{j}]',
+                    'must be a step before the last (0..max_steps - 1)')
+        require(0 in s.poi_appear, f'{field}.poi_appear',
+                'no POI exists from step 0: a mission starts with one known')
     at = list(s.pois)
     starts = set(s.uav_starts)
-    last = 1
+    last, moved = 1, set()
     for i, m in enumerate(s.poi_moves):
         name = f'{field}.poi_moves[{i}]'
-        require(last <= m.step <= s.max_steps, f'{name}.step',
-                f'must be in {last}..max_steps (moves come in step order, from step 1)')
+        require(last <= m.step < s.max_steps, f'{name}.step',
+                f'must be in {last}..max_steps - 1 (moves come in step order, from step 1)')
         require(0 <= m.poi < s.n_pois, f'{name}.poi', 'no such POI')
+        require(m.step > s.appear_steps[m.poi], f'{name}.step',
+                f'POI {m.poi} appears at step {s.appear_steps[m.poi]}: it moves only after')
+        require((m.step, m.poi) not in moved, f'{name}', f'POI {m.poi} moves twice at one step')
+        moved.add((m.step, m.poi))
+        require(m.to != at[m.poi], f'{name}.to', f'POI {m.poi} is there already')
         x, y = m.to
         require(0 <= x < s.width and 0 <= y < s.length, f'{name}.to', 'outside the grid')
         require(not s.grid.nfz[x, y], f'{name}.to', 'is a no-fly-zone cell')
@@ -355,10 +362,13 @@ def _with_changes(scenario: Scenario, config: ScenarioConfig, free) -> Scenario:
     if len(free) < config.move_count:
         raise InputError('scenario.move_count', f'only {len(free)} free cells to move POIs to')
     targets = rng.choice(np.array(free, dtype=np.int64), size=config.move_count, replace=False)
-    movers = rng.choice(config.poi_count, size=config.move_count, replace=False)
-    moves = sorted((PoiMove(int(rng.integers(max(first, appear[int(j)] + 1), last + 1))
-                            if appear[int(j)] < last else last, int(j),
-                            scenario.grid.cell(int(c)))
+    can_move = np.flatnonzero(np.array(appear) < last)    # a POI moves after it appears
+    if can_move.size < config.move_count:
+        raise InputError('scenario.move_count', f'only {can_move.size} POIs appear before '
+                                                'the last step of change_window')
+    movers = rng.choice(can_move, size=config.move_count, replace=False)
+    moves = sorted((PoiMove(int(rng.integers(max(first, appear[int(j)] + 1), last + 1)),
+                            int(j), scenario.grid.cell(int(c)))
                     for j, c in zip(movers, targets)), key=lambda m: (m.step, m.poi))
     return dataclasses.replace(scenario, poi_appear=tuple(appear) if any(appear) else (),
                                poi_moves=tuple(moves))
