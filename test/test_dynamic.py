@@ -11,7 +11,7 @@ import pytest
 from replanner_msgs_py.faults import FaultModel
 from replanner_uav.config import Settings
 from replanner_uav.learning import learn_goal
-from replanner_uav.market import initial_deal, radio_groups
+from replanner_uav.market import initial_deal
 from replanner_uav.mission import fly, make_agents
 from replanner_uav.network import SimNetwork
 from replanner_uav.qtable import greedy_legs
@@ -19,7 +19,7 @@ from replanner_uav.store import load_tables, train_tables
 from replanner_world.controller import WorldController, WorldParams
 from replanner_world.metrics import build_result, replay
 from replanner_world.referee import Referee
-from replanner_world.rules import shortest_steps
+from replanner_world.rules import radio_groups, shortest_steps
 from replanner_world.scenario import (PoiMove, ScenarioConfig, generate, load_scenario,
                                       scenario_from_json)
 from replanner_world.world import World
@@ -224,12 +224,36 @@ def test_out_of_everyones_range_a_uav_keeps_what_it_holds_and_new_pois_go_to_the
     assert unlimited['messages']['trades'] > 0 and unlimited != alone
 
 
-def test_the_live_case_study_completes_within_a_radio_range_of_15(tmp_path):
+@pytest.fixture(scope='module')
+def live_case_study(tmp_path_factory):
     scenario = load_scenario(CONFIG / 'case_study_dynamic.yaml')
+    tables, _ = train_tables(scenario, Settings(), 'economic', tmp_path_factory.mktemp('live'),
+                             progress=False)
+    return scenario, [t.values for t in tables]
+
+
+def test_the_live_case_study_completes_within_a_radio_range_of_15(live_case_study):
+    scenario, values = live_case_study
     settings = Settings()
-    tables, _ = train_tables(scenario, settings, 'economic', tmp_path, progress=False)
-    values = [t.values for t in tables]
     result = fly(scenario, values, 'economic', with_range(settings, 15.0))
     assert result['gc'] == 100.0 and result['market_breaches'] == []
     assert result['collisions'] == 0 and result['nfz_violations'] == 0
     assert result != fly(scenario, values, 'economic', settings)
+
+
+def test_a_uav_lost_while_the_swarm_is_split_is_replaced_once_it_is_one_group(
+        live_case_study):
+    """UAV 1 dies at step 20, when the swarm is split at 15 cells: no UAV can know which
+    contracts went with it until every live UAV is in one group again; then a roll call
+    re-places them, and the mission completes."""
+    from replanner_msgs_py.faults import parse_kill
+    scenario, values = live_case_study
+    settings = with_range(Settings(), 15.0)
+    result = fly(scenario, values, 'economic', settings, kills=[parse_kill('1@20')])
+    assert len(result['paths'][1]) == 21
+    assert result['gc'] == 100.0 and result['market_breaches'] == []
+    waiting = sorted({int(entry.split(':')[0].split()[1]) for entry in
+                      result['unheld_while_split']})
+    assert waiting and waiting[0] == 21
+    # Once one group, never again unheld: the steps waited are one run.
+    assert waiting == list(range(21, waiting[-1] + 1))

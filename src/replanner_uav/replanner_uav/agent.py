@@ -21,10 +21,11 @@ import numpy as np
 from replanner_msgs_py.auth import ReplayGuard
 from replanner_msgs_py.messages import MARKET_TYPES, ActionReport, Envelope, Message, Tick
 from replanner_msgs_py.schema import InputError, require
+from replanner_world.rules import radio_groups
 from replanner_world.scenario import Scenario
 
 from .config import Settings
-from .market import initial_deal, radio_groups
+from .market import initial_deal
 from .uav import UavBrain
 
 
@@ -62,6 +63,10 @@ class UavAgent:
         self.answered = -1
         self.report: ActionReport | None = None
         self.finished = False
+        self.placed_roster = 0
+        """The live set (by the step it holds from) whose contracts a roll call that reached
+        every live UAV re-placed: under a radio range a split swarm leaves a lost UAV's
+        contracts for the first step at which it is one group again."""
 
     @property
     def market(self):
@@ -160,8 +165,11 @@ class UavAgent:
         if self._market_due(tick):
             self.brain.prepare_market()
             members, adopt = self._radio_group(tick)
-            self.market.begin(tick.step, members, now, tick.remaining,
-                              roll=self._roll_due(tick), adopt=adopt)
+            roll = self._roll_due(tick)
+            if roll and adopt is None:
+                self.placed_roster = tick.roster
+            self.market.begin(tick.step, members, now, tick.remaining, roll=roll,
+                              adopt=adopt)
 
     def _radio_group(self, tick: Tick) -> tuple[list[int], set | None]:
         """The members of this UAV's session: every live UAV, or under ``market.comm_range``
@@ -209,15 +217,22 @@ class UavAgent:
         period = self.settings.market.period
         return self.market is not None and (
             tick.step == 0 or (period > 0 and tick.step % period == 0)
-            or tick.step in (tick.roster, tick.board))
+            or tick.step in (tick.roster, tick.board) or self._reunited(tick))
 
-    @staticmethod
-    def _roll_due(tick: Tick) -> bool:
+    def _roll_due(self, tick: Tick) -> bool:
         """The set of live UAVs changed at this step (at step 0: a UAV never appeared, and
-        its share of the deal is nobody's), or a POI appeared or moved: the contracts that
-        nobody holds (a new POI's) go to the caller, in trust, to be placed."""
+        its share of the deal is nobody's), or a POI appeared or moved, or a split swarm is
+        one group again with a lost UAV's contracts not re-placed: the contracts that nobody
+        holds go to the caller, in trust, to be placed."""
         return (tick.roster == tick.step and (tick.step > 0 or not all(tick.alive))) \
-            or tick.board == tick.step > 0
+            or tick.board == tick.step > 0 or self._reunited(tick)
+
+    def _reunited(self, tick: Tick) -> bool:
+        """Under a radio range: the live set changed since a roll call last reached every
+        live UAV, and at this step every live UAV is in one group."""
+        comm_range = self.settings.market.comm_range
+        return comm_range > 0 and tick.roster > self.placed_roster \
+            and len(radio_groups(tick.cells, tick.alive, comm_range)) == 1
 
     def _join(self, tick: Tick) -> None:
         """The first tick this UAV flies in. From step 0 it takes its share of the initial

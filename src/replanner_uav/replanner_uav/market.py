@@ -135,24 +135,6 @@ def initial_deal(redundancy, uavs, seed: int, present=None) -> dict[int, dict[in
     return held
 
 
-def radio_groups(cells, alive, comm_range: float) -> list[list[int]]:
-    """The live UAVs in groups whose members all hear each other: in id order, each UAV not
-    yet grouped founds a group, which every later one within ``comm_range`` of all its
-    members joins. A pure function of the tick, so every UAV finds the same groups."""
-    cells = np.asarray(cells, dtype=float)
-    near = np.hypot(*(cells[:, None, :] - cells[None, :, :]).transpose(2, 0, 1)) <= comm_range
-    left = [u for u, a in enumerate(alive) if a]
-    groups = []
-    while left:
-        group = [left.pop(0)]
-        for u in list(left):
-            if near[u, group].all():
-                group.append(u)
-                left.remove(u)
-        groups.append(group)
-    return groups
-
-
 MARKET_RULES = 15
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 MAX_PENDING = 1000

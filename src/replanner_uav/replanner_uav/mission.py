@@ -59,7 +59,7 @@ def fly(scenario: Scenario, tables, planner: str, settings: Settings,
     """
     seed = scenario.seed if seed is None else seed
     world = WorldController(scenario, settings.reward, settings.learning.gamma,
-                            WorldParams(planner=planner))
+                            WorldParams(planner=planner), comm_range=settings.market.comm_range)
     agents = make_agents(scenario, tables, planner, settings, seed)
 
     def mission(recorder=None) -> dict:

@@ -83,8 +83,11 @@ class WorldController:
     """One world, mission after mission; each mission has an epoch of its own."""
 
     def __init__(self, scenario: Scenario, reward: RewardConfig, gamma: float,
-                 params: WorldParams, now: float = 0.0, epoch: int = 1):
+                 params: WorldParams, now: float = 0.0, epoch: int = 1,
+                 comm_range: float = 0.0):
         self.scenario = scenario
+        self.comm_range = comm_range
+        """The market's radio range, for the audit (``market.comm_range``)."""
         self.reward = reward
         self.gamma = gamma
         self.params = params
@@ -99,7 +102,8 @@ class WorldController:
     def reset(self, now: float, epoch: int | None = None) -> None:
         """A new mission, with a higher epoch than any before."""
         self.epoch = max(self.epoch + 1, epoch or 0)
-        self.referee = Referee(self.scenario, self.reward, self.gamma, self.params.planner)
+        self.referee = Referee(self.scenario, self.reward, self.gamma, self.params.planner,
+                               self.comm_range)
         self.reports: dict[int, ActionReport] = {}
         self.last_heard: dict[int, float] = {}
         self.seen: set[int] = set()

@@ -13,7 +13,7 @@ from replanner_msgs_py.messages import ActionReport, Tick
 from .audit import MarketAudit
 from .metrics import build_result
 from .reward import RewardConfig, step_reward
-from .rules import HOVER
+from .rules import HOVER, radio_groups
 from .scenario import Scenario
 from .world import World
 
@@ -21,9 +21,15 @@ from .world import World
 class Referee:
     """One mission: the world, the UAVs' last reports, and the reward each UAV has earned."""
 
-    def __init__(self, scenario: Scenario, reward: RewardConfig, gamma: float, planner: str):
+    def __init__(self, scenario: Scenario, reward: RewardConfig, gamma: float, planner: str,
+                 comm_range: float = 0.0):
         self.scenario = scenario
         self.planner = planner
+        self.comm_range = comm_range
+        """The market's radio range (``market.comm_range``; 0: unlimited)."""
+        self.unheld_while_split: list[str] = []
+        """POIs whose contracts no live UAV held while the swarm was split into radio
+        groups, as ``step N: ...`` (a lost UAV's, until a roll call reaches everyone)."""
         self.audit = MarketAudit(scenario.n_uavs)
         self.breaches: list[str] = []
         """Market audit findings, as ``step N: ...``."""
@@ -132,13 +138,21 @@ class Referee:
             return   # a UAV was lost during this step: the next step's roll call re-places
         holdings = {u: tuple({*r.contracts, *r.trust}) for u, r in reports.items()
                     if w.alive[u]}
-        found = self.audit.breaches(holdings, w.known_remaining, self.scenario.contract_pois)
-        self.breaches.extend(f'step {w.step_count}: {b}' for b in found)
+        short = self.audit.shortfalls(holdings, w.known_remaining, self.scenario.contract_pois)
+        split = self.comm_range > 0 and len(radio_groups(
+            [self.scenario.grid.cell(c) for c in w.cells], w.alive, self.comm_range)) > 1
+        stamp = f'step {w.step_count}: '
+        # Split into radio groups, no UAV can know that a contract has no holder (a lost
+        # UAV's): not a breach of the market, until the swarm is one group again.
+        (self.unheld_while_split if split else self.breaches).extend(stamp + b for b in short)
+        self.breaches.extend(stamp + b for b in self.audit.held_twice(holdings))
 
     def result(self) -> dict:
         result = build_result(self.scenario, self.planner, self.world, self.rewards,
                               self.audit.summary())
         result['market_breaches'] = list(self.breaches)
+        if self.comm_range > 0:
+            result['unheld_while_split'] = list(self.unheld_while_split)
         result['unserved'] = self.unserved()
         return result
 

@@ -134,3 +134,21 @@ def path_distance(cells_path) -> float:
         dx, dy = abs(x1 - x0), abs(y1 - y0)
         total += math.sqrt(2.0) if dx and dy else float(dx + dy)
     return total
+
+
+def radio_groups(cells, alive, comm_range: float) -> list[list[int]]:
+    """The live UAVs in groups whose members all hear each other: in id order, each UAV not
+    yet grouped founds a group, which every later one within ``comm_range`` of all its
+    members joins. A pure function of the tick, so every UAV finds the same groups."""
+    cells = np.asarray(cells, dtype=float)
+    near = np.hypot(*(cells[:, None, :] - cells[None, :, :]).transpose(2, 0, 1)) <= comm_range
+    left = [u for u, a in enumerate(alive) if a]
+    groups = []
+    while left:
+        group = [left.pop(0)]
+        for u in list(left):
+            if near[u, group].all():
+                group.append(u)
+                left.remove(u)
+        groups.append(group)
+    return groups

@@ -22,6 +22,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.messages import MARKET_TOPICS
+from replanner_msgs_py.schema import require
 from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
                                    descriptor, load_keys, log_events, message_definition,
                                    overrides, refuse_parameter_changes, refuse_undeclared,
@@ -80,11 +81,14 @@ class WorldNode(Node):
             else generate(declare_dataclass(self, 'scenario', ScenarioConfig))
         reward = declare_dataclass(self, 'reward', RewardConfig)
         gamma = float(self.declare_parameter('learning.gamma', 0.95, descriptor()).value)
+        comm_range = float(self.declare_parameter('market.comm_range', 0.0, descriptor()).value)
+        require(comm_range >= 0, 'market.comm_range', 'must be non-negative (0: unlimited)')
         refuse_undeclared(self, ('world', 'reward') if self.params.scenario_file
                           else ('world', 'reward', 'scenario'))
         # Epochs from the clock: a restarted world never reuses one.
         self.controller = WorldController(self.scenario, reward, gamma, self.params,
-                                          time.monotonic(), epoch=time.time_ns() // 10**9)
+                                          time.monotonic(), epoch=time.time_ns() // 10**9,
+                                          comm_range=comm_range)
         self.link = MessageLink(self, {'world/tick'}, {'world/action', 'world/control'}
                                 | MARKET_TOPICS | {'market/heartbeat'},
                                 self._on_envelope, parse_faults(self.params.faults),
