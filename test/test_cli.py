@@ -380,3 +380,22 @@ def test_check_recomputes_a_faulty_mission_from_its_recording_alone(tmp_path, sm
     assert done.returncode == 2 and 'junk.mcap' in done.stderr, done.stderr
     done = run('check', tmp_path / 'none.mcap')
     assert done.returncode == 2 and 'no such recording' in done.stderr
+
+
+def test_fly_refuses_an_output_it_could_never_write_before_it_flies(tmp_path):
+    done = run('fly', '--scenario', ROOT / 'config' / 'case_study.yaml', '--planner',
+               'economic', '--out', tmp_path / 'r.json', '--record', tmp_path)
+    assert done.returncode == 2 and '--record' in done.stderr and 'directory' in done.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_check_compares_the_fields_the_format_defines(tmp_path, small_yaml):
+    out = tmp_path / 'r.json'
+    done = run('fly', '--scenario', small_yaml, '--planner', 'greedy', '--out', out)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(out.read_text())
+    for visit in result['visits']:
+        visit['by'] = 'another writer'
+    out.write_text(json.dumps(result))
+    done = run('check', out)
+    assert done.returncode == 0 and 'consistent' in done.stdout, done.stdout

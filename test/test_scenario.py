@@ -133,8 +133,8 @@ def _valid():
      'scenario.poi_moves[0].to'),
     (lambda d: d.update(poi_moves=[{'step': 4, 'poi': 0, 'to': d['pois'][1]}]),
      'scenario.poi_moves[0].to'),
-    (lambda d: d.update(poi_moves=[{'step': 4, 'poi': 0, 'to': [2, 2], 'speed': 1}]),
-     'scenario.poi_moves[0].speed'),
+    (lambda d: d.update(poi_moves=[{'step': 4, 'poi': 0, 'to': [2, 2, 1]}]),
+     'scenario.poi_moves[0].to'),
     (lambda d: d.pop('width'), 'scenario.width'),
 ])
 def test_bad_scenario_json_names_the_field(mutate, field):
@@ -152,6 +152,15 @@ def test_a_reader_ignores_fields_it_does_not_know_with_a_warning(caplog):
         scenario = scenario_from_json(data)
     assert scenario.to_json() == _valid()
     assert 'generator' in caplog.text and 'ignoring' in caplog.text
+
+
+def test_a_reader_ignores_fields_it_does_not_know_in_a_move_too(caplog):
+    data = _valid()
+    data['poi_moves'] = [{'step': 4, 'poi': 0, 'to': _free(data), 'speed': 1}]
+    with caplog.at_level('WARNING', logger='replanner'):
+        scenario = scenario_from_json(data)
+    assert scenario.poi_moves[0].to == tuple(_free(data))
+    assert 'poi_moves[0]' in caplog.text and 'speed' in caplog.text
 
 
 def test_a_config_file_still_refuses_an_unknown_key(tmp_path):

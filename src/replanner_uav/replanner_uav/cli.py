@@ -314,6 +314,8 @@ def cmd_fly(args) -> int:
 
     scenario, settings = load_scenario(args.scenario), _settings(args)
     faults, kills = parse_faults(args.faults), [parse_kill(k) for k in args.kill]
+    for path, flag in ((args.out, '--out'), (args.png, '--png'), (args.record, '--record')):
+        _check_out(path, flag)
     killed = set()
     for kill in kills:
         if kill.uav >= scenario.n_uavs:
@@ -404,7 +406,8 @@ def cmd_check(args) -> int:
         result = read_result(args.result)
         again = _of_result(args.result, lambda: replay(result))
         source, keys = 'its paths', ('dt', 'gc', 'ttr', 'collisions', 'visits')
-    bad = [k for k in keys if k in again and again[k] != result.get(k)]
+    bad = [k for k in keys if k in again and _comparable(k, again[k]) != _comparable(
+        k, result.get(k))]
     for key in bad:
         print(f'{key}: result says {json.dumps(result.get(key))}, '
               f'{source} gives {json.dumps(again[key])}')
@@ -414,6 +417,15 @@ def cmd_check(args) -> int:
     print(f'{Path(args.result).resolve()}: ' +
           (f'consistent with {source}' if consistent else 'MISMATCH'))
     return 0 if consistent else 1
+
+
+def _comparable(key: str, value):
+    """A result's value as the format defines it (a visit may carry fields of other
+    writers: only its poi, uav and step are compared)."""
+    if key == 'visits' and isinstance(value, list):
+        return [tuple(v.get(k) for k in ('poi', 'uav', 'step')) if isinstance(v, dict) else v
+                for v in value]
+    return value
 
 
 def cmd_evaluate(args) -> int:
@@ -439,16 +451,16 @@ def cmd_bench(args) -> int:
     return commands[args.target](args)
 
 
-def _check_out(path) -> None:
-    """Refuse at once an ``--out`` that could never be written (before a long run)."""
+def _check_out(path, flag: str = '--out') -> None:
+    """Refuse at once an output path that could never be written (before a long run)."""
     if path is None:
         return
     target = Path(path)
     if target.is_dir():
-        raise InputError('--out', f'{path} is a directory')
+        raise InputError(flag, f'{path} is a directory')
     parent = next(p for p in target.resolve().parents if p.exists())
     if not parent.is_dir():
-        raise InputError('--out', f'{parent} is not a directory')
+        raise InputError(flag, f'{parent} is not a directory')
 
 
 def bench_faults(args) -> int:

@@ -49,21 +49,22 @@ def draw_result(ax, result: dict, title: str) -> None:
         ax.plot(*xy[0], 's', ms=8, color=colours(u % 10), mec='black')
     done = {v['poi'] for v in result['visits']}
     where = [tuple(p) for p in s['pois']]
-    for move in s.get('poi_moves', []):     # where a POI was, and the step it left
+    for j, appear in enumerate(s.get('poi_appear', [])):     # where a late POI appeared
+        if appear:
+            ax.annotate(f'from {appear}', where[j], fontsize=6, xytext=(4, 4),
+                        textcoords='offset points')
+    for move in s.get('poi_moves', []):     # where a POI was, and when it left
         j, start = move['poi'], where[move['poi']]
         ax.plot(*start, '*', ms=9, mec='grey', color='none')
         ax.annotate('', xy=move['to'], xytext=start,
                     arrowprops={'arrowstyle': '->', 'ls': ':', 'color': 'grey'})
-        ax.annotate(f"moved {move['step']}", start, fontsize=6, color='grey',
-                    xytext=(3, -8), textcoords='offset points')
+        middle = ((start[0] + move['to'][0]) / 2, (start[1] + move['to'][1]) / 2)
+        ax.annotate(f"moved {move['step']}", middle, fontsize=6, color='grey',
+                    ha='center', va='bottom')
         where[j] = tuple(move['to'])
     for j, (x, y) in enumerate(where):
         ax.plot(x, y, '*', ms=12, mec='black',
                 color='gold' if j in done else 'white')
-        appear = s.get('poi_appear', [0] * len(where))[j]
-        if appear:
-            ax.annotate(f'from {appear}', (x, y), fontsize=6, xytext=(4, 4),
-                        textcoords='offset points')
     ax.set_xlim(-0.5, width - 0.5)
     ax.set_ylim(-0.5, length - 0.5)
     ax.set_aspect('equal')

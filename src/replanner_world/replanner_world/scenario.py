@@ -204,6 +204,7 @@ class PoiMove:
     to: Cell
 
 
+MOVE_FIELDS = {'step', 'poi', 'to'}
 KNOWN_FIELDS = {'format', 'name', 'seed', 'width', 'length', 'max_steps', 'uav_starts', 'pois',
                 'redundancy', 'no_fly_zones', 'poi_appear', 'poi_moves'}
 
@@ -218,6 +219,10 @@ def scenario_from_json(data: dict, field: str = 'scenario') -> Scenario:
     body.setdefault('redundancy', [1] * len(body.get('pois', [])))
     body.setdefault('poi_appear', [])
     body.setdefault('poi_moves', [])
+    if isinstance(body['poi_moves'], list):
+        body['poi_moves'] = [ignore_unknown(m, MOVE_FIELDS, f'{field}.poi_moves[{i}]')
+                             if isinstance(m, dict) else m
+                             for i, m in enumerate(body['poi_moves'])]
     scenario = from_mapping(_ScenarioFields, body, field, partial=False)
     scenario = Scenario(
         name=scenario.name, seed=scenario.seed, width=scenario.width, length=scenario.length,
@@ -227,7 +232,7 @@ def scenario_from_json(data: dict, field: str = 'scenario') -> Scenario:
         redundancy=scenario.redundancy,
         no_fly_zones=_cells(scenario.no_fly_zones, f'{field}.no_fly_zones'),
         poi_appear=scenario.poi_appear,
-        poi_moves=tuple(PoiMove(m.step, m.poi, _cells([m.to], f'{field}.poi_moves[{i}].to')[0])
+        poi_moves=tuple(PoiMove(m.step, m.poi, _cell(m.to, f'{field}.poi_moves[{i}].to'))
                         for i, m in enumerate(scenario.poi_moves)),
     )
     validate(scenario, field)
@@ -257,9 +262,12 @@ class _ScenarioFields:
 
 
 def _cells(items, field: str) -> tuple[Cell, ...]:
-    for i, c in enumerate(items):
-        require(len(c) == 2, f'{field}[{i}]', 'a cell is [x, y]')
-    return tuple((int(c[0]), int(c[1])) for c in items)
+    return tuple(_cell(c, f'{field}[{i}]') for i, c in enumerate(items))
+
+
+def _cell(c, field: str) -> Cell:
+    require(len(c) == 2, field, 'a cell is [x, y]')
+    return int(c[0]), int(c[1])
 
 
 def validate(s: Scenario, field: str = 'scenario') -> None:
