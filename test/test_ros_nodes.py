@@ -186,6 +186,27 @@ def test_the_live_case_study_flies_the_same_over_ros_as_in_process(context, live
         assert again[key] == expected[key], key
 
 
+
+def test_the_live_case_study_within_a_radio_range_flies_the_same_over_ros(
+        context, live_case_study, tmp_path):
+    """market.comm_range 15: over ROS each UAV drops what comes from outside its radio
+    group on receive, as the in-process network does."""
+    import dataclasses
+    scenario, root, tables = live_case_study
+    settings = Settings()
+    settings = dataclasses.replace(settings, market=dataclasses.replace(settings.market,
+                                                                        comm_range=15.0))
+    expected = fly(scenario, tables, 'economic', settings)
+    assert expected['gc'] == 100.0 and expected['market_breaches'] == []
+    assert expected != fly(scenario, tables, 'economic', Settings())
+    world, uavs, executor = start_swarm(context, root, 'economic', scenario.n_uavs, settings,
+                                        tmp_path, world_extra={'market.comm_range': 15.0})
+    try:
+        assert spin_until(executor, lambda: world.finished, timeout=120.0)
+    finally:
+        stop_swarm(executor, [world, *uavs])
+    assert world.result == expected
+
 def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, files,
                                                                      small_scenario):
     """Payloads that do not decode die in the link; ones that decode (this mission's
