@@ -164,10 +164,17 @@ def test_the_live_case_study_flies_the_same_over_ros_as_in_process(context, live
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     from replanner_world.recording import check_recording
+    import yaml
     with open(recording, 'rb') as handle:
         reader = make_reader(handle, decoder_factories=[DecoderFactory()])
         types = {channel.topic: schema.name for schema, channel, _, _ in
                  reader.iter_decoded_messages()}
+        offered = {c.topic: yaml.safe_load(c.metadata['offered_qos_profiles'])[0]
+                   for c in reader.get_summary().channels.values()}
+    assert offered['/map']['durability'] == offered['/world/result']['durability'] \
+        == 'transient_local'
+    assert (offered['/world/tick']['durability'], offered['/world/tick']['depth'],
+            offered['/market/bid']['reliability']) == ('volatile', 50, 'reliable')
     assert types['/map'] == 'nav_msgs/msg/OccupancyGrid'
     assert types['/world/markers'] == 'visualization_msgs/msg/MarkerArray'
     assert types['/uav_0/path'] == 'nav_msgs/msg/Path'
@@ -179,7 +186,10 @@ def test_the_live_case_study_flies_the_same_over_ros_as_in_process(context, live
     with AnyReader([recording]) as bag:
         read = Counter(connection.topic for connection, _, raw in bag.messages()
                        if bag.deserialize(raw, connection.msgtype) is not None)
+        latched = {c.topic for c in bag.connections
+                   if c.ext.offered_qos_profiles[0].durability.name == 'TRANSIENT_LOCAL'}
     assert set(read) == set(types) and read['/world/result'] == 1
+    assert latched == {'/map', '/world/result'}
     result, again, problems = check_recording(recording)
     assert result == expected and problems == []
     for key in ('paths', 'visits', 'gc', 'ttr', 'dt', 'collisions', 'nfz_violations'):

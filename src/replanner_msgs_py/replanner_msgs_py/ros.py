@@ -62,6 +62,23 @@ def message_definition(name: str) -> str:
         f'{SEPARATOR}\nMSG: {p}/{k}\n{texts[(p, k)].rstrip()}' for p, k in used]) + '\n'
 
 
+def offered_qos(profile) -> str:
+    """A QoS profile as rosbag2 records a topic's ``offered_qos_profiles`` (YAML, policies
+    by name)."""
+    import yaml
+
+    def duration(value) -> dict:
+        return {'sec': value.nanoseconds // 10**9, 'nsec': value.nanoseconds % 10**9}
+    return yaml.safe_dump([{
+        'history': profile.history.name.lower(), 'depth': profile.depth,
+        'reliability': profile.reliability.name.lower(),
+        'durability': profile.durability.name.lower(), 'deadline': duration(profile.deadline),
+        'lifespan': duration(profile.lifespan), 'liveliness': profile.liveliness.name.lower(),
+        'liveliness_lease_duration': duration(profile.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': profile.avoid_ros_namespace_conventions}],
+        sort_keys=False)
+
+
 def _msg_file(pkg: str, kind: str) -> str:
     prefixes = [*filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)),
                 sys.prefix]

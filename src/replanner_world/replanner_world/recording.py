@@ -4,8 +4,10 @@ Every message on its topic, with its ROS 2 type and that type's definition (the 
 schema and CDR of the ``ros2`` profile of MCAP, as rosbag2 writes them), stamped with the
 mission's clock: what ``ros2 bag``, Foxglove and the ``mcap`` / ``rosbags`` readers open.
 The swarm's own topics carry ``std_msgs/msg/String`` (the JSON of one transmission, see
-``messages.encode``). Written by the ``mcap-ros2-support`` library into a
-:class:`~replanner_world.fields.Staged` file: a recording is whole or not there.
+``messages.encode``). Written by the ``mcap`` library (zstd chunks, CRCs), messages encoded
+by ``mcap-ros2-support``, each channel with the ``offered_qos_profiles`` the profile asks
+for, into a :class:`~replanner_world.fields.Staged` file: a recording is whole or not
+there.
 
 :func:`read_recording` reads one back with the same library; :func:`check_recording`
 recomputes a mission's metrics from it alone.
@@ -30,10 +32,14 @@ class Recorder:
     """Records into an open binary file; :meth:`finish` writes the summary."""
 
     def __init__(self, handle):
-        from mcap_ros2.writer import Writer
+        from mcap.writer import CompressionType, Writer
 
-        self._writer = Writer(handle)
+        self._writer = Writer(handle, compression=CompressionType.ZSTD)
+        self._writer.start(profile='ros2', library='replanner: mcap, mcap-ros2-support')
+        self._writer.add_metadata('rosbag2', {'ROS_DISTRO': 'jazzy'})   # as rosbag2 writes
         self._schemas = {}
+        """Type name -> (schema id, CDR encoder)."""
+        self._channels = {}
         self.messages = 0
 
     def record(self, topic: str, text: str, seconds: float) -> None:
@@ -41,15 +47,24 @@ class Recorder:
         self.record_message(topic, *STRING, {'data': text}, round(seconds * 1e9))
 
     def record_message(self, topic: str, type_name: str, definition: str, message,
-                       stamp_ns: int) -> None:
-        """Any message (a mapping, or a ROS message object) of type ``type_name``."""
+                       stamp_ns: int, qos: str = '') -> None:
+        """Any message (a mapping, or a ROS message object) of type ``type_name``; ``qos``:
+        the topic's ``offered_qos_profiles`` as rosbag2 writes them (empty: not known, a
+        player offers its default)."""
         topic = '/' + topic.lstrip('/')     # names as rosbag2 records them
-        schema = self._schemas.get(type_name)
-        if schema is None:
-            schema = self._schemas[type_name] = self._writer.register_msgdef(type_name,
-                                                                             definition)
-        self._writer.write_message(topic, schema, message, log_time=stamp_ns,
-                                   publish_time=stamp_ns, sequence=self.messages)
+        if type_name not in self._schemas:
+            # The CDR encoder mcap-ros2-support's own writer uses; its writer cannot give a
+            # channel the metadata of the ros2 profile.
+            from mcap_ros2._dynamic import serialize_dynamic
+            schema = self._writer.register_schema(type_name, 'ros2msg', definition.encode())
+            self._schemas[type_name] = (schema, serialize_dynamic(type_name,
+                                                                  definition)[type_name])
+        schema, encode = self._schemas[type_name]
+        if topic not in self._channels:
+            self._channels[topic] = self._writer.register_channel(
+                topic, 'cdr', schema, {'offered_qos_profiles': qos})
+        self._writer.add_message(self._channels[topic], stamp_ns, encode(message), stamp_ns,
+                                 self.messages)
         self.messages += 1
 
     def finish(self) -> None:

@@ -23,10 +23,11 @@ from replanner_msgs_py import qos
 from replanner_msgs_py.faults import parse_faults
 from replanner_msgs_py.messages import MARKET_TOPICS
 from replanner_msgs_py.schema import require
-from replanner_msgs_py.ros import (SIGNED_PARAMETERS, MessageLink, declare_dataclass,
-                                   descriptor, load_keys, log_events, message_definition,
-                                   overrides, refuse_parameter_changes, refuse_undeclared,
-                                   run_node, type_name, watch_dataclass)
+from replanner_msgs_py.ros import (QOS_OF_TOPIC, SIGNED_PARAMETERS, MessageLink,
+                                   declare_dataclass, descriptor, load_keys, log_events,
+                                   message_definition, offered_qos, overrides,
+                                   refuse_parameter_changes, refuse_undeclared, run_node,
+                                   type_name, watch_dataclass)
 
 from .controller import WorldController, WorldParams
 from .fields import Staged, write_json
@@ -52,10 +53,14 @@ class Recording:
         self._clock = clock
         self.path = self._staged.path
 
-    def add(self, topic: str, message) -> None:
+    def add(self, topic: str, message, qos=None) -> None:
+        """A message sent or heard on ``topic``, offered with ``qos`` (default: the
+        swarm's profile of the topic)."""
         name = type_name(type(message))
+        profile = QOS_OF_TOPIC.get(topic.lstrip('/')) if qos is None else qos
         self._recorder.record_message(topic, name, message_definition(name), message,
-                                      self._clock.now().nanoseconds)
+                                      self._clock.now().nanoseconds,
+                                      offered_qos(profile) if profile is not None else '')
 
     def close(self) -> None:
         self._recorder.finish()
@@ -163,7 +168,7 @@ class WorldNode(Node):
     def _publish(self, publisher, message) -> None:
         publisher.publish(message)
         if self.recording is not None:
-            self.recording.add(publisher.topic_name, message)
+            self.recording.add(publisher.topic_name, message, publisher.qos_profile)
 
     def _close_recording(self) -> None:
         """The first mission is over: its recording goes into place."""
