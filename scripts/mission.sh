@@ -67,6 +67,12 @@ done
 [ -n "$scenario" ] && [ -n "$out" ] || { echo "mission.sh: --scenario and --out are required" >&2; exit 2; }
 case "$planner" in economic|qlearning) ;; *) echo "mission.sh: --planner must be economic or qlearning" >&2; exit 2 ;; esac
 timeout="$(whole mission.sh --timeout "$timeout" 1)"
+if [ -e "$out" ] && [ ! -d "$out" ]; then
+  echo "mission.sh: --out: $out is a file, not a directory" >&2; exit 2
+fi
+if $record && [ -d "$out/mission.mcap" ]; then
+  echo "mission.sh: --record: $out/mission.mcap is a directory" >&2; exit 2
+fi
 per_process="$(whole mission.sh --uavs-per-process "$per_process" 1)"
 # A domain of this run's own, so that parallel missions never hear each other.
 export REPLANNER_DEFAULT_DOMAIN=$(( $$ % 90 + 110 ))

@@ -399,3 +399,16 @@ def test_check_compares_the_fields_the_format_defines(tmp_path, small_yaml):
     out.write_text(json.dumps(result))
     done = run('check', out)
     assert done.returncode == 0 and 'consistent' in done.stdout, done.stdout
+
+
+@pytest.mark.parametrize('flags, named', [
+    (['--out', 'x.json', '--png', 'x.json'], '--png'),
+    (['--out', 'x.json', '--record', 'x.json'], '--record'),
+    (['--out', 'x.json', '--png', 'x.mcap', '--record', 'x.mcap'], '--record'),
+    (['--out', 'x.json', '--record', 'x.png'], '--record'),
+])
+def test_fly_refuses_two_outputs_that_are_one_file(tmp_path, flags, named):
+    done = run('fly', '--scenario', ROOT / 'config' / 'case_study.yaml', '--planner',
+               'economic', *flags, cwd=tmp_path)
+    assert done.returncode == 2 and named in done.stderr, done.stderr
+    assert not list(tmp_path.iterdir())

@@ -61,3 +61,15 @@ def test_a_discovery_range_that_does_not_exist_is_refused():
     done = subprocess.run(['bash', str(ROOT / 'scripts' / 'world.sh'), '--scenario', 'x.yaml'],
                           capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 2 and 'REPLANNER_DISCOVERY_RANGE' in done.stderr
+
+
+def test_an_out_that_can_hold_no_mission_is_refused_before_anything_is_made(tmp_path):
+    (tmp_path / 'file').write_text('x')
+    (tmp_path / 'dir' / 'mission.mcap').mkdir(parents=True)
+    for out, flags, says in ((tmp_path / 'file', [], '--out'),
+                             (tmp_path / 'dir', ['--record'], '--record')):
+        done = subprocess.run(['bash', str(ROOT / 'scripts' / 'mission.sh'), '--scenario',
+                               str(ROOT / 'config' / 'case_study.yaml'), '--out', str(out),
+                               *flags], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2 and says in done.stderr, done.stderr
+    assert sorted(p.name for p in tmp_path.rglob('*')) == ['dir', 'file', 'mission.mcap']

@@ -314,8 +314,11 @@ def cmd_fly(args) -> int:
 
     scenario, settings = load_scenario(args.scenario), _settings(args)
     faults, kills = parse_faults(args.faults), [parse_kill(k) for k in args.kill]
-    for path, flag in ((args.out, '--out'), (args.png, '--png'), (args.record, '--record')):
+    outputs = [(args.out, '--out'), (args.png or str(Path(args.out).with_suffix('.png')),
+                                      '--png'), (args.record, '--record')]
+    for path, flag in outputs:
         _check_out(path, flag)
+    _check_distinct([(path, flag) for path, flag in outputs if path is not None])
     killed = set()
     for kill in kills:
         if kill.uav >= scenario.n_uavs:
@@ -449,6 +452,16 @@ def cmd_bench(args) -> int:
                 'allocation': bench_allocation, 'dds': bench_dds, 'range': bench_range}
     _check_out(args.out)
     return commands[args.target](args)
+
+
+def _check_distinct(outputs) -> None:
+    """Refuse two outputs that are one file (the second would overwrite the first)."""
+    seen = {}
+    for path, flag in outputs:
+        where = Path(path).resolve()
+        if where in seen:
+            raise InputError(flag, f'{path} is also the {seen[where]} file')
+        seen[where] = flag
 
 
 def _check_out(path, flag: str = '--out') -> None:
