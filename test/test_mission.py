@@ -192,7 +192,9 @@ def test_a_recording_alone_gives_the_metrics_and_a_tampered_one_is_caught(
         return json.dumps({**data, 'action': refused})
     rewrite(path, tmp_path / 'refused.mcap', refuse)
     _, tampered, problems = check_recording(tmp_path / 'refused.mcap')
-    assert tampered['paths'] == result['paths'] and problems == []
+    assert tampered['paths'] == result['paths']
+    assert problems == [f"UAV 0's report for step {step} (action {refused}) is not the move "
+                        'the ticks show']
     assert tampered['nfz_violations'] == result['nfz_violations'] + 1
     # A result that does not match its own ticks.
     rewrite(path, tmp_path / 'result.mcap', lambda topic, text: json.dumps(
@@ -214,6 +216,19 @@ def test_a_recording_alone_gives_the_metrics_and_a_tampered_one_is_caught(
             if topic == '/world/action' and json.loads(text)['uav'] == 2 else text)
     _, _, problems = check_recording(tmp_path / 'silent.mcap')
     assert any('no action report of UAV 2' in p for p in problems), problems
+    # What a UAV knows from the ticks: the visits still needed, the last change of POIs.
+    for field, value, says in (('remaining', None, 'visits still needed'),
+                               ('board', 3, 'the last POI change')):
+        def lie(topic, text):
+            data = json.loads(text) if topic == '/world/tick' else None
+            if data is None or data['step'] != 3:
+                return text
+            data[field] = value if value is not None else [0] * len(data[field])
+            return json.dumps(data)
+        rewrite(path, tmp_path / f'{field}.mcap', lie)
+        _, _, problems = check_recording(tmp_path / f'{field}.mcap')
+        assert len(problems) == 1 and problems[0].startswith(
+            f'a tick of step 3 shows {says}'), problems
 
 
 def test_a_damaged_recording_is_refused_with_one_error(small_scenario, small_tables,
@@ -222,9 +237,12 @@ def test_a_damaged_recording_is_refused_with_one_error(small_scenario, small_tab
     from replanner_world.recording import check_recording
     path = tmp_path / 'mission.mcap'
     fly(small_scenario, small_tables['economic'], 'economic', small_settings(), record=path)
-    data = bytearray(path.read_bytes())
-    data[len(data) // 2] ^= 0x10                     # one bit, inside a compressed chunk
-    (tmp_path / 'flipped.mcap').write_bytes(bytes(data))
-    with pytest.raises(InputError) as caught:
-        check_recording(tmp_path / 'flipped.mcap')
-    assert caught.value.field == str(tmp_path / 'flipped.mcap')
+    whole = path.read_bytes()
+    summary = int.from_bytes(whole[-37 + 9:-37 + 17], 'little')    # the footer says where
+    for name, at in (('chunk', len(whole) // 3), ('summary', summary + 5)):
+        data = bytearray(whole)
+        data[at] ^= 0x10                             # one bit
+        (tmp_path / f'{name}.mcap').write_bytes(bytes(data))
+        with pytest.raises(InputError) as caught:
+            check_recording(tmp_path / f'{name}.mcap')
+        assert caught.value.field == str(tmp_path / f'{name}.mcap'), name

@@ -15,6 +15,8 @@ recomputes a mission's metrics from it alone.
 from __future__ import annotations
 
 import json
+import struct
+import zlib
 
 from replanner_msgs_py.messages import ActionReport, Tick, decode
 from replanner_msgs_py.schema import InputError
@@ -80,6 +82,7 @@ def read_recording(path, topics) -> list[tuple[str, str]]:
 
     try:
         with open(path, 'rb') as handle:
+            _check_summary(handle)
             reader = make_reader(handle, validate_crcs=True,
                                  decoder_factories=[DecoderFactory()])
             return [(channel.topic, decoded.data) for _, channel, _, decoded in
@@ -89,6 +92,25 @@ def read_recording(path, topics) -> list[tuple[str, str]]:
     except Exception as error:  # noqa: BLE001 - whatever a damaged file makes the readers raise
         why = str(error) or type(error).__name__
         raise InputError(str(path), f'not a readable MCAP recording: {why}') from None
+
+
+FOOTER = struct.Struct('<BQQQI')
+"""The MCAP footer record: opcode, length, summary start, summary offset start, summary
+CRC (then the closing magic, 8 bytes)."""
+
+
+def _check_summary(handle) -> None:
+    """The summary section's CRC, which the ``mcap`` reader leaves unchecked (it checks the
+    chunks'): a damaged index would otherwise go unnoticed."""
+    data = handle.read()
+    handle.seek(0)
+    if len(data) < FOOTER.size + 8:
+        raise ValueError('too short for an MCAP file')
+    end = len(data) - 8
+    _, _, start, _, crc = FOOTER.unpack_from(data, end - FOOTER.size)
+    if crc and start:
+        if not 0 < start < end or zlib.crc32(data[start:end - 4]) != crc:
+            raise ValueError('the summary section fails its CRC')
 
 
 def check_recording(path) -> tuple[dict, dict, list[str]]:
@@ -111,9 +133,10 @@ def check_recording(path) -> tuple[dict, dict, list[str]]:
         raise InputError(f'{path}: {RESULT_TOPIC}', f'not a result document: {error}') from None
     ticks, reports = _mission_messages(texts, path)
     paths, missed = _paths(scenario, ticks)
-    problems = _tick_problems(scenario, ticks) + _unreported(paths, reports, missed)
+    problems = _unreported(paths, reports, missed) + _misreported(scenario, paths, reports)
     try:
         again = replay({'scenario': result['scenario'], 'paths': paths})
+        problems += _tick_problems(scenario, ticks, again['visits'])
     except InputError as error:
         problems.append(f'the ticks make a move the rules forbid: {error.problem} '
                         f'({error.field.replace("result.", "")})')
@@ -169,17 +192,46 @@ def _paths(scenario, ticks) -> tuple[list[list[list[int]]], set]:
     return paths, missed
 
 
-def _tick_problems(scenario, ticks) -> list[str]:
-    """Ticks whose POIs are not where the scenario has them at that step."""
-    grid, out = scenario.grid, []
+def _tick_problems(scenario, ticks, visits) -> list[str]:
+    """Ticks that contradict the rules, or each other: a tick of a step whose UAV cells
+    differ from its first, or whose POIs, visits still needed or last POI change are not
+    what the scenario and the visits give at that step."""
+    grid, out, first = scenario.grid, [], {}
+    changes = sorted(scenario.change_steps)
     for tick in ticks:
-        if not scenario.dynamic and not tick.pois:
-            continue
-        board = tuple(grid.cell(c) if c >= 0 else () for c in scenario.board(tick.step))
-        if tuple(tick.pois) != board:
-            out.append(f'the tick of step {tick.step} shows the POIs elsewhere than the '
-                       'scenario has them')
-    return out[:5]
+        step = tick.step
+        head = first.setdefault(step, tick)
+        board = scenario.board(step)
+        pois = tuple(grid.cell(c) if c >= 0 else () for c in board) if scenario.dynamic else ()
+        done = [0] * scenario.n_pois
+        for visit in visits:
+            if visit['step'] <= step:
+                done[visit['poi']] += 1
+        remaining = tuple(need - d if scenario.appear_steps[j] <= step else 0
+                          for j, (need, d) in enumerate(zip(scenario.redundancy, done)))
+        last_change = max([t for t in changes if t <= step], default=0)
+        for wrong, what in ((tick.cells != head.cells, 'UAV cells other than its first'),
+                            (tuple(tick.pois) != pois, 'the POIs elsewhere than the scenario '
+                                                      'has them'),
+                            (tuple(tick.remaining) != remaining, 'visits still needed other '
+                                                                'than the visits give'),
+                            (tick.board != last_change, f'the last POI change at step '
+                                                        f'{tick.board}, not {last_change}')):
+            if wrong:
+                out.append(f'a tick of step {step} shows {what}')
+    return out[:5] + ([f'... and {len(out) - 5} more'] if len(out) > 5 else [])
+
+
+def _misreported(scenario, paths, reports) -> list[str]:
+    """Action reports whose move is not the one the ticks show."""
+    grid = scenario.grid
+    wrong = [(u, t, reports[(u, t)]) for u, path in enumerate(paths)
+             for t in range(len(path) - 1) if (u, t) in reports
+             and 0 <= reports[(u, t)] < N_ACTIONS
+             and grid.next_cell[grid.index(path[t]), reports[(u, t)]] != grid.index(path[t + 1])]
+    return [f"UAV {u}'s report for step {t} (action {a}) is not the move the ticks show"
+            for u, t, a in wrong[:5]] + \
+        ([f'... and {len(wrong) - 5} more'] if len(wrong) > 5 else [])
 
 
 def _unreported(paths, reports, missed) -> list[str]:
