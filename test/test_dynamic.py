@@ -257,3 +257,15 @@ def test_a_uav_lost_while_the_swarm_is_split_is_replaced_once_it_is_one_group(
     assert waiting and waiting[0] == 21
     # Once one group, never again unheld: the steps waited are one run.
     assert waiting == list(range(21, waiting[-1] + 1))
+
+
+def test_a_swarm_split_for_good_regroups_to_replace_a_lost_uavs_contracts(live_case_study):
+    """At 5 cells the survivors of a loss at step 40 would finish their tours apart, and
+    the lost UAV's six POIs would wait for ever: with nothing left to fly to, they head
+    for the lowest live UAV until the swarm is one group, whose roll call re-places them."""
+    from replanner_msgs_py.faults import parse_kill
+    scenario, values = live_case_study
+    result = fly(scenario, values, 'economic', with_range(Settings(), 5.0),
+                 kills=[parse_kill('1@40')])
+    assert result['gc'] == 100.0 and result['market_breaches'] == []
+    assert result['unheld_while_split'] and result['unserved'] == []

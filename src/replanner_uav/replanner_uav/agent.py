@@ -63,10 +63,10 @@ class UavAgent:
         self.answered = -1
         self.report: ActionReport | None = None
         self.finished = False
-        self.placed_roster = 0
+        self.placed_roster = -1
         """The live set (by the step it holds from) whose contracts a roll call that reached
-        every live UAV re-placed: under a radio range a split swarm leaves a lost UAV's
-        contracts for the first step at which it is one group again."""
+        every live UAV re-placed (-1: none yet): under a radio range a split swarm leaves a
+        lost UAV's contracts for the first step at which it is one group again."""
 
     @property
     def market(self):
@@ -227,6 +227,18 @@ class UavAgent:
         return (tick.roster == tick.step and (tick.step > 0 or not all(tick.alive))) \
             or tick.board == tick.step > 0 or self._reunited(tick)
 
+    def _regroup_cell(self, tick: Tick) -> int | None:
+        """While a lost UAV's contracts wait for the swarm to be one radio group, the UAVs
+        with nothing to fly to head for the lowest live UAV (the caller of the roll call
+        that will re-place them); otherwise None."""
+        comm_range = self.settings.market.comm_range
+        if comm_range <= 0 or tick.roster <= self.placed_roster:
+            return None
+        if len(radio_groups(tick.cells, tick.alive, comm_range)) == 1:
+            return None
+        caller = min(u for u, alive in enumerate(tick.alive) if alive)
+        return self.scenario.grid.index(tick.cells[caller])
+
     def _reunited(self, tick: Tick) -> bool:
         """Under a radio range: the live set changed since a roll call last reached every
         live UAV, and at this step every live UAV is in one group."""
@@ -239,6 +251,8 @@ class UavAgent:
         deal (every UAV computes the same); joining later (or after a restart) it starts
         with an empty wallet, since its share went to the others, and buys in."""
         self.flying = True
+        if tick.step == 0 and all(tick.alive):
+            self.placed_roster = 0      # every UAV took its share of the deal
         if self.market is None or tick.step > 0:
             return
         deal = initial_deal(self.scenario.redundancy, range(self.scenario.n_uavs),
@@ -261,7 +275,7 @@ class UavAgent:
             return
         if self.market is not None and self.market.active:
             return
-        self.report = self.brain.report(tick)
+        self.report = self.brain.report(tick, self._regroup_cell(tick))
         self.answered = tick.step
         self.publish(self.report)
 

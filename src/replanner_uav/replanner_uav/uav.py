@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from replanner_msgs_py.messages import ActionReport, Heartbeat, Tick
-from replanner_world.rules import HOVER
+from replanner_world.rules import HOVER, shortest_steps
 from replanner_world.scenario import Scenario
 
 from .config import PLANNERS, Settings
@@ -42,6 +42,8 @@ class UavBrain:
         self.appeared: set[int] = set()
         """The POIs that appeared at the latest tick's step (this UAV saw the step before)."""
         self._legs: Legs | None = None
+        self._regroup: tuple | None = None
+        """The cell idle UAVs regroup at, with every cell's steps to it."""
         self.wallet = Wallet(capital=settings.market.capital)
         self.valuer = TourValuer(Tour(self._model()), self.can_serve,
                                  needs_route=not training)
@@ -168,14 +170,15 @@ class UavBrain:
         period = self.settings.market.period
         return self.market is not None and (step == 0 or (period > 0 and step % period == 0))
 
-    def report(self, tick: Tick) -> ActionReport:
+    def report(self, tick: Tick, regroup: int | None = None) -> ActionReport:
         """This step's move, chosen with the priorities every UAV derives from the tick
-        (:func:`flight_priorities`)."""
+        (:func:`flight_priorities`); with nothing to fly to, towards the flat cell
+        ``regroup`` if given."""
         grid = self.scenario.grid
         cells = np.array([grid.index(c) for c in tick.cells])
         priorities = flight_priorities(tick.idle, tick.step)
         goal = self.target()
-        action = self.act(cells, priorities, np.array(tick.alive))
+        action = self.act(cells, priorities, np.array(tick.alive), regroup)
         trust = self.market.trust if self.market is not None else ()
         return ActionReport(self.uav, tick.step, action, -1 if goal is None else goal,
                             tuple(sorted(self.wallet.contracts)), tuple(sorted(trust)),
@@ -186,16 +189,29 @@ class UavBrain:
         held = self.market.holdings() if self.market else tuple(sorted(self.wallet.contracts))
         return Heartbeat(self.uav, step, held, round(float(self.wallet.capital), 6), trading)
 
-    def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray) -> int:
-        """The best action of the table for the target that keeps clear of the other UAVs."""
+    def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray,
+            regroup: int | None = None) -> int:
+        """The best action of the table for the target that keeps clear of the other UAVs;
+        with no target, the one that brings it nearest ``regroup`` (or hovering)."""
         goal = self.target()
-        if goal is None:
+        if goal is not None:
+            ranked = np.argsort(-self.values[self.cell, goal], kind='stable')
+        elif regroup is not None and regroup != self.cell:
+            ranked = self._toward(regroup)
+        else:
             return HOVER
-        ranked = np.argsort(-self.values[self.cell, goal], kind='stable')
         mine = priorities[self.uav]
         others = [(int(cells[j]), priorities[j]) for j in range(len(cells))
                   if j != self.uav and alive[j]]
         return safe_action(self.scenario, self.cell, ranked, mine, others)
+
+
+    def _toward(self, cell: int) -> np.ndarray:
+        """Actions by the steps to ``cell`` they leave over the public map, fewest first."""
+        if self._regroup is None or self._regroup[0] != cell:
+            self._regroup = cell, shortest_steps(self.scenario.grid, cell)
+        steps = self._regroup[1][self.scenario.grid.next_cell[self.cell]]
+        return np.argsort(np.where(steps < 0, np.iinfo(np.int64).max, steps), kind='stable')
 
 
 FLIGHT_RULES = 2
