@@ -412,3 +412,19 @@ def test_fly_refuses_two_outputs_that_are_one_file(tmp_path, flags, named):
                'economic', *flags, cwd=tmp_path)
     assert done.returncode == 2 and named in done.stderr, done.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_the_range_bench_tables_say_what_was_measured():
+    from replanner_uav import rangebench
+    records = [{'map': 'm', 'uavs': 3, 'range': r, 'ttr': t, 'dt': d, 'gc': 100.0,
+                'trades': 2, 'breaches': 0}
+               for r, t, d in ((5.0, 120, 300.0), (10.0, None, 250.0), (15.0, 100, 200.0),
+                               (20.0, 100, 200.0), (30.0, 100, 200.0), (0.0, 100, 200.0))]
+    rows = rangebench.rows(records)
+    assert rows[2] == '| 3 | 5 | 1/1 | 1.20, 1.20 | 1.50, 1.50 | 2 | 0 |'
+    assert rows[3].startswith('| 3 | 10 | 1/1 | 2.01, 2.01 |')     # incomplete: 201 steps
+    assert rows[-1].startswith('| 3 | unlimited | 1/1 | 1.00, 1.00 |')
+    losses = rangebench.loss_rows([{'map': 'm', 'range': 5.0, 'kill': '1@40', 'gc': 90.0,
+                                    'ttr': None, 'breaches': 0, 'unheld': 7}])
+    assert losses[2] == '| m | 5 | 1@40 | 90 | None | 0 | 7 |'
+    assert losses[-1] == '0 of 1 complete with no breach'

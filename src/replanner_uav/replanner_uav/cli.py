@@ -518,8 +518,11 @@ def bench_range(args) -> int:
                 rangebench.RANGES):]), flush=True)
     table = rangebench.rows(records)
     print('\n'.join(table))
+    three = [s for s in rangebench.maps() if s.n_uavs == 3]
+    losses = rangebench.loss_rows(rangebench.fly_losses(three, settings))
+    print('\n'.join(losses))
     if args.out:
-        atomic_text(args.out, '\n'.join(table) + '\n')
+        atomic_text(args.out, '\n'.join(table + ['', 'With a UAV lost:', ''] + losses) + '\n')
         rangebench.plot(records, Path(args.out).with_suffix('.png'))
     return 0
 

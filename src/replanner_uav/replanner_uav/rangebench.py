@@ -1,6 +1,6 @@
 """What a radio range costs: live missions flown in-process at several ``market.comm_range``
-values against unlimited range, TTR and DT per map and their median ratio (``replanner bench
-range``).
+values against unlimited range, TTR and DT per map and their median ratio; and whether a
+swarm split by its range recovers from losing a UAV (``replanner bench range``).
 
 The maps are the live case study (config/case_study_dynamic.yaml: 40x40, 3 UAVs, 20 POIs of
 which 4 appear and 3 move between steps 10 and 60) at its own seed and at other seeds, and
@@ -13,6 +13,8 @@ import statistics
 
 from replanner_world.plot import figure, save_figure
 from replanner_world.scenario import generate, load_scenario_config
+
+from replanner_msgs_py.faults import parse_kill
 
 from .config import Settings
 from .mission import fly
@@ -46,6 +48,42 @@ def fly_ranges(scenario, settings: Settings, cache=DEFAULT_CACHE) -> list[dict]:
                     'trades': result['messages']['trades'] + result['messages']['swaps'],
                     'breaches': len(result['market_breaches'])})
     return out
+
+
+LOSSES = ((5.0, ('0@5', '0@40', '0@70', '1@5', '1@40', '1@70', '2@5', '2@40', '2@70')),
+          (10.0, ('1@30', '2@10+20')), (20.0, ('1@30', '2@10+20')))
+"""Radio ranges and the UAV lost at a step (``U@S[+M]``, as ``replanner fly --kill``): the
+live case study at the first, the other 3-UAV maps at the others."""
+
+
+def fly_losses(scenarios, settings: Settings, cache=DEFAULT_CACHE) -> list[dict]:
+    """Missions that lose a UAV within a radio range: GC, breaches, unheld steps."""
+    out = []
+    for scenario in scenarios:
+        values = [t.values for t in cached_tables(scenario, settings, 'economic', cache,
+                                                  progress=False)]
+        for comm_range, kills in LOSSES:
+            if (comm_range == LOSSES[0][0]) != (scenario.seed == 7):
+                continue
+            market = dataclasses.replace(settings.market, comm_range=comm_range)
+            for kill in kills:
+                result = fly(scenario, values, 'economic',
+                             dataclasses.replace(settings, market=market),
+                             kills=[parse_kill(kill)])
+                out.append({'map': scenario.name, 'range': comm_range, 'kill': kill,
+                            'gc': result['gc'], 'ttr': result['ttr'],
+                            'breaches': len(result['market_breaches']),
+                            'unheld': len(result['unheld_while_split'])})
+    return out
+
+
+def loss_rows(records: list[dict]) -> list[str]:
+    out = ['| map | range (cells) | UAV lost | GC | TTR | breaches | POI-steps unheld while split |',
+           '|---|---|---|---|---|---|---|']
+    out += [f"| {r['map']} | {r['range']:g} | {r['kill']} | {r['gc']:g} | {r['ttr']} | "
+            f"{r['breaches']} | {r['unheld']} |" for r in records]
+    complete = sum(r['gc'] == 100.0 and not r['breaches'] for r in records)
+    return out + ['', f'{complete} of {len(records)} complete with no breach']
 
 
 def _time(record: dict, max_steps: int = 200) -> int:
