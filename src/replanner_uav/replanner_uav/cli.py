@@ -413,7 +413,8 @@ def cmd_check(args) -> int:
         k, result.get(k))]
     for key in bad:
         print(f'{key}: result says {json.dumps(result.get(key))}, '
-              f'{source} gives {json.dumps(again[key])}')
+              f'{source} {"give" if source == "its paths" else "gives"} '
+              f'{json.dumps(again[key])}')
     for problem in problems:
         print(f'recording: {problem}')
     consistent = not bad and not problems
