@@ -428,3 +428,12 @@ def test_the_range_bench_tables_say_what_was_measured():
                                     'ttr': None, 'breaches': 0, 'unheld': 7}])
     assert losses[2] == '| m | 5 | 1@40 | 90 | None | 0 | 7 |'
     assert losses[-1] == '0 of 1 complete with no breach'
+
+
+def test_a_paths_mismatch_names_the_first_uav_and_step_that_differ():
+    from replanner_uav.cli import _first_difference
+    said = [[[0, 0], [0, 1], [0, 2]], [[5, 5], [5, 6]]]
+    assert _first_difference(said, [said[0], [[5, 5], [6, 6]]]) == \
+        ('UAV 1 at step 1: [5, 6]', '[6, 6]')
+    assert _first_difference(said, [said[0][:2], said[1]]) == \
+        ('UAV 0 at step 2: [0, 2]', 'the end of its path')

@@ -125,6 +125,8 @@ def test_an_action_outside_the_space_is_refused_and_changes_nothing(small_scenar
         env.step({'uav_0': action})
     with pytest.raises(ValueError, match='no such agent'):
         env.step({'uav_9': 0})
+    with pytest.raises(ValueError, match='a dict of agent'):
+        env.step([0, 0, 0])
     assert env.result()['steps'] == 0 and env.result()['dt'] == 0.0
     env.step({'uav_1': np.int64(HOVER)})          # the others hover
     assert env.result()['steps'] == 1

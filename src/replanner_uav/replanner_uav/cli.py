@@ -412,15 +412,30 @@ def cmd_check(args) -> int:
     bad = [k for k in keys if k in again and _comparable(k, again[k]) != _comparable(
         k, result.get(k))]
     for key in bad:
-        print(f'{key}: result says {json.dumps(result.get(key))}, '
-              f'{source} {"give" if source == "its paths" else "gives"} '
-              f'{json.dumps(again[key])}')
+        said, found = result.get(key), again[key]
+        if key == 'paths' and isinstance(said, list):
+            said, found = _first_difference(said, found)
+        print(f'{key}: result says {json.dumps(said)}, '
+              f'{source} {"give" if source == "its paths" else "gives"} {json.dumps(found)}')
     for problem in problems:
         print(f'recording: {problem}')
     consistent = not bad and not problems
     print(f'{Path(args.result).resolve()}: ' +
           (f'consistent with {source}' if consistent else 'MISMATCH'))
     return 0 if consistent else 1
+
+
+def _first_difference(said: list, found: list) -> tuple[str, str]:
+    """Where two path lists first differ, as one line each (not kilobytes of cells)."""
+    for u in range(max(len(said), len(found))):
+        a = said[u] if u < len(said) and isinstance(said[u], list) else []
+        b = found[u] if u < len(found) else []
+        for t in range(max(len(a), len(b))):
+            if t >= len(a) or t >= len(b) or a[t] != b[t]:
+                def cell(path):
+                    return path[t] if t < len(path) else 'the end of its path'
+                return f'UAV {u} at step {t}: {cell(a)}', f'{cell(b)}'
+    return 'the same cells', f'{len(found)} paths'
 
 
 def _comparable(key: str, value):

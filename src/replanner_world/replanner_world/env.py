@@ -104,6 +104,8 @@ class ReplannerParallelEnv(ParallelEnv):
         s, w = self.scenario, self._world
         if not self.agents:
             raise RuntimeError('the episode is over: reset the environment')
+        if not isinstance(actions, dict):
+            raise ValueError(f'actions: a dict of agent -> action, not {type(actions).__name__}')
         chosen = np.zeros(s.n_uavs, dtype=np.int64)     # an agent not in actions hovers
         for agent, action in actions.items():
             if agent not in self.agents:

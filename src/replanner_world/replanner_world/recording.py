@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import struct
 import zlib
+from pathlib import Path
 
 from replanner_msgs_py.messages import ActionReport, Tick, decode
 from replanner_msgs_py.schema import InputError
@@ -80,6 +81,7 @@ def read_recording(path, topics) -> list[tuple[str, str]]:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
+    path = Path(path).resolve()
     try:
         with open(path, 'rb') as handle:
             _check_summary(handle)
@@ -119,6 +121,7 @@ def check_recording(path) -> tuple[dict, dict, list[str]]:
     violations; EAR needs the reward settings, which a recording does not carry); and
     where the recording contradicts itself (ticks that break the rules or show the POIs
     elsewhere than the scenario has them, moves without a report)."""
+    path = Path(path).resolve()
     texts = read_recording(path, (RESULT_TOPIC, '/world/tick', '/world/action'))
     results = [text for topic, text in texts if topic == RESULT_TOPIC]
     if not results:
