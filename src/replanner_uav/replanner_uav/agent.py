@@ -63,6 +63,8 @@ class UavAgent:
         self.answered = -1
         self.report: ActionReport | None = None
         self.finished = False
+        self._grouped: tuple | None = None
+        """The latest tick and its radio groups."""
         self.placed_roster = -1
         """The live set (by the step it holds from) whose contracts a roll call that reached
         every live UAV re-placed (-1: none yet): under a radio range a split swarm leaves a
@@ -179,13 +181,10 @@ class UavAgent:
         UAV). A lost UAV's contracts are re-placed only by a roll call that reaches every
         live UAV."""
         live = [u for u, alive in enumerate(tick.alive) if alive]
-        comm_range = self.settings.market.comm_range
-        if comm_range <= 0:
+        groups = self._groups(tick)
+        if groups is None or len(groups) == 1:
             return live, None
-        group = next(g for g in radio_groups(tick.cells, tick.alive, comm_range)
-                     if self.uav in g)
-        if len(group) == len(live):
-            return group, None
+        group = next(g for g in groups if self.uav in g)
         cells = np.array(tick.cells, dtype=float)
         adopt = set()
         for poi in self.brain.appeared:
@@ -231,10 +230,8 @@ class UavAgent:
         """While a lost UAV's contracts wait for the swarm to be one radio group, the UAVs
         with nothing to fly to head for the lowest live UAV (the caller of the roll call
         that will re-place them); otherwise None."""
-        comm_range = self.settings.market.comm_range
-        if comm_range <= 0 or tick.roster <= self.placed_roster:
-            return None
-        if len(radio_groups(tick.cells, tick.alive, comm_range)) == 1:
+        groups = self._groups(tick)
+        if groups is None or len(groups) == 1 or tick.roster <= self.placed_roster:
             return None
         caller = min(u for u, alive in enumerate(tick.alive) if alive)
         return self.scenario.grid.index(tick.cells[caller])
@@ -242,9 +239,18 @@ class UavAgent:
     def _reunited(self, tick: Tick) -> bool:
         """Under a radio range: the live set changed since a roll call last reached every
         live UAV, and at this step every live UAV is in one group."""
+        groups = self._groups(tick)
+        return groups is not None and len(groups) == 1 and tick.roster > self.placed_roster
+
+    def _groups(self, tick: Tick) -> list[list[int]] | None:
+        """The radio groups of the tick's live UAVs (None: unlimited range), found once
+        per tick."""
         comm_range = self.settings.market.comm_range
-        return comm_range > 0 and tick.roster > self.placed_roster \
-            and len(radio_groups(tick.cells, tick.alive, comm_range)) == 1
+        if comm_range <= 0:
+            return None
+        if self._grouped is None or self._grouped[0] is not tick:
+            self._grouped = tick, radio_groups(tick.cells, tick.alive, comm_range)
+        return self._grouped[1]
 
     def _join(self, tick: Tick) -> None:
         """The first tick this UAV flies in. From step 0 it takes its share of the initial

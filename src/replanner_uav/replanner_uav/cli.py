@@ -314,8 +314,9 @@ def cmd_fly(args) -> int:
 
     scenario, settings = load_scenario(args.scenario), _settings(args)
     faults, kills = parse_faults(args.faults), [parse_kill(k) for k in args.kill]
-    outputs = [(args.out, '--out'), (args.png or str(Path(args.out).with_suffix('.png')),
-                                      '--png'), (args.record, '--record')]
+    out = Path(args.out).resolve()
+    png = Path(args.png).resolve() if args.png else out.with_suffix('.png')
+    outputs = [(out, '--out'), (png, '--png'), (args.record, '--record')]
     for path, flag in outputs:
         _check_out(path, flag)
     _check_distinct([(path, flag) for path, flag in outputs if path is not None])
@@ -336,8 +337,6 @@ def cmd_fly(args) -> int:
             cached_tables(scenario, settings, args.planner, args.cache)
         result = fly(scenario, [t.values for t in tables], args.planner, settings, args.seed,
                      faults, args.fault_seed, kills, record=args.record)
-    out = Path(args.out).resolve()
-    png = Path(args.png).resolve() if args.png else out.with_suffix('.png')
     write_json(out, result)
     plot_result(result, png)
     print(f'{out}: {summary(result)}; figure {png}')

@@ -50,10 +50,11 @@ def fly_ranges(scenario, settings: Settings, cache=DEFAULT_CACHE) -> list[dict]:
     return out
 
 
-LOSSES = ((5.0, ('0@5', '0@40', '0@70', '1@5', '1@40', '1@70', '2@5', '2@40', '2@70')),
-          (10.0, ('1@30', '2@10+20')), (20.0, ('1@30', '2@10+20')))
-"""Radio ranges and the UAV lost at a step (``U@S[+M]``, as ``replanner fly --kill``): the
-live case study at the first, the other 3-UAV maps at the others."""
+CASE_STUDY_LOSSES = ((5.0, ('0@5', '0@40', '0@70', '1@5', '1@40', '1@70', '2@5', '2@40',
+                            '2@70')),)
+OTHER_LOSSES = ((10.0, ('1@30', '2@10+20')), (20.0, ('1@30', '2@10+20')))
+"""Radio ranges and the UAVs lost at a step (``U@S[+M]``, as ``replanner fly --kill``): of
+the live case study (its own seed), and of the other maps."""
 
 
 def fly_losses(scenarios, settings: Settings, cache=DEFAULT_CACHE) -> list[dict]:
@@ -62,9 +63,8 @@ def fly_losses(scenarios, settings: Settings, cache=DEFAULT_CACHE) -> list[dict]
     for scenario in scenarios:
         values = [t.values for t in cached_tables(scenario, settings, 'economic', cache,
                                                   progress=False)]
-        for comm_range, kills in LOSSES:
-            if (comm_range == LOSSES[0][0]) != (scenario.seed == 7):
-                continue
+        losses = CASE_STUDY_LOSSES if scenario.seed == SEEDS[0] else OTHER_LOSSES
+        for comm_range, kills in losses:
             market = dataclasses.replace(settings.market, comm_range=comm_range)
             for kill in kills:
                 result = fly(scenario, values, 'economic',
@@ -91,19 +91,26 @@ def _time(record: dict, max_steps: int = 200) -> int:
     return record['ttr'] if record['ttr'] is not None else max_steps + 1
 
 
+def _ratios(records: list[dict], uavs: int, comm_range: float) -> tuple[list, list, list]:
+    """The records of one swarm size and range, with each one's TTR and DT over the same
+    map's at unlimited range."""
+    reference = {r['map']: r for r in records if r['range'] == 0}
+    chosen = [r for r in records if r['uavs'] == uavs and r['range'] == comm_range]
+    ttr = [_time(r) / _time(reference[r['map']]) for r in chosen]
+    dt = [r['dt'] / reference[r['map']]['dt'] for r in chosen]
+    return chosen, ttr, dt
+
+
 def rows(records: list[dict]) -> list[str]:
     """Per range and swarm size: missions complete, median TTR and DT over unlimited."""
     out = ['| UAVs | range (cells) | complete | TTR / unlimited (median, max) | '
            'DT / unlimited (median, max) | trades (median) | breaches |',
            '|---|---|---|---|---|---|---|']
-    reference = {r['map']: r for r in records if r['range'] == 0}
     for uavs in sorted({r['uavs'] for r in records}):
         for comm_range in RANGES:
-            chosen = [r for r in records if r['uavs'] == uavs and r['range'] == comm_range]
+            chosen, ttr, dt = _ratios(records, uavs, comm_range)
             if not chosen:
                 continue
-            ttr = [_time(r) / _time(reference[r['map']]) for r in chosen]
-            dt = [r['dt'] / reference[r['map']]['dt'] for r in chosen]
             label = f'{comm_range:g}' if comm_range else 'unlimited'
             out.append(f"| {uavs} | {label} | "
                        f"{sum(r['gc'] == 100.0 for r in chosen)}/{len(chosen)} | "
@@ -117,15 +124,12 @@ def rows(records: list[dict]) -> list[str]:
 def plot(records: list[dict], path) -> None:
     """Median TTR and DT ratio against range, one line per swarm size."""
     fig, axes = figure(1, 2, (4.5, 3.5))
-    reference = {r['map']: r for r in records if r['range'] == 0}
     limited = [c for c in RANGES if c > 0]
     for uavs in sorted({r['uavs'] for r in records}):
-        for ax, key in zip(axes[0], ('ttr', 'dt')):
-            ratio = [statistics.median(
-                (_time(r) / _time(reference[r['map']])) if key == 'ttr'
-                else r['dt'] / reference[r['map']]['dt']
-                for r in records if r['uavs'] == uavs and r['range'] == c) for c in limited]
-            ax.plot(limited, ratio, 'o-', label=f'{uavs} UAVs')
+        medians = [[statistics.median(x) for x in _ratios(records, uavs, c)[1:]]
+                   for c in limited]
+        for ax, which in zip(axes[0], (0, 1)):
+            ax.plot(limited, [m[which] for m in medians], 'o-', label=f'{uavs} UAVs')
     for ax, name in zip(axes[0], ('TTR', 'DT')):
         ax.axhline(1.0, color='grey', lw=0.8, ls=':')
         ax.set_xlabel('market.comm_range (cells)')

@@ -102,17 +102,19 @@ class UavBrain:
             if self.remaining[poi] == 0:
                 del trust[contract]
 
-    def _follow_pois(self, board: np.ndarray) -> None:
+    def _follow_pois(self, board: np.ndarray) -> set[int]:
         """The POIs as the world's tick shows them: a POI that appeared or moved is first
-        learned as a goal (:func:`~replanner_uav.learning.learn_goal`), then costed."""
+        learned as a goal (:func:`~replanner_uav.learning.learn_goal`), then costed.
+        Returns those that appeared."""
         changed = np.flatnonzero(board != self.poi_cells)
-        self.appeared = {int(j) for j in changed if self.poi_cells[j] < 0}
+        appeared = {int(j) for j in changed if self.poi_cells[j] < 0}
         for poi in changed:
             if board[poi] >= 0:
                 learn_goal(self.values, self.scenario, self.settings, int(poi), int(board[poi]))
         if changed.size:
             self.poi_cells = board
             self.forget_legs()
+        return appeared
 
     def release(self) -> None:
         """The world counts this UAV lost: it lets everything go (the others re-place it)."""
@@ -155,11 +157,10 @@ class UavBrain:
         return int(goals[np.argmax(best)])
 
     def observe_tick(self, tick: Tick) -> None:
-        self.appeared = set()
-        if tick.pois:
-            self._follow_pois(tick_board(self.scenario.grid, tick.pois))
-        if tick.step != self.step + 1:
-            self.appeared = set()   # it missed steps (it just joined): new to it, not new
+        appeared = self._follow_pois(tick_board(self.scenario.grid, tick.pois)) \
+            if tick.pois else set()
+        # A UAV that missed steps (it just joined) cannot tell new from new to it.
+        self.appeared = appeared if tick.step == self.step + 1 else set()
         visited = np.zeros(self.scenario.n_pois, dtype=bool)
         visited[list(tick.visited[self.uav])] = True
         cell = self.scenario.grid.index(tick.cells[self.uav])

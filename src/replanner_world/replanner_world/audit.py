@@ -72,26 +72,20 @@ class MarketAudit:
     def breaches(holdings: dict[int, tuple[int, ...]], remaining, contract_pois) -> list[str]:
         """Breaches of the holdings the live UAVs settled on (UAV -> contracts): a contract
         held twice, or a POI needing more visits than the live UAVs hold contracts for."""
-        return MarketAudit.held_twice(holdings) + \
-            MarketAudit.shortfalls(holdings, remaining, contract_pois)
+        twice, short = MarketAudit.findings(holdings, remaining, contract_pois)
+        return twice + short
 
     @staticmethod
-    def held_twice(holdings: dict[int, tuple[int, ...]]) -> list[str]:
-        owners = MarketAudit._owners(holdings)
-        return [f'contract {c} held by UAVs {u}' for c, u in sorted(owners.items())
-                if len(u) > 1]
-
-    @staticmethod
-    def shortfalls(holdings: dict[int, tuple[int, ...]], remaining, contract_pois) -> list[str]:
-        owners = MarketAudit._owners(holdings)
-        held = Counter(contract_pois[c] for c in owners if 0 <= c < len(contract_pois))
-        return [f'POI {j} needs {r} more visits but live UAVs hold {held[j]} contracts'
-                for j, r in enumerate(remaining) if r > held[j]]
-
-    @staticmethod
-    def _owners(holdings) -> dict[int, list[int]]:
+    def findings(holdings: dict[int, tuple[int, ...]], remaining,
+                 contract_pois) -> tuple[list[str], list[str]]:
+        """:meth:`breaches` apart: contracts held twice, and POIs held short."""
         owners: dict[int, list[int]] = defaultdict(list)
         for uav, contracts in sorted(holdings.items()):
             for contract in contracts:
                 owners[contract].append(uav)
-        return owners
+        twice = [f'contract {c} held by UAVs {u}' for c, u in sorted(owners.items())
+                 if len(u) > 1]
+        held = Counter(contract_pois[c] for c in owners if 0 <= c < len(contract_pois))
+        short = [f'POI {j} needs {r} more visits but live UAVs hold {held[j]} contracts'
+                 for j, r in enumerate(remaining) if r > held[j]]
+        return twice, short

@@ -70,7 +70,6 @@ class ReplannerParallelEnv(ParallelEnv):
         self._index = {agent: u for u, agent in enumerate(self.possible_agents)}
         self.agents: list[str] = []
         self._world = World(scenario)
-        self._dist = self._world.poi_distances()
         grid = scenario.grid
         self._scale = np.array([max(grid.width - 1, 1), max(grid.length - 1, 1)], np.float32)
         self._needed = np.array(scenario.redundancy, dtype=np.float32)
@@ -92,7 +91,6 @@ class ReplannerParallelEnv(ParallelEnv):
         """A new episode from the scenario's starts (the world is deterministic: ``seed``
         only seeds the action spaces' sampling)."""
         self._world.reset()
-        self._dist = self._world.poi_distances()
         self._rewards[:] = 0.0
         self.agents = list(self.possible_agents)
         if seed is not None:
@@ -118,12 +116,10 @@ class ReplannerParallelEnv(ParallelEnv):
         goals = ((w.known_remaining > 0) & ~w.visited)[None]
         old, moving = w.cells[None].copy(), w.alive[None].copy()
         out = w.step(chosen)
-        if w.step_count in s.change_steps:
-            self._dist = w.poi_distances()
         visited = out.visited[0]
         rewarded = (visited >= 0) & goals[0, np.arange(s.n_uavs), np.maximum(visited, 0)]
         step_rewards = step_reward(self.reward_config, self.gamma, s.max_steps, w.step_count,
-                                   self._dist, old, out, self._targets(old[0], goals[0]),
+                                   w.distances, old, out, self._targets(old[0], goals[0]),
                                    goals, rewarded[None], moving)[0]
         self._rewards += step_rewards
         agents = self.agents
@@ -138,15 +134,14 @@ class ReplannerParallelEnv(ParallelEnv):
 
     def _targets(self, cells: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """Each UAV's nearest goal (straight line), -1 for none: its shaping target."""
-        far = np.where(goals, self._dist[cells], np.inf)
+        far = np.where(goals, self._world.distances[cells], np.inf)
         return np.where(goals.any(axis=1), far.argmin(axis=1), -1)[None]
 
     def _observations(self) -> dict:
         w, s = self._world, self.scenario
         grid = s.grid
         cells = np.array([grid.cell(c) for c in w.cells], dtype=np.float32) / self._scale
-        board = s.board(w.step_count)
-        where = np.array([grid.cell(c) if c >= 0 else (0, 0) for c in board], np.float32)
+        where = np.array([c or (0, 0) for c in s.board_cells(w.step_count)], np.float32)
         pois = np.column_stack([where / self._scale, w.known_remaining / self._needed])
         clock = np.float32(min(w.step_count / s.max_steps, 1.0))
         refused = grid.refused[w.cells]

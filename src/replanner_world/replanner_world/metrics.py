@@ -100,7 +100,7 @@ def replay(result: dict) -> dict:
 
 def _pois_at(scenario: Scenario, step: int) -> dict[tuple[int, int], int]:
     """POI id by cell, of the POIs there at ``step``."""
-    return {scenario.grid.cell(c): j for j, c in enumerate(scenario.board(step)) if c >= 0}
+    return {cell: j for j, cell in enumerate(scenario.board_cells(step)) if cell}
 
 
 def _check_moves(scenario: Scenario, paths) -> None:

@@ -14,9 +14,11 @@ recomputes a mission's metrics from it alone.
 """
 from __future__ import annotations
 
+import io
 import json
 import struct
 import zlib
+from collections import Counter
 from pathlib import Path
 
 from replanner_msgs_py.messages import ActionReport, Tick, decode
@@ -83,12 +85,12 @@ def read_recording(path, topics) -> list[tuple[str, str]]:
 
     path = Path(path).resolve()
     try:
-        with open(path, 'rb') as handle:
-            _check_summary(handle)
-            reader = make_reader(handle, validate_crcs=True,
-                                 decoder_factories=[DecoderFactory()])
-            return [(channel.topic, decoded.data) for _, channel, _, decoded in
-                    reader.iter_decoded_messages(topics=list(topics), log_time_order=True)]
+        data = path.read_bytes()
+        _check_summary(data)
+        reader = make_reader(io.BytesIO(data), validate_crcs=True,
+                             decoder_factories=[DecoderFactory()])
+        return [(channel.topic, decoded.data) for _, channel, _, decoded in
+                reader.iter_decoded_messages(topics=list(topics), log_time_order=True)]
     except FileNotFoundError:
         raise InputError(str(path), 'no such recording') from None
     except Exception as error:  # noqa: BLE001 - whatever a damaged file makes the readers raise
@@ -101,11 +103,9 @@ FOOTER = struct.Struct('<BQQQI')
 CRC (then the closing magic, 8 bytes)."""
 
 
-def _check_summary(handle) -> None:
+def _check_summary(data: bytes) -> None:
     """The summary section's CRC, which the ``mcap`` reader leaves unchecked (it checks the
     chunks'): a damaged index would otherwise go unnoticed."""
-    data = handle.read()
-    handle.seek(0)
     if len(data) < FOOTER.size + 8:
         raise ValueError('too short for an MCAP file')
     end = len(data) - 8
@@ -199,30 +199,31 @@ def _tick_problems(scenario, ticks, visits) -> list[str]:
     """Ticks that contradict the rules, or each other: a tick of a step whose UAV cells
     differ from its first, or whose POIs, visits still needed or last POI change are not
     what the scenario and the visits give at that step."""
-    grid, out, first = scenario.grid, [], {}
-    changes = sorted(scenario.change_steps)
+    out, expected = [], {}
     for tick in ticks:
-        step = tick.step
-        head = first.setdefault(step, tick)
-        board = scenario.board(step)
-        pois = tuple(grid.cell(c) if c >= 0 else () for c in board) if scenario.dynamic else ()
-        done = [0] * scenario.n_pois
-        for visit in visits:
-            if visit['step'] <= step:
-                done[visit['poi']] += 1
-        remaining = tuple(need - d if scenario.appear_steps[j] <= step else 0
-                          for j, (need, d) in enumerate(zip(scenario.redundancy, done)))
-        last_change = max([t for t in changes if t <= step], default=0)
-        for wrong, what in ((tick.cells != head.cells, 'UAV cells other than its first'),
+        if tick.step not in expected:
+            expected[tick.step] = (tick.cells, *_expected_tick(scenario, tick.step, visits))
+        cells, pois, remaining, board = expected[tick.step]
+        for wrong, what in ((tick.cells != cells, 'UAV cells other than its first'),
                             (tuple(tick.pois) != pois, 'the POIs elsewhere than the scenario '
                                                       'has them'),
                             (tuple(tick.remaining) != remaining, 'visits still needed other '
                                                                 'than the visits give'),
-                            (tick.board != last_change, f'the last POI change at step '
-                                                        f'{tick.board}, not {last_change}')):
+                            (tick.board != board, f'the last POI change at step '
+                                                  f'{tick.board}, not {board}')):
             if wrong:
-                out.append(f'a tick of step {step} shows {what}')
+                out.append(f'a tick of step {tick.step} shows {what}')
     return out[:5] + ([f'... and {len(out) - 5} more'] if len(out) > 5 else [])
+
+
+def _expected_tick(scenario, step: int, visits) -> tuple:
+    """What the rules say a tick of ``step`` shows: the POIs, the visits each still needs,
+    the last POI change."""
+    done = Counter(v['poi'] for v in visits if v['step'] <= step)
+    remaining = tuple(need - done[j] if scenario.appear_steps[j] <= step else 0
+                      for j, need in enumerate(scenario.redundancy))
+    pois = scenario.board_cells(step) if scenario.dynamic else ()
+    return pois, remaining, scenario.last_change(step)
 
 
 def _misreported(scenario, paths, reports) -> list[str]:

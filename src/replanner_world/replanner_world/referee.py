@@ -36,9 +36,6 @@ class Referee:
         self.reward = reward
         self.gamma = gamma
         self.world = World(scenario)
-        self.board = 0
-        """The step at which a POI last appeared or moved."""
-        self.dist = self.world.poi_distances()
         self.rewards = np.zeros(scenario.n_uavs)
         self.roster = 0
         """The step from which the current set of live UAVs holds."""
@@ -60,8 +57,7 @@ class Referee:
 
     def tick(self) -> Tick:
         w, grid, s = self.world, self.scenario.grid, self.scenario
-        pois = tuple(grid.cell(c) if c >= 0 else () for c in s.board(w.step_count)) \
-            if s.dynamic else ()
+        pois = s.board_cells(w.step_count) if s.dynamic else ()
         return Tick(
             step=w.step_count,
             roster=self.roster,
@@ -72,7 +68,7 @@ class Referee:
             idle=tuple(bool(i) for i in self.idle),
             done=w.done,
             pois=pois,
-            board=self.board,
+            board=s.last_change(w.step_count),
         )
 
     def lose(self, uav: int, ticked: bool = True) -> None:
@@ -107,10 +103,8 @@ class Referee:
         out = w.step(actions)
         visited = out.visited[0]
         rewarded = (visited >= 0) & goals[0, np.arange(s.n_uavs), np.maximum(visited, 0)]
-        if w.step_count in s.change_steps:
-            self.board, self.dist = w.step_count, w.poi_distances()
         self.rewards += step_reward(self.reward, self.gamma, s.max_steps, w.step_count,
-                                    self.dist, old, out, targets, goals, rewarded[None],
+                                    w.distances, old, out, targets, goals, rewarded[None],
                                     alive)[0]
 
     def _goals(self, reports: dict[int, ActionReport], assigned) -> np.ndarray:
@@ -138,14 +132,15 @@ class Referee:
             return   # a UAV was lost during this step: the next step's roll call re-places
         holdings = {u: tuple({*r.contracts, *r.trust}) for u, r in reports.items()
                     if w.alive[u]}
-        short = self.audit.shortfalls(holdings, w.known_remaining, self.scenario.contract_pois)
+        twice, short = self.audit.findings(holdings, w.known_remaining,
+                                           self.scenario.contract_pois)
         split = self.comm_range > 0 and len(radio_groups(
             [self.scenario.grid.cell(c) for c in w.cells], w.alive, self.comm_range)) > 1
         stamp = f'step {w.step_count}: '
         # Split into radio groups, no UAV can know that a contract has no holder (a lost
         # UAV's): not a breach of the market, until the swarm is one group again.
         (self.unheld_while_split if split else self.breaches).extend(stamp + b for b in short)
-        self.breaches.extend(stamp + b for b in self.audit.held_twice(holdings))
+        self.breaches.extend(stamp + b for b in twice)
 
     def result(self) -> dict:
         result = build_result(self.scenario, self.planner, self.world, self.rewards,

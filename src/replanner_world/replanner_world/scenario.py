@@ -155,6 +155,15 @@ class Scenario:
         cells[self.appear_steps > step] = -1
         return cells
 
+    def board_cells(self, step: int) -> tuple[Cell | tuple, ...]:
+        """:meth:`board` as cells ``(x, y)``, ``()`` for a POI not there yet (what a tick
+        shows)."""
+        return tuple(self.grid.cell(c) if c >= 0 else () for c in self.board(step))
+
+    def last_change(self, step: int) -> int:
+        """The step, up to ``step``, at which a POI last appeared or moved (0: none)."""
+        return max((t for t in self.change_steps if t <= step), default=0)
+
     def start_view(self) -> tuple['Scenario', np.ndarray]:
         """The static scenario of what is known at step 0 (the POIs present then, where
         they are then), and the ids those POIs have here: what a UAV may train on."""

@@ -178,6 +178,10 @@ class World:
 
     def reset(self) -> None:
         self._batch.reset()
+        self.distances = self._poi_distances()
+        """Straight-line distance from every cell to each POI where it is now, (cells,
+        POIs): the reward's shaping (a POI not there yet, never a goal, counts at its
+        first cell)."""
         n = self.scenario.n_uavs
         self.visits: list[Visit] = []
         self.paths: list[list[int]] = [[int(c)] for c in self.cells]
@@ -212,9 +216,7 @@ class World:
         not appeared."""
         return np.where(self.scenario.appear_steps <= self.step_count, self.remaining, 0)
 
-    def poi_distances(self) -> np.ndarray:
-        """Straight-line distance from every cell to each POI where it is now, (cells, POIs)
-        (the reward's shaping; a POI not there yet, never a goal, counts at its first cell)."""
+    def _poi_distances(self) -> np.ndarray:
         s = self.scenario
         board = s.board(self.step_count)
         return euclidean_to(s.width, s.length, np.where(board >= 0, board, s.poi_cells))
@@ -249,6 +251,8 @@ class World:
     def step(self, actions) -> BatchStep:
         alive = self.alive.copy()
         out = self._batch.step(np.asarray(actions, dtype=np.int64)[None, :])
+        if self.step_count in self.scenario.change_steps:
+            self.distances = self._poi_distances()
         self.distance += out.travel[0]
         self.violations += out.violations[0]
         self.collisions += out.collisions[0]

@@ -51,16 +51,19 @@ class Recording:
         self._handle = open(self._staged.tmp, 'wb')
         self._recorder = Recorder(self._handle)
         self._clock = clock
+        self._qos: dict[str, str] = {}
+        """Each topic's offered QoS as recorded (written once, with its channel)."""
         self.path = self._staged.path
 
     def add(self, topic: str, message, qos=None) -> None:
         """A message sent or heard on ``topic``, offered with ``qos`` (default: the
         swarm's profile of the topic)."""
         name = type_name(type(message))
-        profile = QOS_OF_TOPIC.get(topic.lstrip('/')) if qos is None else qos
+        if topic not in self._qos:
+            profile = QOS_OF_TOPIC.get(topic.lstrip('/')) if qos is None else qos
+            self._qos[topic] = offered_qos(profile) if profile is not None else ''
         self._recorder.record_message(topic, name, message_definition(name), message,
-                                      self._clock.now().nanoseconds,
-                                      offered_qos(profile) if profile is not None else '')
+                                      self._clock.now().nanoseconds, self._qos[topic])
 
     def close(self) -> None:
         self._recorder.finish()
@@ -274,11 +277,10 @@ class WorldNode(Node):
         nfz = _marker(header, 'nfz', 0, Marker.CUBE_LIST, 0, 0, (0.5, 0.5, 0.5))
         nfz.points = [Point(x=float(x), y=float(y)) for x, y in self.scenario.no_fly_zones]
         markers.markers.append(nfz)
-        grid = self.scenario.grid
-        for j, cell in enumerate(self.scenario.board(tick.step)):
-            if cell < 0:
+        for j, cell in enumerate(self.scenario.board_cells(tick.step)):
+            if not cell:
                 continue    # not there yet
-            (x, y), done = grid.cell(cell), tick.remaining[j] == 0
+            (x, y), done = cell, tick.remaining[j] == 0
             markers.markers.append(_marker(header, 'pois', j, Marker.SPHERE, x, y,
                                            (0.2, 0.8, 0.2) if done else (1.0, 0.8, 0.0)))
         for u, (x, y) in enumerate(tick.cells):
