@@ -269,3 +269,62 @@ def test_a_swarm_split_for_good_regroups_to_replace_a_lost_uavs_contracts(live_c
                  kills=[parse_kill('1@40')])
     assert result['gc'] == 100.0 and result['market_breaches'] == []
     assert result['unheld_while_split'] and result['unserved'] == []
+
+
+@pytest.mark.parametrize('change, field', [
+    ({'pois': ((2, 0),)}, 'tick.pois'),                    # not one per POI
+    ({'pois': ((2, 0), (9, 0))}, 'tick.pois'),             # off the grid
+    ({'pois': ((2, 0), (5,))}, 'tick.pois'),               # not a cell
+    ({'board': 4}, 'tick.board'),                          # a change not yet made
+])
+def test_a_tick_whose_pois_make_no_sense_is_dropped_and_changes_nothing(change, field):
+    """Payloads the schema accepts (the right types) that the agent's own checks refuse:
+    nothing of them reaches what the UAV knows."""
+    from replanner_msgs_py.messages import Envelope
+    from replanner_uav.agent import UavAgent
+    s = corridor(poi_appear=[0, 2])
+    settings = small_settings()
+    values = np.zeros((s.grid.n_cells, s.n_pois, 9), np.float32)
+    agent = UavAgent(0, s, values, 'economic', settings, 0)
+    tick = Referee(s, settings.reward, settings.learning.gamma, 'economic').tick()
+    agent.receive(Envelope(1, 1, tick), 0.0)
+    known = agent.brain.poi_cells.copy()
+    agent.receive(Envelope(1, 2, dataclasses.replace(tick, step=1, **change)), 0.0)
+    assert agent.dropped[f'bad {field}'] == 1
+    assert agent.tick.step == 0 and (agent.brain.poi_cells == known).all()
+
+
+@pytest.mark.parametrize('comm_range', [0.0, 6.0])
+def test_a_live_mission_under_loss_duplication_reordering_and_a_kill_keeps_the_market(
+        dynamic, comm_range):
+    """The invariants of the market checked after every delivery (one holder per
+    contract, money conserved, one trade per UAV and round), POIs appearing and moving
+    while messages are lost, duplicated and reordered and a UAV dies mid-mission; with and
+    without a radio range."""
+    from replanner_msgs_py.faults import FaultModel, parse_kill
+    from replanner_uav.invariants import check_network
+    scenario, tables, settings = dynamic
+    settings = with_range(settings, comm_range)
+    faults = FaultModel(loss=0.2, duplicate=0.1, reorder=0.2)
+    late = min(scenario.change_steps)
+    for seed in (1, 2):
+        result = fly(scenario, tables, 'economic', settings, faults=faults, fault_seed=seed,
+                     kills=[parse_kill(f'2@{late}+{seed * 7}')], observer=check_network)
+        assert result['gc'] == 100.0 and result['market_breaches'] == [], seed
+        assert len(result['paths'][2]) <= late + 1
+        assert result['faults']['injected']['lost'] > 0
+
+
+def test_no_uav_holds_a_contract_of_a_poi_before_it_appears(dynamic):
+    scenario, tables, settings = dynamic
+    early = []                          # (step, POI) of every contract held, as it is held
+
+    def watch(network):
+        for agent in network.agents.values():
+            early.extend((network.step, poi) for poi in agent.brain.wallet.contracts.values()
+                         if network.step < scenario.appear_steps[poi])
+            if agent.market is not None:
+                early.extend((network.step, poi) for poi in agent.market.trust.values()
+                             if network.step < scenario.appear_steps[poi])
+    result = fly(scenario, tables, 'economic', settings, observer=watch)
+    assert result['gc'] == 100.0 and early == []
