@@ -28,7 +28,6 @@
       period: 20
       max_rounds: 500
       offer_timeout: 30.0
-      turn_timeout: 60.0
       retry_interval: 1.0
       latency_price: 1.0
       makespan_price: 5.0

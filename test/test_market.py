@@ -14,7 +14,7 @@ from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Lot, 
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import (double_holdings, money_problems, stale_implied,
                                       two_trades_in_a_round)
-from replanner_uav.market import (LocalBus, MarketAgent, Wallet, initial_deal, match,
+from replanner_uav.market import (Holdings, LocalBus, MarketAgent, initial_deal, match,
                                   run_session)
 from replanner_uav.qtable import Legs
 from replanner_uav.tour import CostModel, Tour, TourValuer, utility
@@ -43,11 +43,8 @@ TOUR_ONLY = MarketConfig(makespan_price=0.0, rebalance_price=0.0)
 
 def make_agent(u, n_uavs, xy, poi_xy, held, horizon, bus, redundancy, config=TOUR_ONLY):
     valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, horizon)))
-    wallet = Wallet(dict(held), config.capital)
-    for poi in held.values():
-        valuer.gain(poi)
-    agent = MarketAgent(u, n_uavs, wallet, valuer, config, bus, contract_pois(redundancy),
-                        horizon)
+    holdings = Holdings(dict(held), config.capital, valuer)
+    agent = MarketAgent(u, n_uavs, holdings, config, bus, contract_pois(redundancy), horizon)
     bus.attach(agent)
     return agent
 
@@ -183,32 +180,39 @@ def test_initial_deal_is_even_and_respects_redundancy():
     assert held == initial_deal([2, 1, 3, 1, 2], range(3), seed=4)
 
 
-def test_a_silent_live_member_is_waited_for_until_the_deadline_then_the_round_goes_on():
+def test_a_silent_live_member_is_nudged_and_reported_but_never_left_out():
+    """No timeout ends a round (docs/market.md, section 12): UAV 0 is alive but never
+    speaks; the others nudge it, report it once after ``offer_timeout``, and keep waiting
+    with nothing moved, until the world counts it lost."""
     config = MarketConfig()
     agents = make_market(3, 4, [1] * 4, 80, 1, config)
     bus = agents[0].bus
     bus.agents = agents[1:]
+    before = [(dict(a.wallet.contracts), a.wallet.capital) for a in agents[1:]]
     for a in agents[1:]:                      # UAV 0 is alive but never speaks
         a.begin(0, [0, 1, 2], now=0.0)
     bus.drain(0.0)
-    assert all(a._waiting_for() == {0} for a in agents[1:])
-    for a in agents[1:]:
-        a.tick(config.offer_timeout - 0.1)
-    assert all(a.progress == (0, False, 0, 'announce', True) for a in agents[1:])
+    assert all(a.rounds.waiting_for() == {0} for a in agents[1:])
+    for now in (config.offer_timeout - 0.1, config.offer_timeout + 0.1,
+                100 * config.offer_timeout):
+        for a in agents[1:]:
+            a.tick(now)
     assert any(isinstance(m, Nudge) and m.auctioneer == 0 for m in bus.queue)
-    for a in agents[1:]:
-        a.tick(config.offer_timeout + 0.1)
-    assert all(a.progress != (0, False, 0, 'announce', True) and a.timeouts == 1
+    assert all(a.progress[:4] == (0, False, 0, 'announce') and a.suspicions == 1
                for a in agents[1:])
+    assert [(a.wallet.contracts, a.wallet.capital) for a in agents[1:]] == before
+    bus.queue.clear()
+    for a in agents[1:]:                      # the world's notice: a new view, without it
+        a.lose([0], 101 * config.offer_timeout)
+    bus.drain(0.0)
+    assert all(not a.active and a.session.view == 1 for a in agents[1:])
 
 
 def silenced(agent, kind):
-    """The agent stays alive and keeps talking, but never sends messages of ``kind``
-    (for awards: never hears them either, so that it takes nothing it does not ack)."""
-    publish, hear = agent._publish, agent.on_message
-    agent._publish = lambda m: None if isinstance(m, kind) else publish(m)
-    if kind is Ack:
-        agent.on_message = lambda m, now: None if isinstance(m, Award) else hear(m, now)
+    """The agent stays alive and keeps talking, but never sends messages of ``kind``."""
+    publish = agent._publish
+    agent._publish = agent.journal.publish = \
+        lambda m: None if isinstance(m, kind) else publish(m)
 
 
 def run_until_done(agents, until, step=1.0):
@@ -224,31 +228,82 @@ def run_until_done(agents, until, step=1.0):
     return now
 
 
-@pytest.mark.parametrize('kind', [Ack, Award])
-def test_a_live_peer_that_never_finishes_its_part_of_a_turn_does_not_stall_the_session(kind):
-    # A winner that never acknowledges, or a seller that never awards: each turn it holds
-    # up ends without a sale after a few turn timeouts, and the session still ends with
-    # every contract held once and the money where it was.
-    config = replace(MarketConfig(), turn_timeout=10.0, offer_timeout=5.0)
+@pytest.mark.parametrize('kind', [Bids, Award])
+def test_a_live_peer_that_never_sends_its_part_holds_the_round_and_moves_nothing(kind):
+    """A member alive but silent in a round (its bid sheet, or its award, never sent) is
+    waited for however long: nobody decides the round without it, so nothing changes
+    hands; the world's notice of its loss is what lets the others go on."""
+    config = replace(MarketConfig(), offer_timeout=5.0)
     agents = make_market(3, 6, [1] * 6, 80, 2, config)
     silenced(agents[1], kind)
-    ended = run_until_done(agents, until=5_000.0, step=2.0)
-    assert not any(a.active for a in agents) and ended < 5_000.0
-    assert sum(a.timeouts for a in agents) >= 1
-    assert_holdings_sound(agents, 6, 3 * config.capital)
+    before = {a.uav: a.holdings_claimed() for a in agents}
+    capital = [a.wallet.capital for a in agents]
+    run_until_done(agents, until=5_000.0, step=50.0)
+    stuck = [a for a in agents if a.active]
+    assert stuck and sum(a.suspicions for a in agents) >= 1
+    # A contract may sit in a seller's escrow (its award went unheard), never elsewhere.
+    assert {a.uav: a.holdings_claimed() for a in agents} == before
+    assert [a.wallet.capital for a in agents] == capital
+    now = 5_000.0
+    for a in agents:
+        if a.uav != 1:
+            a.lose([1], now)
+    bus = agents[0].bus
+    bus.agents = [a for a in agents if a.uav != 1]
+    while any(a.active for a in bus.agents):
+        now += 1.0
+        for a in bus.agents:
+            a.tick(now)
+        bus.drain(now)
+        assert now < 6_000.0
+    assert double_holdings(bus.agents) == []
 
 
-def test_a_seller_whose_bidders_never_send_their_sheets_decides_at_the_deadline():
+def test_a_winner_whose_acks_are_lost_one_way_is_waited_for_and_the_contract_held_once():
+    """The seller's award reaches the winner, which takes the contract and pays; every
+    ack it sends back is lost, for far longer than any timeout. The contract stays in the
+    seller's escrow (held by the winner alone), the seller sends its award again, the
+    winner answers from its journal, and the first ack that gets through closes the sale
+    once: the seller is paid what the winner paid. (Market rules 15 took the contract
+    back after four turn timeouts: held twice, sold again, a payment in flight for ever.)"""
+    seller, bidder, sale, sheet = seller_and_bidder()
+    bus = seller.bus
+    seller.on_message(sheet, 0.0)
+    award, = [m for m in bus.queue if isinstance(m, Award)]
+    bus.queue.clear()
+    bidder.on_message(award, 0.0)
+    assert award.contract in bidder.wallet.contracts and seller.escrow == {0: 0}
+    acks = []
+    for now in np.arange(1.0, 2_000.0, 7.0):
+        seller.tick(now)
+        bidder.tick(now)
+        while bus.queue:
+            m = bus.queue.popleft()
+            if isinstance(m, Ack):
+                acks.append(m)              # lost, one way
+            elif m.sender == seller.uav:
+                bidder.on_message(m, now)
+        assert double_holdings([seller, bidder]) == []
+        assert money_problems([seller, bidder], MarketConfig().capital) == []
+        assert seller.escrow == {0: 0} and seller.active
+    assert len(acks) > 1 and len(set(acks)) == 1 and acks[0].accepted
+    seller.on_message(acks[0], 2_000.0)
+    seller.on_message(acks[0], 2_000.0)       # a second copy changes nothing
+    assert seller.escrow == {} and seller.received == bidder.paid
+    assert money_problems([seller, bidder], MarketConfig().capital) == []
+
+
+def test_a_seller_whose_bidders_never_send_their_sheets_waits_and_awards_nothing():
     config = MarketConfig()
     seller, bidder, sale, sheet = seller_and_bidder(config)
     assert seller.session.round.phase == 'collect'
-    seller.tick(config.offer_timeout - 0.1)
-    assert seller.session.round.phase == 'collect'
-    seller.tick(config.offer_timeout + 0.1)     # UAV 1 alive, its sheet never coming
-    # No offer could clear: it sells nothing, says so to nobody, and goes on (with no trade
-    # in the round, the next has nothing to offer: on to the next stage).
-    assert not [m for m in seller.bus.queue if isinstance(m, Award)]
-    assert seller.timeouts == 1 and not seller.escrow and seller.session.round.index >= 1
+    seller.tick(config.offer_timeout + 0.1)     # UAV 1 alive, its sheet not coming
+    seller.tick(100 * config.offer_timeout)
+    assert seller.session.round.phase == 'collect' and seller.suspicions == 1
+    assert not [m for m in seller.bus.queue if isinstance(m, Award)] and not seller.escrow
+    seller.on_message(sheet, 100 * config.offer_timeout)
+    award, = [m for m in seller.bus.queue if isinstance(m, Award)]
+    assert award.winner == 1 and seller.escrow == {0: 0}
 
 
 def test_an_award_that_does_not_match_the_offer_is_refused_at_once():
@@ -268,7 +323,7 @@ def test_a_seller_the_world_reports_lost_leaves_the_session_at_once():
         a.begin(0, [0, 1, 2], now=0.0)
         a.lose([0], now=0.0)
     bus.drain(0.0)                            # no deadline waited for
-    assert all(not a.active and a.session.converged and a.timeouts == 0
+    assert all(not a.active and a.session.converged and a.suspicions == 0
                for a in agents[1:])
 
 
@@ -992,9 +1047,9 @@ def test_a_member_behind_answers_a_nudge_about_a_later_round_with_its_own_round(
     agents, bus, _ = stopped_at_an_implied_announcement()
     behind = agents[0]
     r = behind.session.round
-    own = behind._sent_about(behind._auction(r.index))
+    own = behind.journal.about(behind.rounds.auction(r.index))
     assert own                                   # it sent (or keeps) its announcement
     bus.queue.clear()
-    later = behind._auction(r.index + 1)
+    later = behind.rounds.auction(r.index + 1)
     behind.on_message(Nudge(later, 1, 0), 10.0)
     assert list(bus.queue) == own

@@ -269,7 +269,7 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                       capital=1.0, trading=False)],
             # An ack reaches only its seller: one to each UAV.
             'market/ack': [wire('ack', 77, auction=f'0:{u}', winner=77, auctioneer=u,
-                                contract=0, price=1.0, accepted=True, swap=None)
+                                contract=0, price=1.0, accepted=True, swap=None, view=0)
                            for u in range(len(uavs))],
         }
         for topic, pub in pubs.items():

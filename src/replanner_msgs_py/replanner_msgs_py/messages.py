@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 7
+SCHEMA_VERSION = 8
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -61,6 +61,10 @@ class Announce:
     """The session's stage at this round: 0 trading, 1 rebalancing (bidders price a step
     of the pair's later finish at ``market.rebalance_price``)."""
 
+    view: int = 0
+    """The membership view the sender computed this in: the number of UAVs the world's
+    tick counts as not alive (see docs/market.md, section 1)."""
+
     @property
     def sender(self) -> int:
         return self.seller
@@ -93,6 +97,10 @@ class Bids:
     bidder: int
     offers: tuple[Offer, ...]
 
+    view: int = 0
+    """The membership view the sender computed this in: the number of UAVs the world's
+    tick counts as not alive (see docs/market.md, section 1)."""
+
     @property
     def sender(self) -> int:
         return self.bidder
@@ -109,6 +117,10 @@ class Claim:
     right after ``auction`` on the wire (Fast DDS looks at the first 255 characters)."""
     contracts: tuple[int, ...]
 
+    view: int = 0
+    """The membership view the sender computed this in: the number of UAVs the world's
+    tick counts as not alive (see docs/market.md, section 1)."""
+
     @property
     def sender(self) -> int:
         return self.uav
@@ -123,6 +135,10 @@ class Nudge:
     auction: str
     uav: int
     auctioneer: int
+
+    view: int = 0
+    """The membership view the sender computed this in: the number of UAVs the world's
+    tick counts as not alive (see docs/market.md, section 1)."""
 
     @property
     def sender(self) -> int:
@@ -145,6 +161,10 @@ class Award:
     gain: float = 0.0
     trust: bool = False
 
+    view: int = 0
+    """The membership view the sender computed this in: the number of UAVs the world's
+    tick counts as not alive (see docs/market.md, section 1)."""
+
     @property
     def sender(self) -> int:
         return self.seller
@@ -163,6 +183,10 @@ class Ack:
     price: float
     accepted: bool
     swap: int | None = None
+
+    view: int = 0
+    """The membership view the sender computed this in: the number of UAVs the world's
+    tick counts as not alive (see docs/market.md, section 1)."""
 
     @property
     def sender(self) -> int:

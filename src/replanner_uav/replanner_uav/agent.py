@@ -29,6 +29,12 @@ from .market import initial_deal
 from .uav import UavBrain
 
 
+def market_view(tick: Tick) -> int:
+    """The membership view of the market (docs/market.md, section 1): how many UAVs the
+    world's tick counts as not alive. Within a step it only grows."""
+    return len(tick.alive) - sum(tick.alive)
+
+
 class UavAgent:
     """One UAV's protocol: ticks, reports, heartbeats and its side of the market."""
 
@@ -171,7 +177,7 @@ class UavAgent:
             if roll and adopt is None:
                 self.placed_roster = tick.roster
             self.market.begin(tick.step, members, now, tick.remaining, roll=roll,
-                              adopt=adopt)
+                              adopt=adopt, view=market_view(tick))
 
     def _radio_group(self, tick: Tick) -> tuple[list[int], set | None]:
         """The members of this UAV's session: every live UAV, or under ``market.comm_range``
@@ -208,7 +214,7 @@ class UavAgent:
             return
         lost = [u for u, was in enumerate(previous.alive) if was and not tick.alive[u]]
         if lost and self.market is not None and self.flying:
-            self.market.lose(lost, now)
+            self.market.lose(lost, now, view=market_view(tick))
         if self.answered == tick.step and self.report is not None:
             self.publish(self.report)
 

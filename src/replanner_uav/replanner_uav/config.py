@@ -75,14 +75,9 @@ class MarketConfig:
     """Safety cap on the rounds of one session."""
     offer_timeout: float = 30.0
     """Seconds of silence (nothing at all about the session) from a member a UAV still
-    waits for (its announcement, bid sheet or award) after which the UAV goes on with what
-    it has: a last resort against a member that is alive but never answers (lost members
-    leave the session at once, and what is missing is asked for again every
-    ``retry_interval`` or so)."""
-    turn_timeout: float = 60.0
-    """The longest a UAV waits in one part of a round however busy its peers look (a last
-    resort, as above); a seller takes back a contract whose winner never acknowledged it
-    after four times this."""
+    waits for after which the UAV logs it as silent (once per session). It keeps waiting
+    and asking: no timeout ends a round or moves a contract (docs/market.md, section 12);
+    the world's notice of a loss is what takes a member out."""
     retry_interval: float = 1.0
     """Seconds after which an unanswered market message is sent again (the interval then
     doubles, up to 4 times this)."""
@@ -115,8 +110,6 @@ class MarketConfig:
         require(self.latency_price >= 0, 'market.latency_price', 'must be non-negative')
         require(self.makespan_price >= 0, 'market.makespan_price', 'must be non-negative')
         require(self.rebalance_price >= 0, 'market.rebalance_price', 'must be non-negative')
-        require(self.turn_timeout > self.offer_timeout, 'market.turn_timeout',
-                'must exceed market.offer_timeout')
         require(self.retry_interval > 0, 'market.retry_interval', 'must be positive')
 
 

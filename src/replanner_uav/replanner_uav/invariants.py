@@ -1,12 +1,12 @@
-"""The market's invariants, checked on the agents' own state (not on what they report).
+"""The market's invariants (docs/market.md, section 11), checked on the agents' own state
+(not on what they report).
 
 - a contract is never held by two live UAVs (in their wallets or in trust; a contract in
   a seller's escrow is on its way to the winner);
 - no UAV buys or sells twice in one round of a session;
 - an announcement a UAV did not send, because the others tell it from the last round's
-  matching, is the one it would have sent (while no UAV is lost: a loss in the middle of
-  a round can leave the members with different matchings of it, and then the implied
-  lots, which every member goes by, may offer less);
+  matching, is the one it would have sent (every member decides a round in one view, so
+  the matchings never differ, losses or not);
 - money is conserved: the capital of every UAV, dead or alive, plus the payments in flight
   (paid by a winner, not yet received by its seller) is what the UAVs started with, and
   no seller ever received other than what its winner paid (a credit made twice shows in
@@ -84,9 +84,7 @@ def check_network(network) -> None:
         return
     found = double_holdings(live_markets(agents, network.dead, network.world.alive))
     found += money_problems(markets, agents[0].settings.market.capital)
-    found += two_trades_in_a_round(markets)
-    if not network.killed:
-        found += stale_implied(markets)
+    found += two_trades_in_a_round(markets) + stale_implied(markets)
     if found:
         raise InvariantBroken(f'after delivery {network.deliveries} (step '
                               f'{network.step}): ' + '; '.join(found))

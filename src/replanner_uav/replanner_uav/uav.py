@@ -14,7 +14,7 @@ from replanner_world.scenario import Scenario
 
 from .config import PLANNERS, Settings
 from .learning import learn_goal, tick_board
-from .market import Bus, MarketAgent, Wallet
+from .market import Bus, Holdings, MarketAgent
 from .qtable import Legs, greedy_legs
 from .tour import CostModel, Tour, TourValuer
 
@@ -44,12 +44,12 @@ class UavBrain:
         self._legs: Legs | None = None
         self._regroup: tuple | None = None
         """The cell idle UAVs regroup at, with every cell's steps to it."""
-        self.wallet = Wallet(capital=settings.market.capital)
         self.valuer = TourValuer(Tour(self._model()), self.can_serve,
                                  needs_route=not training)
-        self.market = MarketAgent(uav, scenario.n_uavs, self.wallet, self.valuer,
-                                  settings.market, bus, scenario.contract_pois,
-                                  scenario.max_steps) \
+        self.wallet = Holdings(capital=settings.market.capital, valuer=self.valuer)
+        """Everything the UAV holds, kept in step with its tour (the market changes it)."""
+        self.market = MarketAgent(uav, scenario.n_uavs, self.wallet, settings.market, bus,
+                                  scenario.contract_pois, scenario.max_steps) \
             if planner == 'economic' else None
 
     # -- what the UAV knows ------------------------------------------------------------------
@@ -83,9 +83,7 @@ class UavBrain:
 
     def deal(self, contracts: dict[int, int]) -> None:
         """Receive the initial contracts and plan a tour over them."""
-        self.wallet.contracts.update(contracts)
-        for contract in sorted(contracts):
-            self.tour.insert(contracts[contract])
+        self.wallet.deal(contracts)
         self.tour.improve()
 
     def observe(self, step: int, cell: int, remaining: np.ndarray, visited: np.ndarray) -> None:
@@ -93,14 +91,8 @@ class UavBrain:
         self.step, self.cell = step, int(cell)
         self.remaining = np.asarray(remaining)
         self.visited = np.asarray(visited, dtype=bool)
-        for contract, poi in list(self.wallet.contracts.items()):
-            if self.visited[poi] or self.remaining[poi] == 0:
-                del self.wallet.contracts[contract]
-                self.tour.remove(poi)
-        trust = self.market.trust if self.market is not None else {}
-        for contract, poi in list(trust.items()):
-            if self.remaining[poi] == 0:
-                del trust[contract]
+        self.wallet.drop_needless(
+            lambda poi, own: self.remaining[poi] > 0 and not (own and self.visited[poi]))
 
     def _follow_pois(self, board: np.ndarray) -> set[int]:
         """The POIs as the world's tick shows them: a POI that appeared or moved is first
@@ -118,8 +110,7 @@ class UavBrain:
 
     def release(self) -> None:
         """The world counts this UAV lost: it lets everything go (the others re-place it)."""
-        self.wallet.contracts.clear()
-        self.tour.order.clear()
+        self.wallet.release()
         if self.market is not None:
             self.market.release()
 
@@ -166,11 +157,6 @@ class UavBrain:
         cell = self.scenario.grid.index(tick.cells[self.uav])
         self.observe(tick.step, cell, np.array(tick.remaining), visited)
 
-    def market_due(self, step: int) -> bool:
-        """Economic UAVs trade at step 0 and every ``market.period`` steps."""
-        period = self.settings.market.period
-        return self.market is not None and (step == 0 or (period > 0 and step % period == 0))
-
     def report(self, tick: Tick, regroup: int | None = None) -> ActionReport:
         """This step's move, chosen with the priorities every UAV derives from the tick
         (:func:`flight_priorities`); with nothing to fly to, towards the flat cell
@@ -180,14 +166,14 @@ class UavBrain:
         priorities = flight_priorities(tick.idle, tick.step)
         goal = self.target()
         action = self.act(cells, priorities, np.array(tick.alive), regroup)
-        trust = self.market.trust if self.market is not None else ()
+        trust = self.wallet.trust
         return ActionReport(self.uav, tick.step, action, -1 if goal is None else goal,
                             tuple(sorted(self.wallet.contracts)), tuple(sorted(trust)),
                             goal is None)
 
     def heartbeat(self, step: int, trading: bool) -> Heartbeat:
         """Liveness, with what it holds (its own contracts, in trust and in escrow)."""
-        held = self.market.holdings() if self.market else tuple(sorted(self.wallet.contracts))
+        held = self.wallet.answers_for()
         return Heartbeat(self.uav, step, held, round(float(self.wallet.capital), 6), trading)
 
     def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray,

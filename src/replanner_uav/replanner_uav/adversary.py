@@ -1,0 +1,321 @@
+"""An adversary that picks the market's schedule (docs/market.md, section 11).
+
+Real :class:`~replanner_uav.market.MarketAgent` s trade on a :class:`ScriptedBus` on which
+nothing moves unless the adversary says so. A hypothesis rule-based state machine
+(:class:`MarketMachine`) lets it choose every step: which message in flight is delivered
+next, and which are dropped or duplicated (delay is delivering others first); one-way
+partitions; the clock, so that any timeout fires while an answer is on its way; crashing
+any member; and the world's notices of losses, told to each member at its own time (the
+world may also count a live but slow member lost, which that member hears last). Every
+invariant is checked after every step; at the end the links heal and every loss is told,
+and the session must end and a roll call leave every contract with exactly one live holder.
+
+``replanner bench adversary`` runs many schedules; ``test/test_adversary.py`` a few.
+"""
+from __future__ import annotations
+
+from collections import defaultdict, deque
+
+import numpy as np
+from hypothesis import strategies as st
+from hypothesis.stateful import (RuleBasedStateMachine, initialize, invariant, precondition,
+                                 rule)
+
+from replanner_msgs_py.messages import ADDRESSED, Message
+from replanner_world.reward import RewardConfig
+
+from .config import MarketConfig
+from .invariants import double_holdings, money_problems, stale_implied, two_trades_in_a_round
+from .market import Holdings, LocalBus, MarketAgent, initial_deal
+from .qtable import Legs
+from .tour import CostModel, Tour, TourValuer
+
+TOUR_ONLY = MarketConfig(makespan_price=0.0, rebalance_price=0.0)
+"""Bids value the tour alone (no price of the finish, no rebalancing stage)."""
+
+
+# -- markets on straight-line geometry --------------------------------------------------------
+
+def geometry_model(uav_xy, poi_xy, horizon, reward=RewardConfig()) -> CostModel:
+    """King-move steps and straight-line distance between points: a stand-in for a table."""
+    def legs(a, b):
+        delta = np.abs(a[:, None, :] - b[None, :, :])
+        return Legs(delta.max(axis=2).astype(float), np.hypot(delta[..., 0], delta[..., 1]))
+    lead = legs(uav_xy[None], poi_xy)
+    return CostModel(Legs(lead.steps[0], lead.distance[0]), legs(poi_xy, poi_xy), 0, horizon,
+                     reward)
+
+
+def contract_pois(redundancy) -> list[int]:
+    return [poi for poi, r in enumerate(redundancy) for _ in range(r)]
+
+
+def make_agent(u, n_uavs, xy, poi_xy, held, horizon, bus, redundancy,
+               config=TOUR_ONLY) -> MarketAgent:
+    valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, horizon)))
+    holdings = Holdings(dict(held), config.capital, valuer)
+    agent = MarketAgent(u, n_uavs, holdings, config, bus, contract_pois(redundancy), horizon)
+    bus.attach(agent)
+    return agent
+
+
+def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=TOUR_ONLY,
+                bus=None) -> list[MarketAgent]:
+    """UAVs and POIs at random cells of a 30x30 square, the contracts dealt at random."""
+    rng = np.random.default_rng(seed)
+    uav_xy = rng.integers(0, 30, size=(n_uavs, 2))
+    poi_xy = rng.integers(0, 30, size=(n_pois, 2))
+    bus = LocalBus() if bus is None else bus
+    held = initial_deal(redundancy, range(n_uavs), seed)
+    return [make_agent(u, n_uavs, uav_xy[u], poi_xy, held[u], horizon, bus, redundancy, config)
+            for u in range(n_uavs)]
+
+
+# -- a bus the adversary drives ---------------------------------------------------------------
+
+class ScriptedBus:
+    """Every message published waits in flight, one copy per receiver, until the adversary
+    delivers, drops or duplicates it. A one-way cut drops what its sender sends over it."""
+
+    def __init__(self):
+        self.agents: dict[int, MarketAgent] = {}
+        self.inflight: list[tuple[int, Message]] = []
+        self.cut: set[tuple[int, int]] = set()
+        self.crashed: set[int] = set()
+        self.now = 0.0
+        self.deliveries = 0
+
+    def attach(self, agent: MarketAgent) -> None:
+        self.agents[agent.uav] = agent
+
+    def publish(self, message: Message) -> None:
+        if message.sender in self.crashed:
+            return
+        if isinstance(message, ADDRESSED):
+            receivers = [message.auctioneer] if message.auctioneer in self.agents else []
+        else:
+            receivers = [u for u in sorted(self.agents) if u != message.sender]
+        self.inflight += [(r, message) for r in receivers if (message.sender, r) not in self.cut]
+
+    def deliver(self, i: int) -> None:
+        receiver, message = self.inflight.pop(i)
+        if receiver not in self.crashed:
+            self.deliveries += 1
+            self.agents[receiver].on_message(message, self.now)
+
+    def flush(self, receivers=None) -> int:
+        """Deliver everything in flight, oldest first, to ``receivers`` (all: None)."""
+        done = 0
+        while True:
+            pending = [i for i, (r, _) in enumerate(self.inflight)
+                       if receivers is None or r in receivers]
+            if not pending:
+                return done
+            self.deliver(pending[0])
+            done += 1
+
+
+# -- the state machine -----------------------------------------------------------------------
+
+HEAL_LIMIT = 20_000
+"""Deliveries and clock steps allowed, once the links heal, for every session to end."""
+
+
+class MarketMachine(RuleBasedStateMachine):
+    """One market session under an adversary's schedule; every invariant after every step."""
+
+    def __init__(self):
+        super().__init__()
+        self.bus = ScriptedBus()
+        self.agents: list[MarketAgent] = []
+        self.losses: list[int] = []
+        """UAVs the world counts lost (crashed, or counted lost while alive), in the order
+        its ticks said so: each member learns a prefix of it."""
+        self.known: dict[int, int] = defaultdict(int)
+        """How much of ``losses`` each member has been told."""
+        self.out: set[int] = set()
+        """Members that heard the world count them lost and let everything go."""
+        self.capital = 0.0
+        self.contracts = 0
+        self.redundancy: list[int] = []
+
+    @initialize(n_uavs=st.integers(2, 4), n_pois=st.integers(1, 6), seed=st.integers(0, 10**4),
+                k=st.integers(1, 2), priced=st.booleans(), roll=st.booleans())
+    def start(self, n_uavs, n_pois, seed, k, priced, roll):
+        config = MarketConfig(offer_timeout=5.0, retry_interval=1.0) if priced else \
+            TOUR_ONLY
+        self.redundancy = [min(k, n_uavs - 1)] * n_pois
+        self.contracts = sum(self.redundancy)
+        self.agents = make_market(n_uavs, n_pois, self.redundancy, 60, seed, config, self.bus)
+        self.capital = config.capital
+        for agent in self.agents:
+            agent.begin(0, range(n_uavs), 0.0, self.redundancy, roll=roll)
+
+    # -- the adversary's moves ---------------------------------------------------------------
+
+    def _pick(self, i: int) -> int:
+        return i % len(self.bus.inflight)
+
+    @precondition(lambda self: self.bus.inflight)
+    @rule(picks=st.lists(st.integers(0, 10**6), min_size=1, max_size=60))
+    def deliver(self, picks):
+        """Deliveries in the adversary's order (a market needs many to get anywhere worth
+        attacking), every invariant checked after each."""
+        for i in picks:
+            if not self.bus.inflight:
+                return
+            self.bus.deliver(self._pick(i))
+            self.market_invariants()
+
+    @rule(n=st.integers(1, 300))
+    def flow(self, n):
+        """The network works for a while: the ``n`` oldest messages arrive in order."""
+        for _ in range(n):
+            if not self.bus.inflight:
+                return
+            self.bus.deliver(0)
+            self.market_invariants()
+
+    @precondition(lambda self: self.bus.inflight)
+    @rule(i=st.integers(0, 10**6))
+    def drop(self, i):
+        self.bus.inflight.pop(self._pick(i))
+
+    @precondition(lambda self: self.bus.inflight)
+    @rule(i=st.integers(0, 10**6))
+    def duplicate(self, i):
+        self.bus.inflight.append(self.bus.inflight[self._pick(i)])
+
+    @rule(a=st.integers(0, 3), b=st.integers(0, 3))
+    def cut_or_heal_one_way(self, a, b):
+        """Cut the link from ``a`` to ``b`` (one way), or heal it if it was cut."""
+        if a != b:
+            self.bus.cut ^= {(a, b)}
+
+    @rule(dt=st.sampled_from([0.3, 1.0, 6.0, 61.0, 250.0]), who=st.integers(0, 3))
+    def wait(self, dt, who):
+        """Time passes; one member's clock fires (its retries, its timeouts)."""
+        self.bus.now += dt
+        agent = self.agents[who % len(self.agents)]
+        if agent.uav not in self.bus.crashed and agent.uav not in self.out:
+            agent.tick(self.bus.now)
+
+    @property
+    def world_lost(self) -> set[int]:
+        return set(self.losses)
+
+    @precondition(lambda self: len(self.agents) - len(self.losses) >= 2)
+    @rule(u=st.integers(0, 3))
+    def crash(self, u):
+        u %= len(self.agents)
+        if u not in self.losses:
+            self.bus.crashed.add(u)
+            self.losses.append(u)
+
+    @precondition(lambda self: len(self.agents) - len(self.losses) >= 2)
+    @rule(u=st.integers(0, 3))
+    def count_lost_while_alive(self, u):
+        """The world's failure detector is wrong about a slow member."""
+        u %= len(self.agents)
+        if u not in self.losses:
+            self.losses.append(u)
+
+    @rule(who=st.integers(0, 3), jump=st.booleans())
+    def tell(self, who, jump):
+        """The world's next notice (or its latest, ``jump``) reaches one member: each
+        member learns of the losses at its own time, in the world's order."""
+        agent = self.agents[who % len(self.agents)]
+        if agent.uav in self.bus.crashed or agent.uav in self.out:
+            return
+        self.told_upto(agent, len(self.losses) if jump else self.known[agent.uav] + 1)
+
+    def told_upto(self, agent: MarketAgent, upto: int) -> None:
+        known = self.known[agent.uav]
+        news = self.losses[known:upto]
+        if not news:
+            return
+        self.known[agent.uav] = known + len(news)
+        if agent.uav in news:
+            agent.release()          # it rejoins the mission empty-handed, later
+            self.out.add(agent.uav)
+        else:
+            agent.lose(news, self.bus.now, view=known + len(news))
+
+    # -- what must hold after every step ---------------------------------------------------
+
+    def live(self) -> list[MarketAgent]:
+        return [a for a in self.agents if a.uav not in self.world_lost]
+
+    @invariant()
+    def market_invariants(self):
+        if not self.agents:
+            return
+        found = double_holdings(self.live()) + money_problems(self.agents, self.capital) \
+            + two_trades_in_a_round(self.agents) + stale_implied(self.agents)
+        assert not found, found
+
+    def teardown(self):
+        if self.agents:
+            self.heal_and_finish()
+
+    def heal_and_finish(self) -> None:
+        """The links heal and the world's notices reach everyone: every session ends (I6),
+        and a roll call then leaves every contract with exactly one live holder (I2)."""
+        bus = self.bus
+        bus.cut.clear()
+        live = self.live()
+        for agent in live:
+            self.told_upto(agent, len(self.losses))
+        receivers = {a.uav for a in live}
+        for _ in range(HEAL_LIMIT):
+            if not any(a.active for a in live):
+                break
+            if not bus.flush(receivers):
+                bus.now += 1.0
+                for agent in live:
+                    agent.tick(bus.now)
+            self.market_invariants()
+        assert not any(a.active for a in live), [a.progress for a in live]
+        roll_call(live, self.redundancy, bus, view=len(self.losses))
+        owners = defaultdict(list)
+        for agent in live:
+            for contract in {*agent.wallet.contracts, *agent.trust}:
+                owners[contract].append(agent.uav)
+        assert sorted(owners) == list(range(self.contracts)), owners
+        assert all(len(h) == 1 for h in owners.values()), owners
+        self.market_invariants()
+
+
+def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int = 0) -> None:
+    """A session with a roll call among ``agents`` on a bus that delivers everything."""
+    members = [a.uav for a in agents]
+    receivers = set(members)
+    bus.inflight.clear()
+    for agent in sorted(agents, key=lambda a: a.uav):
+        agent.begin(session, members, bus.now, remaining, roll=True, view=view)
+    for _ in range(HEAL_LIMIT):
+        if not any(a.active for a in agents):
+            return
+        if not bus.flush(receivers):
+            bus.now += 1.0
+            for agent in agents:
+                agent.tick(bus.now)
+    raise AssertionError('the roll call did not end')
+
+
+def run(schedules: int, steps: int = 60, seed: int | None = None) -> dict:
+    """Run ``schedules`` adversarial schedules of at most ``steps`` moves; returns counts
+    (the first violation raises, with hypothesis's shrunk schedule)."""
+    from hypothesis import HealthCheck, settings
+    from hypothesis.stateful import run_state_machine_as_test
+    counted = deque(maxlen=1)
+    config = settings(max_examples=schedules, stateful_step_count=steps, deadline=None,
+                      database=None, derandomize=seed is not None,
+                      suppress_health_check=list(HealthCheck))
+
+    class Counting(MarketMachine):
+        def teardown(self):
+            super().teardown()
+            counted.append((counted[0] if counted else 0) + 1)
+    run_state_machine_as_test(Counting, settings=config)
+    return {'schedules': counted[0] if counted else 0, 'steps_each': steps}

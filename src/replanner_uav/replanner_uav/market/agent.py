@@ -1,0 +1,277 @@
+"""One UAV's side of the market (docs/market.md): what it does with each message and with
+the clock. Section 1 (views: which messages wait, which are late, what a view change does)
+and section 9 (nudges) live here; the round's phases in :mod:`.phases`, the handshake in
+:mod:`.handshake`, the holdings in :mod:`.holdings`."""
+from __future__ import annotations
+
+from collections import Counter, deque
+from typing import Protocol
+
+from replanner_msgs_py.messages import (ADDRESSED, Ack, Announce, Award, Bids, Claim, Message,
+                                        Nudge, parse_auction)
+
+from ..config import MarketConfig
+from . import checks
+from .checks import Terms
+from .handshake import Handshake
+from .holdings import Holdings
+from .journal import Journal
+from .phases import Rounds
+from .rounds import UNMATCHED, Phase, Session
+
+MAX_PENDING = 1000
+"""Messages kept waiting for their round or view at most (a flood of future ones cannot
+grow memory)."""
+RETRY_CAP = 4
+"""The re-send interval doubles up to this many times ``market.retry_interval``."""
+
+
+class Bus(Protocol):
+    def publish(self, message: Message) -> None: ...
+
+
+class MarketAgent:
+    """One UAV's side of the market."""
+
+    def __init__(self, uav: int, n_uavs: int, holdings: Holdings, config: MarketConfig,
+                 bus: Bus, contract_pois, horizon: int):
+        self.uav = uav
+        self.n_uavs = n_uavs
+        self.terms = Terms(uav, n_uavs, tuple(contract_pois), horizon, config)
+        self.contract_pois = self.terms.contract_pois
+        self.config = config
+        self.holdings = holdings
+        self.bus = bus
+        self.sent: Counter = Counter()
+        self.dropped: Counter = Counter()
+        """Messages dropped, by reason."""
+        self.events: list[tuple[str, str]] = []
+        """(level, text) for the node's log."""
+        self.journal = Journal(config.retry_interval, self._publish)
+        self.handshake = Handshake(self.terms, holdings, self.journal, self.dropped)
+        self.rounds = Rounds(self.terms, holdings, self.journal, self.handshake, self.events,
+                             self.dropped)
+        self.pending: deque = deque(maxlen=MAX_PENDING)
+        self.suspicions = 0
+        """Members this UAV waited for ``market.offer_timeout`` in silence (logged)."""
+        self.nudges = 0
+
+    # -- what others read ------------------------------------------------------------------
+
+    wallet = property(lambda self: self.holdings)
+    valuer = property(lambda self: self.holdings.valuer)
+    trust = property(lambda self: self.holdings.trust)
+    escrow = property(lambda self: self.holdings.escrow)
+    paid = property(lambda self: self.holdings.paid)
+    received = property(lambda self: self.holdings.received)
+    trades = property(lambda self: self.handshake.trades)
+    placements = property(lambda self: self.handshake.placements)
+    placed_value = property(lambda self: self.handshake.placed_value)
+    resent = property(lambda self: self.journal.resent + self.nudges)
+    auctions = property(lambda self: self.rounds.auctions)
+    stale_implied = property(lambda self: self.rounds.stale_implied)
+    active = property(lambda self: self.rounds.active)
+
+    @property
+    def session(self) -> Session | None:
+        return self.rounds.session
+
+    @property
+    def progress(self) -> tuple:
+        """Where this UAV's session stands (the in-process network tells a stall by it)."""
+        s = self.session
+        if s is None:
+            return ()
+        return s.id, s.done, s.round.index, s.round.phase, len(self.handshake.open)
+
+    def holdings_claimed(self) -> tuple[int, ...]:
+        """Everything this UAV answers for: its own contracts, in trust and in escrow."""
+        return self.holdings.answers_for()
+
+    # -- session control (section 1) -------------------------------------------------------
+
+    def begin(self, session: int, members, now: float, remaining=(), roll: bool = False,
+              adopt=None, view: int = 0) -> None:
+        """Start session ``session`` among ``members`` in ``view``; with ``roll``, the caller
+        takes the contracts nobody holds into trust (of the POIs ``adopt`` only, when given:
+        a group that is not the whole swarm knows only that nobody held a new POI's)."""
+        self.rounds.session = Session(session, set(members) | {self.uav}, tuple(remaining),
+                                      view, roll, None if adopt is None else frozenset(adopt))
+        self._entrust_unservable()
+        self.journal.forget_before(session - 1)
+        self.rounds.open(now)
+        self.rounds.advance(now)
+        self._drain(now)
+
+    def _entrust_unservable(self) -> None:
+        """Contracts whose POI this UAV's table cannot reach within the mission go into its
+        trust: no price makes selling them a loss, and someone must fly there."""
+        for contract, poi in sorted(self.holdings.contracts.items()):
+            if not self.valuer.can_serve(poi):
+                self.holdings.entrust(contract)
+                self.events.append(('info', f'contract {contract} (POI {poi}): this UAV '
+                                            'cannot reach it in time; auctioning it'))
+
+    def release(self) -> None:
+        """The world counts this UAV lost: whatever it held is the others' to re-place."""
+        self.holdings.release()
+        self.handshake.open.clear()
+        self.rounds.session = None
+        self.pending.clear()
+
+    def lose(self, uavs, now: float, view: int | None = None) -> None:
+        """The world's signed notice that ``uavs`` are lost (``view``: its count of UAVs not
+        alive; by default one more per UAV not yet known lost). Awards to them come back;
+        the session moves to the new view, abandoning a round not yet matched."""
+        s = self.session
+        if s is None:
+            return
+        lost = set(uavs) - {self.uav}
+        self.handshake.winners_lost(lost)
+        new_view = s.view + len(lost - s.lost) if view is None else view
+        s.lost |= lost
+        if new_view > s.view:
+            s.view = new_view
+            s.members -= lost
+            if not s.done and s.round.phase in UNMATCHED:
+                self.rounds.abandon(now)
+        self.rounds.advance(now)
+        self._drain(now)
+
+    # -- the clock -------------------------------------------------------------------------
+
+    def tick(self, now: float) -> None:
+        """Ask again for what is missing, and report members silent for too long. No
+        deadline moves a contract or ends a round (section 12)."""
+        if not self.active:
+            return
+        s = self.session
+        self._suspect(now)
+        if now >= s.retry_at:
+            self._retry(now)
+        self._drain(now)
+
+    def _suspect(self, now: float) -> None:
+        s = self.session
+        for peer in sorted(self.rounds.waiting_for() - s.suspected):
+            if now - max(s.heard.get(peer, s.started), s.started) >= self.config.offer_timeout:
+                s.suspected.add(peer)
+                self.suspicions += 1
+                self.events.append(('warning', f'session {s.id} round {s.round.index}: UAV '
+                                               f'{peer} silent for {self.config.offer_timeout}'
+                                               f' s ({s.round.phase}); still waiting'))
+
+    def _retry(self, now: float) -> None:
+        """Nudge every member this UAV still waits for; send open awards again."""
+        s, r = self.session, self.session.round
+        if r.phase in (Phase.SETTLE, Phase.ABANDONED):
+            self.handshake.resend(now)      # the award itself asks for its answer
+        else:
+            for peer in sorted(self.rounds.waiting_for()):
+                owner = self.uav if r.phase is Phase.ROLL else peer
+                self.nudges += 1
+                self._publish(Nudge(self.rounds.auction(r.index, owner), self.uav, peer, r.view))
+        s.retry_gap = min(2 * s.retry_gap, RETRY_CAP * self.config.retry_interval)
+        s.retry_at = now + s.retry_gap
+
+    # -- messages --------------------------------------------------------------------------
+
+    def on_message(self, message: Message, now: float) -> None:
+        """Handle one market message. Topics need not keep causal order between them, so a
+        message ahead of this UAV's state (a later round, a newer view, the next session)
+        waits in a buffer until the state it needs."""
+        if message.sender == self.uav or (isinstance(message, ADDRESSED)
+                                          and message.auctioneer != self.uav):
+            return      # a middleware that cannot filter delivers what is for another UAV
+        where = parse_auction(message.auction)
+        if where is None:
+            self.dropped['malformed auction id'] += 1
+            return
+        index = where[1] // self.n_uavs
+        problem = checks.address_problem(message, where[1] % self.n_uavs) \
+            or checks.view_problem(self.terms, message, index)
+        if problem:
+            self.dropped[problem] += 1
+            return
+        if self.session is not None and where[0] == self.session.id:
+            self.session.heard[message.sender] = now
+        before = self._where()
+        if self._try(message, now) == 'wait':
+            self.pending.append(message)
+        elif self._where() != before:
+            self._drain(now)
+
+    def _where(self) -> tuple:
+        s = self.session
+        return () if s is None else (s.id, s.done, s.view, s.round.index,
+                                     len(self.handshake.open))
+
+    def _drain(self, now: float) -> None:
+        """Try the waiting messages again while the state moves on."""
+        where = None
+        while self.pending and where != self._where():
+            where = self._where()
+            for message in list(self.pending):
+                if self._try(message, now) != 'wait':
+                    self.pending.remove(message)
+
+    def _try(self, message: Message, now: float) -> str:
+        """'done' (taken or dropped) or 'wait' (it is ahead of this UAV's state)."""
+        session, turn = parse_auction(message.auction)
+        index, s = turn // self.n_uavs, self.session
+        if s is not None and isinstance(message, Nudge):
+            self._on_nudge(message, session, index, now)
+            return 'done'
+        if isinstance(message, Ack):
+            if self.handshake.on_ack(message):
+                self.rounds.advance(now)
+            return 'done'
+        if s is None or session > s.id:
+            return 'wait'
+        if session < s.id or s.done or message.view < s.view or index < s.round.index:
+            self._answer_late(message, now)
+        elif message.view > s.view or index > s.round.index:
+            return 'wait'
+        elif message.sender not in s.round.members:
+            self.dropped['not a member of the session'] += 1
+        else:
+            self.rounds.take(message, now)
+        return 'done'
+
+    def _answer_late(self, message: Message, now: float) -> None:
+        """A message about a round this UAV will never decide (over, abandoned, or of an
+        older view): an award to it is answered (again, or refused); the rest is dropped,
+        counted when it is of an older view."""
+        if isinstance(message, Award) and message.winner == self.uav:
+            self.handshake.answer_late(message, now)
+        elif self.session is not None and message.view < self.session.view:
+            self.dropped['older view'] += 1
+
+    def _on_nudge(self, m: Nudge, session: int, index: int, now: float) -> None:
+        """A peer waits for what this UAV sent about an auction: send it again. About a
+        round this UAV has not reached, it sends again what it sent in its own round (the
+        peer hears that it is alive and behind). A UAV whose session is over passes the
+        round (an empty announcement and sheet), or sends its claim to a roll call."""
+        sent = self.journal.about(m.auction)
+        for message in sent:
+            self.journal.again(message, now)
+        s = self.session
+        if sent or session != s.id or index <= s.round.index:
+            return
+        if not s.done:
+            for message in self.journal.about(self.rounds.auction(s.round.index)):
+                self.journal.again(message, now)
+            return
+        slot = parse_auction(m.auction)[1] % self.n_uavs
+        view = self.terms.view_of(index)
+        if slot == self.uav:
+            self.journal.send(Announce(m.auction, session, index * self.n_uavs + slot,
+                                       self.uav, view=view))
+            self.journal.send(Bids(m.auction, self.uav, (), view))
+        elif slot == m.uav and s.roll and index % self.config.max_rounds == 0:
+            self.journal.send(Claim(m.auction, self.uav, slot, self.holdings.answers_for(),
+                                    view))
+
+    def _publish(self, message: Message) -> None:
+        self.sent[type(message).__name__.lower()] += 1
+        self.bus.publish(message)

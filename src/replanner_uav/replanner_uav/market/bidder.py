@@ -1,0 +1,67 @@
+"""The bidder's side of a round (docs/market.md, section 6): one bid sheet, every offer
+priced on the tour at the start of the round."""
+from __future__ import annotations
+
+from replanner_msgs_py.messages import Announce, Bids, Lot, Offer
+
+from .checks import Terms
+from .holdings import Holdings
+from .rounds import Round, Session
+
+
+class Bidder:
+    def __init__(self, terms: Terms, holdings: Holdings):
+        self.terms = terms
+        self.holdings = holdings
+
+    @property
+    def valuer(self):
+        return self.holdings.valuer
+
+    def sheet(self, s: Session, r: Round, selling: dict[int, Announce], auction: str) -> Bids:
+        """This UAV's offers for the lots of every other seller of the round (kept in
+        ``r.offers`` for checking the awards)."""
+        offers = [self._offer(s, r, a, lot) for u, a in sorted(selling.items())
+                  if u != self.terms.uav for lot in a.lots]
+        return Bids(auction, self.terms.uav, tuple(o for o in offers if o is not None), r.view)
+
+    def _offer(self, s: Session, r: Round, a: Announce, lot: Lot) -> Offer | None:
+        """This UAV's offer for an announced lot; None if it cannot or would not buy it."""
+        quote = None if lot.finish is None else (lot.finish, lot.finish_without)
+        if s.moves[lot.contract] >= len(s.members) or self.holdings.holds_poi(lot.poi) \
+                or not self.valuer.can_serve(lot.poi):
+            return None
+        price = self._bid(lot.poi, quote, a.trust, a.stage)
+        offer = Offer(a.seller, lot.contract, price) if price is not None \
+            else self._swap_offer(s, a, lot, quote)
+        if offer is not None:
+            r.offers[(a.seller, lot.contract)] = (offer, quote)
+        return offer
+
+    def _bid(self, poi: int, quote, trust: bool, stage: int) -> float | None:
+        """Its price for a POI it can serve and does not hold: its marginal value (with the
+        finish priced as the seller's stage says), capped by its capital; for a contract
+        in trust (paid nothing, and someone must serve it) even a loss, which ranks the
+        offers."""
+        config = self.terms.config
+        finish_price = config.rebalance_price if stage else config.makespan_price
+        price = min(self.valuer.marginal(poi, quote, finish_price), self.holdings.capital)
+        if trust:
+            return round(float(max(price, -self.terms.max_price)), 6)
+        return round(float(price), 6) if price > 0 else None
+
+    def _swap_offer(self, s: Session, a: Announce, lot: Lot, quote) -> Offer | None:
+        """In a rebalancing stage, a member that would not buy the contract outright may
+        offer one of its own for it, if the exchange brings the pair's later finish forward
+        (the seller weighs that, knowing both sides). It may be the one it auctions itself
+        this round: the matching makes only one of the two trades."""
+        if a.stage != 1 or a.trust or quote is None:
+            return None
+        own = {poi: c for c, poi in sorted(self.holdings.contracts.items())
+               if s.moves[c] < len(s.members)}
+        found = self.valuer.swap_offer(lot.poi, quote, list(own))
+        if found is None:
+            return None
+        out, value, finish, after = found
+        price = round(float(min(value, self.holdings.capital)), 6)
+        return Offer(a.seller, lot.contract, price, own[out], round(finish, 6), round(after, 6))

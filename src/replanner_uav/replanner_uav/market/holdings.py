@@ -1,0 +1,154 @@
+"""A UAV's holdings (docs/market.md, section 3): its own contracts, those it holds in trust,
+those in escrow, its capital and payments, and its tour, kept in step by one object.
+
+Nothing else changes them: the market's handshake, its roll call and the UAV's view of the
+world (a visit done, a contract no longer needed) all go through these methods, and the
+invariant checks read them.
+"""
+from __future__ import annotations
+
+from typing import Protocol
+
+from replanner_msgs_py.messages import Award
+
+
+class Valuer(Protocol):
+    """What a UAV's contracts are worth to it; see :class:`replanner_uav.tour.TourValuer`."""
+
+    def reservation(self, poi: int) -> float: ...
+    def marginal(self, poi: int, quote: tuple[float, float] | None = None,
+                 finish_price: float = 0.0) -> float: ...
+    def quote(self, poi: int) -> tuple[float, float]: ...
+    def can_serve(self, poi: int) -> bool: ...
+    def gain(self, poi: int, quote: tuple[float, float] | None = None,
+             bid: bool = False) -> None: ...
+    def give(self, poi: int) -> None: ...
+    def swap_offer(self, poi: int, quote: tuple[float, float], own) -> tuple | None: ...
+    def swap_value(self, out: int, poi: int) -> tuple[float, float]: ...
+    def rebalance(self) -> None: ...
+    def settle(self) -> None: ...
+
+
+class Holdings:
+    """Contracts (contract id -> POI id) own, in trust and in escrow, capital and payments;
+    the valuer's tour always holds exactly the POIs of the own contracts."""
+
+    def __init__(self, contracts=None, capital: float = 0.0, valuer: Valuer | None = None):
+        self.contracts: dict[int, int] = {}
+        """Its own contracts: flown and rewarded."""
+        self.trust: dict[int, int] = {}
+        """Held for the swarm and placed for nothing: those of lost UAVs, and its own
+        that it cannot reach."""
+        self.escrow: dict[int, int] = {}
+        """Awarded and not yet answered by the winner."""
+        self.capital = float(capital)
+        self.paid: dict[str, float] = {}
+        """Payments it made as a winner, by auction."""
+        self.received: dict[str, float] = {}
+        """Payments it received as a seller, by auction."""
+        self.valuer = valuer
+        for contract, poi in dict(contracts or {}).items():   # in the order given
+            self._own(contract, poi)
+
+    def holds_poi(self, poi: int) -> bool:
+        return poi in self.contracts.values()
+
+    def answers_for(self) -> tuple[int, ...]:
+        """Everything it answers for in a roll call: own, in trust and in escrow."""
+        return tuple(sorted({*self.contracts, *self.trust, *self.escrow}))
+
+    # -- the UAV's own view ------------------------------------------------------------------
+
+    def deal(self, contracts: dict[int, int]) -> None:
+        """Its share of the initial deal."""
+        for contract, poi in sorted(contracts.items()):
+            self._own(contract, poi)
+
+    def drop_needless(self, needed) -> None:
+        """The world's tick: a contract whose POI ``needed(poi)`` is False (visited by this
+        UAV, or needing no more visits) is fulfilled, or nobody's to fly; it is dropped."""
+        for contract, poi in list(self.contracts.items()):
+            if not needed(poi, own=True):
+                del self.contracts[contract]
+                self._tour_without(poi)
+        for contract, poi in list(self.trust.items()):
+            if not needed(poi, own=False):
+                del self.trust[contract]
+
+    def entrust(self, contract: int) -> int:
+        """One of its own that it cannot reach goes into its trust; returns the POI."""
+        poi = self.contracts.pop(contract)
+        self.trust[contract] = poi
+        self._tour_without(poi)
+        return poi
+
+    def adopt(self, orphans: dict[int, int]) -> None:
+        """A roll call it called: contracts no live member holds go into its trust."""
+        self.trust.update(orphans)
+
+    def release(self) -> None:
+        """The world counts this UAV lost: the others re-place everything it held."""
+        for poi in list(self.contracts.values()):
+            self._tour_without(poi)
+        self.contracts.clear()
+        self.trust.clear()
+        self.escrow.clear()
+
+    # -- the handshake (docs/market.md, section 7) ------------------------------------------
+
+    def to_escrow(self, contract: int, from_trust: bool) -> None:
+        """Its award names another UAV: the contract waits in escrow for the answer."""
+        held = self.trust if from_trust else self.contracts
+        self.escrow[contract] = held.pop(contract)
+
+    def take_back(self, contract: int, to_trust: bool) -> None:
+        """Its award was refused, unmatched, or its winner is lost (the tour still has
+        the POI: it was never given away)."""
+        (self.trust if to_trust else self.contracts)[contract] = self.escrow.pop(contract)
+
+    def settle_sale(self, award: Award, swap_poi: int | None) -> None:
+        """The winner accepted: the contract leaves escrow; a sale is paid, and a swap's
+        contract comes in (a placement in trust is for nothing)."""
+        poi = self.escrow.pop(award.contract)
+        if award.trust:
+            return
+        self.capital += award.price
+        self.received[award.auction] = award.price
+        self._tour_without(poi)
+        if award.swap is not None:
+            self._own(award.swap, swap_poi)
+
+    def buy(self, award: Award, poi: int, quote, bid: bool) -> None:
+        """It accepted an award: it takes the contract (where it bid for it), pays, and
+        hands over the swap's contract."""
+        if award.swap is not None:
+            self._tour_without(self.contracts.pop(award.swap))
+        self.contracts[award.contract] = poi
+        self.capital -= award.price
+        self.paid[award.auction] = award.price
+        if self.valuer is not None:
+            self.valuer.gain(poi, quote, bid=bid)
+
+    def keep_placed(self, contract: int) -> None:
+        """A contract in trust that it placed with itself becomes its own."""
+        poi = self.trust.pop(contract)
+        self.contracts[contract] = poi
+        if self.valuer is not None:
+            self.valuer.gain(poi, None, bid=True)
+
+    def can_take(self, award: Award, poi: int) -> bool:
+        """It can still honour an award: not holding that POI, enough capital, the swap's
+        contract still its own."""
+        return (not self.holds_poi(poi) and self.capital >= award.price
+                and (award.swap is None or award.swap in self.contracts))
+
+    # -- the tour ----------------------------------------------------------------------------
+
+    def _own(self, contract: int, poi: int) -> None:
+        self.contracts[contract] = poi
+        if self.valuer is not None:
+            self.valuer.gain(poi)
+
+    def _tour_without(self, poi: int) -> None:
+        if self.valuer is not None and poi in self.valuer.tour.order:
+            self.valuer.give(poi)

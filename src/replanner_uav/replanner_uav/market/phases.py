@@ -1,0 +1,314 @@
+"""A session's rounds as a phase machine (docs/market.md, sections 4 and 10): what each
+phase waits for, what closes it, and how a stage and the session end. The agent
+(:mod:`.agent`) feeds it the messages of the current round and tells it of view changes."""
+from __future__ import annotations
+
+from collections import Counter
+
+from replanner_msgs_py.messages import Announce, Award, Bids, Claim, Message
+
+from . import checks
+from .bidder import Bidder
+from .checks import Terms
+from .handshake import Handshake
+from .holdings import Holdings
+from .journal import Journal
+from .roll import orphans
+from .rounds import Phase, Round, Session, awarding_sellers, implied, match, sales
+from .seller import Seller
+
+
+class Rounds:
+    """This UAV's session and the round it is in."""
+
+    def __init__(self, terms: Terms, holdings: Holdings, journal: Journal,
+                 handshake: Handshake, events: list, dropped: Counter):
+        self.terms = terms
+        self.uav, self.n_uavs, self.config = terms.uav, terms.n_uavs, terms.config
+        self.holdings = holdings
+        self.journal = journal
+        self.handshake = handshake
+        self.events = events
+        self.dropped = dropped
+        self.seller = Seller(terms, holdings, events)
+        self.bidder = Bidder(terms, holdings)
+        self.session: Session | None = None
+        self.auctions = 0
+        self.stale_implied = 0
+        """Implied announcements that differed from what this UAV would have announced
+        (invariant I5: never)."""
+
+    @property
+    def valuer(self):
+        return self.holdings.valuer
+
+    @property
+    def active(self) -> bool:
+        return self.session is not None and not self.session.done
+
+    # -- a session's first round in a view (section 1) -------------------------------------
+
+    def open(self, now: float) -> None:
+        """The session's first round in its view: the roll call, or the first trading round."""
+        s = self.session
+        base = s.view * self.config.max_rounds
+        s.round = None
+        if not s.roll:
+            self._start_round(base, now)
+            return
+        caller = min(s.members)
+        if caller == self.uav:
+            s.claims = {}
+            s.round = Round(base, s.view, frozenset(s.members), Phase.ROLL)
+            self._set_phase(Phase.ROLL, now)
+            self.journal.send(Announce(self.auction(base), s.id, self.turn(base), self.uav,
+                                       roll=True, view=s.view))
+        else:
+            self.journal.send(Claim(self.auction(base, caller), self.uav, caller,
+                                    self.holdings.answers_for(), s.view))
+            self._start_round(base + 1, now)
+
+    def abandon(self, now: float) -> None:
+        """A view change before this UAV matched its round: it refuses every award of the
+        round it holds (it will never match it) and starts again in the new view, once its
+        own award of the round is answered (so that its holdings change only through the
+        matching while it trades in the new view)."""
+        r = self.session.round
+        for award in sorted(r.awards.values(), key=lambda a: a.seller):
+            if award.winner == self.uav and award.seller != self.uav:
+                self.handshake.refuse(award)
+        self._set_phase(Phase.ABANDONED, now)
+
+    def restart(self, now: float) -> None:
+        s = self.session
+        s.stage, s.converged = 0, False
+        s.tested.clear()
+        s.moves.clear()
+        self.valuer.settle()
+        self.open(now)
+
+    # -- taking in the round's messages (section 4) ----------------------------------------
+
+    def take(self, message: Message, now: float) -> None:
+        """A message of the current round, from one of its members."""
+        handler = {Announce: self._on_announce, Bids: self._on_bids, Award: self._on_award,
+                   Claim: self._on_claim}
+        handler[type(message)](message, now)
+        self.advance(now)
+
+    def _on_announce(self, m: Announce, now: float) -> None:
+        r = self.session.round
+        known = r.announces.get(m.seller)
+        if known is not None and known != m:
+            self.dropped['announcement other than the one implied or heard'] += 1
+        if r.phase is not Phase.ANNOUNCE or known is not None:
+            return
+        self._keep(r.announces, m.seller, m, checks.announce_problem(self.terms, m))
+
+    def _keep(self, gathered: dict, sender: int, message: Message, problem: str) -> None:
+        """Keep a message of the round, or drop it and count why."""
+        if problem:
+            self.dropped[problem] += 1
+        else:
+            gathered[sender] = message
+
+    def _on_bids(self, m: Bids, now: float) -> None:
+        r = self.session.round
+        if r.phase not in (Phase.ANNOUNCE, Phase.COLLECT) or m.bidder in r.sheets:
+            return
+        self._keep(r.sheets, m.bidder, m, checks.sheet_problem(m))
+
+    def _on_award(self, m: Award, now: float) -> None:
+        r = self.session.round
+        if r.phase in (Phase.SETTLE, Phase.ABANDONED) or m.seller in r.awards:
+            if m.winner == self.uav and (m.seller in r.answered or m.seller not in r.awards):
+                self.handshake.answer_late(m, now)   # again, or after it matched the round
+            return
+        self._keep(r.awards, m.seller, m,
+                   checks.award_problem(self.terms, m, r.announces.get(m.seller)))
+
+    def _on_claim(self, m: Claim, now: float) -> None:
+        s = self.session
+        if s.round.phase is not Phase.ROLL or m.uav in s.claims:
+            return
+        self._keep(s.claims, m.uav, m, checks.claim_problem(self.terms, m))
+
+    # -- the round's phases (section 4) ----------------------------------------------------
+
+    def waiting_for(self) -> set:
+        """The members whose part the current phase still needs."""
+        s, r = self.session, self.session.round
+        others = r.members - {self.uav}
+        if r.phase is Phase.ROLL:
+            return others - set(s.claims)
+        if r.phase is Phase.ANNOUNCE:
+            return others - set(r.announces)
+        if r.phase is Phase.COLLECT:
+            return others - set(r.sheets)
+        if r.phase is Phase.AWARDS:
+            return r.awarding - {self.uav} - set(r.awards)
+        if r.phase is Phase.SETTLE:
+            return self.handshake.waiting_for(self.auction(r.index))
+        return self.handshake.waiting_for()         # abandoned
+
+    def advance(self, now: float) -> None:
+        while self.active and not self.waiting_for():
+            self._close_phase(now)
+
+    def _close_phase(self, now: float) -> None:
+        """Go on to the next phase with what the current one gathered."""
+        close = {Phase.ROLL: self._close_roll, Phase.ANNOUNCE: self._close_announcements,
+                 Phase.COLLECT: self._close_collection, Phase.AWARDS: self._close_awards,
+                 Phase.SETTLE: self._close_round, Phase.ABANDONED: self.restart}
+        close[self.session.round.phase](now)
+
+    def _set_phase(self, phase: Phase, now: float) -> None:
+        s = self.session
+        s.round.phase, s.started = phase, now
+        s.retry_gap = self.config.retry_interval
+        s.retry_at = now + s.retry_gap
+
+    def _start_round(self, index: int, now: float) -> None:
+        s = self.session
+        if s.round is not None and s.round.view != s.view:
+            self.restart(now)          # the view changed while the last round settled
+            return
+        if index - s.view * self.config.max_rounds >= self.config.max_rounds:
+            self._end_session(converged=False, now=now)
+            return
+        previous = s.round
+        s.round = Round(index, s.view, frozenset(s.members))
+        s.round.announces.update(implied(previous, s.round, s.stage, self.auction))
+        self._set_phase(Phase.ANNOUNCE, now)
+        self._announce()
+
+    def _close_roll(self, now: float) -> None:
+        s = self.session
+        found = orphans(s.claims, s.members, self.holdings.answers_for(), s.remaining,
+                        s.adopt, self.terms.contract_pois)
+        if found:
+            self.holdings.adopt(found)
+            self.events.append(('info', f'auctioning contracts {sorted(found)} that no '
+                                        'live UAV holds'))
+        self._start_round(s.round.index + 1, now)
+
+    def _announce(self) -> None:
+        """Announce this UAV's lots; an announcement the others can tell (``implied``) is
+        not sent, only kept for a peer that asks."""
+        s, r = self.session, self.session.round
+        told = r.announces.get(self.uav)
+        r.lots, r.trust = self.seller.lots(s)
+        s.tested.update(r.lots)
+        self.auctions += bool(r.lots)
+        own = Announce(self.auction(r.index), s.id, self.turn(r.index), self.uav,
+                       tuple(r.lots.values()), r.trust, False, s.stage, r.view)
+        if told is None:
+            r.announces[self.uav] = own
+            self.journal.send(own)
+            return
+        if told != own:
+            # Invariant I5 says never; should it happen, the implied lots are what every
+            # member goes by, this UAV too.
+            self.stale_implied += 1
+            r.lots = {lot.contract: lot for lot in told.lots}
+            r.trust = False
+        self.journal.keep(told)
+
+    def _close_announcements(self, now: float) -> None:
+        """Every member announced: a round with no sale ends the stage; otherwise this UAV
+        sends its bid sheet."""
+        s, r = self.session, self.session.round
+        selling = sales(r)
+        if not selling:
+            self._end_stage(now)
+            return
+        sheet = self.bidder.sheet(s, r, selling, self.auction(r.index))
+        r.sheets[self.uav] = sheet
+        self.journal.send(sheet)
+        self._set_phase(Phase.COLLECT, now)
+
+    def _end_stage(self, now: float) -> None:
+        """Nothing more to trade in this stage: rebalance next, or end the session."""
+        s = self.session
+        if s.stage == 0 and self.config.rebalance_price > 0:
+            s.stage = 1
+            s.tested.clear()
+            s.moves.clear()
+            self.valuer.rebalance()
+            self._start_round(s.round.index + 1, now)
+        else:
+            self._end_session(converged=True, now=now)
+
+    def _close_collection(self, now: float) -> None:
+        """Every member's bid sheet is in: award a lot, if this UAV is one of the sellers
+        that do."""
+        r = self.session.round
+        r.awarding = awarding_sellers(r, self.config.min_gain)
+        if self.uav in sales(r):
+            offers = [(bidder, o) for bidder, sheet in sorted(r.sheets.items())
+                      for o in sheet.offers if o.seller == self.uav and self._fits(o)]
+            award = self.seller.decide(r, offers, self.uav in r.awarding,
+                                       self.auction(r.index))
+            r.award = r.awards[self.uav] = award
+            if self.uav in r.awarding:
+                self.handshake.award(award)
+            else:
+                del r.awards[self.uav]      # it sends nothing: no offer could clear
+        self._set_phase(Phase.AWARDS, now)
+
+    def _fits(self, offer) -> bool:
+        r = self.session.round
+        problem = checks.offer_problem(self.terms, offer, r.lots, r.trust, self.session.stage)
+        if problem:
+            self.dropped[problem] += 1
+            return False
+        return self.seller.held(r, offer.contract)
+
+    def _close_awards(self, now: float) -> None:
+        """Every awarding seller's award is in: match them; close this UAV's own award if
+        the matching does not contain it; answer the awards to this UAV."""
+        r = self.session.round
+        awards = [a for _, a in sorted(r.awards.items())]
+        r.matched = match(awards)
+        own = r.award
+        if own is not None and own.winner is not None and r.matched.get(self.uav) != own:
+            if own.winner != self.uav:
+                self.handshake.unmatched(own)
+        elif own is not None and own.winner == self.uav:
+            self.holdings.keep_placed(own.contract)
+            self.handshake.placements += 1
+            self.handshake.placed_value += own.gain
+        for award in awards:
+            if award.winner == self.uav and award.seller != self.uav:
+                self._answer(award, r.matched.get(award.seller) == award)
+        self._set_phase(Phase.SETTLE, now)
+
+    def _answer(self, award: Award, matched: bool) -> None:
+        r = self.session.round
+        self.handshake.answer(award, r.offers.get((award.seller, award.contract)), matched,
+                              self.valuer.can_serve)
+        r.answered.add(award.seller)
+
+    def _close_round(self, now: float) -> None:
+        s, r = self.session, self.session.round
+        if r.matched:
+            s.tested.clear()
+        for award in r.matched.values():
+            s.moves[award.contract] += 1
+            if award.swap is not None:
+                s.moves[award.swap] += 1
+        self._start_round(r.index + 1, now)
+
+    def _end_session(self, converged: bool, now: float) -> None:
+        """No award of this UAV's is in escrow now: each round's was answered before the
+        next began, and an abandoned round's before the new view's first (section 7)."""
+        s = self.session
+        s.done, s.converged = True, converged
+        self.valuer.settle()
+
+    def auction(self, index: int, owner: int | None = None) -> str:
+        return f'{self.session.id}:{self.turn(index, owner)}'
+
+    def turn(self, index: int, owner: int | None = None) -> int:
+        return index * self.n_uavs + (self.uav if owner is None else owner)
+

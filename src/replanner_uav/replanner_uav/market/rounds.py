@@ -1,0 +1,145 @@
+"""A session and its rounds (docs/market.md, sections 1, 4 and 10): the state every member
+keeps, and the pure functions by which every member decides a round alike: which sellers
+award, the matching, and the announcements implied by the last round."""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from enum import Enum
+
+from replanner_msgs_py.messages import Announce, Award
+
+
+class Phase(str, Enum):
+    """What a round waits for (section 4). ``abandoned``: a view change came before this
+    UAV matched the round, and its own award of the round waits for its answer before the
+    new view's first round (section 1)."""
+
+    ROLL = 'roll'
+    ANNOUNCE = 'announce'
+    COLLECT = 'collect'
+    AWARDS = 'awards'
+    SETTLE = 'settle'
+    ABANDONED = 'abandoned'
+
+    def __str__(self) -> str:
+        return self.value
+
+
+UNMATCHED = (Phase.ROLL, Phase.ANNOUNCE, Phase.COLLECT, Phase.AWARDS)
+"""The phases of a round not yet matched: a view change abandons such a round."""
+
+
+@dataclass
+class Round:
+    index: int
+    view: int
+    members: frozenset
+    """The members of the view the round is decided in."""
+    phase: Phase = Phase.ANNOUNCE
+    announces: dict = field(default_factory=dict)
+    sheets: dict = field(default_factory=dict)
+    awards: dict = field(default_factory=dict)
+    # This UAV as a seller.
+    lots: dict = field(default_factory=dict)
+    """contract -> the :class:`Lot` this UAV announced."""
+    trust: bool = False
+    award: Award | None = None
+    # This UAV as a bidder.
+    offers: dict = field(default_factory=dict)
+    """(seller, contract) -> (the offer this UAV made, the seller's quote)."""
+    awarding: set = field(default_factory=set)
+    matched: dict | None = None
+    """The round's trades, seller -> award, as this UAV matched them (None: not yet)."""
+    answered: set = field(default_factory=set)
+    """Sellers whose award to this UAV it answered."""
+
+
+@dataclass
+class Session:
+    id: int
+    members: set
+    remaining: tuple
+    """Visits each POI still needs, from the tick the session started at."""
+    view: int = 0
+    roll: bool = False
+    """The session opens with a roll call (again after every view change)."""
+    adopt: frozenset | None = None
+    """The POIs whose contracts nobody holds a roll call may take (None: all)."""
+    round: Round | None = None
+    claims: dict = field(default_factory=dict)
+    tested: set = field(default_factory=set)
+    """Contracts this UAV offered since the last trade."""
+    moves: Counter = field(default_factory=Counter)
+    """Times each contract changed hands this stage, as this UAV matched the rounds:
+    nobody bids for one that moved once per member, so a stage ends."""
+    stage: int = 0
+    """0 while trading, 1 once the trades converged and the tours are being rebalanced."""
+    done: bool = False
+    converged: bool = False
+    started: float = 0.0
+    """When the current phase began."""
+    retry_at: float = 0.0
+    retry_gap: float = 0.0
+    heard: dict = field(default_factory=dict)
+    """When this UAV last heard each member say anything about this session."""
+    suspected: set = field(default_factory=set)
+    """Members reported silent for ``market.offer_timeout`` (logged once each)."""
+    lost: set = field(default_factory=set)
+    """UAVs the world counted lost during the session (each raises the view once)."""
+
+
+def match(awards) -> dict[int, Award]:
+    """The round's trades, seller -> award: awards that name a winner, contracts in trust
+    first, then by gain (ties to the lower seller), each UAV in at most one."""
+    busy, chosen = set(), {}
+    for award in sorted((a for a in awards if a.winner is not None),
+                        key=lambda a: (not a.trust, -a.gain, a.seller)):
+        if award.seller not in busy and award.winner not in busy:
+            busy.update((award.seller, award.winner))
+            chosen[award.seller] = award
+    return chosen
+
+
+def sales(r: Round) -> dict[int, Announce]:
+    """The round's announcements with lots, by seller."""
+    return {u: a for u, a in r.announces.items() if a.lots and u in r.members}
+
+
+def awarding_sellers(r: Round, min_gain: float) -> set:
+    """The sellers of the round that send an award: those with a lot in trust, or an offer
+    that could clear (a swap, or a price above the lot's reserve by more than
+    ``min_gain``), as every member reads the same announcements and sheets. The others
+    sell nothing, and say nothing more."""
+    selling = sales(r)
+    awarding = {u for u, a in selling.items() if a.trust}
+    reserves = {(u, lot.contract): lot.reserve for u, a in selling.items() for lot in a.lots}
+    for bidder, sheet in r.sheets.items():
+        if bidder not in r.members:
+            continue
+        for o in sheet.offers:
+            reserve = reserves.get((o.seller, o.contract))
+            if reserve is not None and (o.swap is not None or o.price - reserve > min_gain):
+                awarding.add(o.seller)
+    return awarding
+
+
+def implied(previous: Round | None, r: Round, stage: int, auction_of) -> dict[int, Announce]:
+    """The announcements of round ``r`` that every member tells from the last one, sent by
+    nobody: a member in no trade of that round's matching, whose lots were its own, offers
+    again exactly what it offered (its tour did not change) after a round with a trade,
+    and nothing (it offered everything) after a round without one. Only within a stage
+    and a view. ``auction_of(index, uav)`` names the auction."""
+    if previous is None or previous.matched is None or previous.view != r.view:
+        return {}
+    busy = {u for award in previous.matched.values() for u in (award.seller, award.winner)}
+    return {u: Announce(auction_of(r.index, u), *_session_turn(auction_of(r.index, u)), u,
+                        a.lots if previous.matched else (), False, False, stage, r.view)
+            for u, a in sorted(previous.announces.items())
+            if u in r.members and u not in busy and not a.trust and not a.roll
+            and a.stage == stage}
+
+
+def _session_turn(auction: str) -> tuple[int, int]:
+    session, turn = auction.split(':')
+    return int(session), int(turn)
