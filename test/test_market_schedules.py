@@ -1,0 +1,150 @@
+"""Schedules that broke market rules 15, as regression tests (docs/market.md, sections 1,
+7 and 8): members that learn of a loss at different times, a claim and an ack that come
+late. Each runs real agents on a bus the test drives, with every invariant checked after
+every delivery."""
+from collections import defaultdict
+
+import pytest
+
+from replanner_msgs_py.messages import Ack, Award, Claim
+from replanner_uav.adversary import TOUR_ONLY, ScriptedBus, make_market, roll_call
+from replanner_uav.config import MarketConfig
+from replanner_uav.invariants import (double_holdings, money_problems, stale_implied,
+                                      two_trades_in_a_round)
+from replanner_uav.market import match
+
+
+def sound(agents, live, capital):
+    found = double_holdings(live) + money_problems(agents, capital) \
+        + two_trades_in_a_round(agents) + stale_implied(agents)
+    assert not found, found
+
+
+def held_once(agents, contracts):
+    owners = defaultdict(list)
+    for agent in agents:
+        for contract in {*agent.wallet.contracts, *agent.trust}:
+            owners[contract].append(agent.uav)
+    assert sorted(owners) == list(range(contracts)) and all(
+        len(h) == 1 for h in owners.values()), dict(owners)
+
+
+def two_awards_to_one_winner(n, pois, seed):
+    """The first round of a fault-free session in which two sellers award the same winner:
+    (round, L the seller the matching picks, W the winner, S the other seller)."""
+    bus, awards = ScriptedBus(), defaultdict(list)
+    publish = bus.publish
+    bus.publish = lambda m: (awards[int(m.auction.split(':')[1]) // n].append(m)
+                             if isinstance(m, Award) else None, publish(m))
+    agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+    for agent in agents:
+        agent.begin(0, range(n), 0.0)
+    bus.flush()
+    for index, round_awards in sorted(awards.items()):
+        for seller, award in sorted(match(round_awards).items()):
+            rivals = [a.seller for a in round_awards if a.winner == award.winner
+                      and a.seller != seller]
+            if rivals:
+                return index, seller, award.winner, rivals[0]
+    raise AssertionError('no round with two awards to one winner')
+
+
+# (UAVs, POIs, seed): markets where the schedule below exists (found by the function
+# above: 46 of seeds 0-19) and that rules 15 failed: these 22, each with a stale implied
+# announcement (the step before the crash); 5 of them went on to a KeyError, a contract
+# held twice or a session that never ended.
+CRASH_CASES = [(3, 6, 0), (5, 10, 0), (3, 6, 3), (4, 8, 3), (5, 10, 3), (3, 6, 4),
+               (5, 10, 4), (5, 10, 5), (3, 6, 6), (5, 10, 6), (5, 10, 7), (4, 8, 10),
+               (3, 6, 11), (3, 6, 12), (5, 10, 13), (3, 6, 15), (5, 10, 15), (5, 10, 16),
+               (3, 6, 18), (5, 10, 18), (4, 8, 19), (5, 10, 19)]
+
+
+@pytest.mark.parametrize('n, pois, seed', CRASH_CASES)
+def test_a_seller_dies_after_an_award_its_winner_never_got_and_the_winner_hears_first(
+        n, pois, seed):
+    """Seller L awards winner W and dies just after; its award to W is lost. W hears of
+    the loss first, S (another seller that awarded W in that round) only once W's answer
+    to it has arrived. Under rules 15, W matched again without L and accepted S's award,
+    S (whose matching still had L winning W) closed the sale, then re-offered the contract
+    it had just sold and crashed on it (KeyError). Now W never matches a round in a
+    membership other than the round's own: it refuses, and every invariant holds."""
+    index, lost, winner, rival = two_awards_to_one_winner(n, pois, seed)
+    bus = ScriptedBus()
+    agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+    capital = TOUR_ONLY.capital
+    publish, state = bus.publish, {'crashed': False, 'rival heard': False}
+
+    def publish_then_die(m):
+        publish(m)
+        if isinstance(m, Award) and m.seller == lost and \
+                int(m.auction.split(':')[1]) // n == index:
+            bus.inflight = [(r, x) for r, x in bus.inflight if not (x is m and r == winner)]
+            bus.crashed.add(lost)
+            state['crashed'] = True
+    bus.publish = publish_then_die
+    for agent in agents:
+        agent.begin(0, range(n), 0.0)
+    live = [a for a in agents if a.uav != lost]
+    told = set()
+    for _ in range(100_000):
+        if not any(a.active for a in live):
+            break
+        if state['crashed'] and winner not in told:
+            told.add(winner)
+            agents[winner].lose([lost], bus.now)         # W hears of the loss first
+        if state['rival heard'] and len(told) < len(live):
+            for agent in live:
+                if agent.uav not in told:
+                    told.add(agent.uav)
+                    agent.lose([lost], bus.now)
+        if bus.inflight:
+            receiver, message = bus.inflight[0]
+            bus.deliver(0)
+            if receiver == rival and isinstance(message, Ack) and message.winner == winner \
+                    and int(message.auction.split(':')[1]) // n == index:
+                state['rival heard'] = state['crashed']
+        else:
+            state['rival heard'] = state['crashed']   # nothing in flight: the world's notice
+            bus.now += 1.0
+            for agent in live:
+                agent.tick(bus.now)
+        sound(agents, live, capital)
+    assert state['crashed'] and not any(a.active for a in live)
+    roll_call(live, [1] * pois, bus, view=1)
+    held_once(live, pois)
+    sound(agents, live, capital)
+
+
+def test_a_claim_that_comes_late_is_waited_for_and_never_replaced():
+    """A roll call whose claim from a live member is lost again and again, for far longer
+    than any timeout, while the rest of its traffic flows: the caller waits (rules 15 went
+    on without it after a turn timeout and re-issued its contracts: held twice). When a
+    claim gets through, the roll call ends with every contract held once."""
+    config = MarketConfig(offer_timeout=5.0, retry_interval=1.0)
+    bus = ScriptedBus()
+    agents = make_market(3, 6, [1] * 6, 60, 5, config, bus)
+    late, lost = 2, []
+    publish = bus.publish
+    bus.publish = lambda m: lost.append(m) if isinstance(m, Claim) and m.uav == late \
+        and bus.now < 200 else publish(m)
+    for agent in agents:
+        agent.begin(1, range(3), 0.0, [1] * 6, roll=True)
+    caller = agents[0]
+    for _ in range(200):                       # 200 s of the claim lost, one way
+        bus.flush()
+        bus.now += 1.0
+        for agent in agents:
+            agent.tick(bus.now)
+        sound(agents, agents, config.capital)
+        assert caller.session.round.phase == 'roll' and not caller.trust
+    assert len(lost) > 10
+    for _ in range(200):                       # the link heals
+        if not any(a.active for a in agents):
+            break
+        bus.flush()
+        bus.now += 1.0
+        for agent in agents:
+            agent.tick(bus.now)
+        sound(agents, agents, config.capital)
+    assert not any(a.active for a in agents)
+    held_once(agents, 6)
