@@ -437,3 +437,31 @@ def test_a_paths_mismatch_names_the_first_uav_and_step_that_differ():
         ('UAV 1 at step 1: [5, 6]', '[6, 6]')
     assert _first_difference(said, [said[0][:2], said[1]]) == \
         ('UAV 0 at step 2: [0, 2]', 'the end of its path')
+
+
+def test_bench_adversary_runs_the_schedules_it_is_asked_for_and_finds_no_violation():
+    done = run('bench', 'adversary', '--schedules', 30, '--steps', 20)
+    assert done.returncode == 0, done.stderr
+    head, *counts = done.stdout.strip().splitlines()
+    ran = int(head.split()[0])
+    assert ran >= 30 and 'no violation' in head and 'at most 20 adversary moves' in head
+    moves = dict(line.strip().rsplit(': ', 1) for line in counts)
+    assert int(moves['deliveries']) > 0 and int(moves['loss notices told']) > 0
+
+
+def test_bench_adversary_reports_a_violation_with_exit_1(monkeypatch, capsys):
+    """A market that breaks an invariant is reported, with the schedule, and exit code 1."""
+    from replanner_uav import adversary
+    from replanner_uav.cli import main
+
+    def broken(self):
+        raise AssertionError('contract 0 held by UAVs [0, 1]')
+    monkeypatch.setattr(adversary.MarketMachine, 'market_invariants', broken)
+    assert main(['bench', 'adversary', '--schedules', '3']) == 1
+    assert 'VIOLATION' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('flag', ['--schedules', '--steps'])
+def test_bench_adversary_refuses_a_count_that_is_not_positive(flag):
+    done = run('bench', 'adversary', flag, 0)
+    assert done.returncode == 2 and flag in done.stderr

@@ -11,52 +11,16 @@ from hypothesis import example, given, settings, strategies as st
 from replanner_msgs_py.faults import FaultInjector, FaultModel
 from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Lot, Nudge, Offer,
                                         parse_auction)
+from replanner_uav.adversary import TOUR_ONLY, geometry_model, make_agent, make_market
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import (double_holdings, money_problems, stale_implied,
                                       two_trades_in_a_round)
-from replanner_uav.market import (Holdings, LocalBus, MarketAgent, initial_deal, match,
-                                  run_session)
+from replanner_uav.market import LocalBus, initial_deal, match, run_session
 from replanner_uav.qtable import Legs
-from replanner_uav.tour import CostModel, Tour, TourValuer, utility
+from replanner_uav.tour import CostModel, Tour, utility
 from replanner_world.reward import RewardConfig
 
 REWARD = RewardConfig()
-
-
-def geometry_model(uav_xy, poi_xy, horizon):
-    """King-move steps and straight-line distance between points: a stand-in for a table."""
-    def legs(a, b):
-        delta = np.abs(a[:, None, :] - b[None, :, :])
-        return Legs(delta.max(axis=2).astype(float), np.hypot(delta[..., 0], delta[..., 1]))
-    lead = legs(uav_xy[None], poi_xy)
-    return CostModel(Legs(lead.steps[0], lead.distance[0]), legs(poi_xy, poi_xy), 0, horizon,
-                     REWARD)
-
-
-def contract_pois(redundancy):
-    return [poi for poi, r in enumerate(redundancy) for _ in range(r)]
-
-
-TOUR_ONLY = MarketConfig(makespan_price=0.0, rebalance_price=0.0)
-"""Bids value the tour alone (no price of the finish, no rebalancing stage)."""
-
-
-def make_agent(u, n_uavs, xy, poi_xy, held, horizon, bus, redundancy, config=TOUR_ONLY):
-    valuer = TourValuer(Tour(geometry_model(np.array(xy), poi_xy, horizon)))
-    holdings = Holdings(dict(held), config.capital, valuer)
-    agent = MarketAgent(u, n_uavs, holdings, config, bus, contract_pois(redundancy), horizon)
-    bus.attach(agent)
-    return agent
-
-
-def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=TOUR_ONLY, bus=None):
-    rng = np.random.default_rng(seed)
-    uav_xy = rng.integers(0, 30, size=(n_uavs, 2))
-    poi_xy = rng.integers(0, 30, size=(n_pois, 2))
-    bus = bus or LocalBus()
-    held = initial_deal(redundancy, range(n_uavs), seed)
-    return [make_agent(u, n_uavs, uav_xy[u], poi_xy, held[u], horizon, bus, redundancy, config)
-            for u in range(n_uavs)]
 
 
 def assert_nothing_placeable_in_trust(agents):
@@ -1053,3 +1017,17 @@ def test_a_member_behind_answers_a_nudge_about_a_later_round_with_its_own_round(
     later = behind.rounds.auction(r.index + 1)
     behind.on_message(Nudge(later, 1, 0), 10.0)
     assert list(bus.queue) == own
+
+
+def test_nudges_about_rounds_to_come_make_a_member_send_at_most_once_a_retry_interval():
+    """A member with a key nudges a peer whose session is over about round after round
+    to come: the peer passes them (an honest member behind needs that), but sends new
+    messages at most once per ``market.retry_interval`` for each nudging peer."""
+    agents = make_market(2, 3, [1] * 3, 80, 2)
+    assert run_session(agents, 0)
+    done, bus = agents[0], agents[0].bus
+    bus.queue.clear()
+    base = done.session.round.index + 1
+    for k in range(500):                     # 500 nudges within 5 retry intervals
+        done.on_message(Nudge(f'0:{(base + k) * 2}', 1, 0), k * 0.01)
+    assert 0 < len(bus.queue) <= 2 * 5

@@ -14,7 +14,7 @@ and the session must end and a roll call leave every contract with exactly one l
 """
 from __future__ import annotations
 
-from collections import defaultdict, deque
+from collections import Counter, defaultdict
 
 import numpy as np
 from hypothesis import strategies as st
@@ -138,6 +138,8 @@ class MarketMachine(RuleBasedStateMachine):
         self.capital = 0.0
         self.contracts = 0
         self.redundancy: list[int] = []
+        self.stats: Counter = Counter()
+        """What the adversary did, for ``replanner bench adversary``."""
 
     @initialize(n_uavs=st.integers(2, 4), n_pois=st.integers(1, 6), seed=st.integers(0, 10**4),
                 k=st.integers(1, 2), priced=st.booleans(), roll=st.booleans())
@@ -165,32 +167,37 @@ class MarketMachine(RuleBasedStateMachine):
             if not self.bus.inflight:
                 return
             self.bus.deliver(self._pick(i))
+            self.stats['deliveries'] += 1
             self.market_invariants()
 
-    @rule(n=st.integers(1, 300))
+    @rule(n=st.sampled_from([3, 10, 30, 100, 300]))
     def flow(self, n):
         """The network works for a while: the ``n`` oldest messages arrive in order."""
         for _ in range(n):
             if not self.bus.inflight:
                 return
             self.bus.deliver(0)
+            self.stats['deliveries'] += 1
             self.market_invariants()
 
     @precondition(lambda self: self.bus.inflight)
     @rule(i=st.integers(0, 10**6))
     def drop(self, i):
         self.bus.inflight.pop(self._pick(i))
+        self.stats['dropped'] += 1
 
     @precondition(lambda self: self.bus.inflight)
     @rule(i=st.integers(0, 10**6))
     def duplicate(self, i):
         self.bus.inflight.append(self.bus.inflight[self._pick(i)])
+        self.stats['duplicated'] += 1
 
     @rule(a=st.integers(0, 3), b=st.integers(0, 3))
     def cut_or_heal_one_way(self, a, b):
         """Cut the link from ``a`` to ``b`` (one way), or heal it if it was cut."""
         if a != b:
             self.bus.cut ^= {(a, b)}
+            self.stats['one-way cuts'] += (a, b) in self.bus.cut
 
     @rule(dt=st.sampled_from([0.3, 1.0, 6.0, 61.0, 250.0]), who=st.integers(0, 3))
     def wait(self, dt, who):
@@ -199,6 +206,7 @@ class MarketMachine(RuleBasedStateMachine):
         agent = self.agents[who % len(self.agents)]
         if agent.uav not in self.bus.crashed and agent.uav not in self.out:
             agent.tick(self.bus.now)
+            self.stats['clocks fired'] += 1
 
     @property
     def world_lost(self) -> set[int]:
@@ -211,6 +219,7 @@ class MarketMachine(RuleBasedStateMachine):
         if u not in self.losses:
             self.bus.crashed.add(u)
             self.losses.append(u)
+            self.stats['crashes'] += 1
 
     @precondition(lambda self: len(self.agents) - len(self.losses) >= 2)
     @rule(u=st.integers(0, 3))
@@ -219,6 +228,7 @@ class MarketMachine(RuleBasedStateMachine):
         u %= len(self.agents)
         if u not in self.losses:
             self.losses.append(u)
+            self.stats['live members counted lost'] += 1
 
     @rule(who=st.integers(0, 3), jump=st.booleans())
     def tell(self, who, jump):
@@ -235,6 +245,7 @@ class MarketMachine(RuleBasedStateMachine):
         if not news:
             return
         self.known[agent.uav] = known + len(news)
+        self.stats['loss notices told'] += 1
         if agent.uav in news:
             agent.release()          # it rejoins the mission empty-handed, later
             self.out.add(agent.uav)
@@ -266,16 +277,7 @@ class MarketMachine(RuleBasedStateMachine):
         live = self.live()
         for agent in live:
             self.told_upto(agent, len(self.losses))
-        receivers = {a.uav for a in live}
-        for _ in range(HEAL_LIMIT):
-            if not any(a.active for a in live):
-                break
-            if not bus.flush(receivers):
-                bus.now += 1.0
-                for agent in live:
-                    agent.tick(bus.now)
-            self.market_invariants()
-        assert not any(a.active for a in live), [a.progress for a in live]
+        settle(live, bus, self.market_invariants)
         roll_call(live, self.redundancy, bus, view=len(self.losses))
         owners = defaultdict(list)
         for agent in live:
@@ -286,13 +288,10 @@ class MarketMachine(RuleBasedStateMachine):
         self.market_invariants()
 
 
-def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int = 0) -> None:
-    """A session with a roll call among ``agents`` on a bus that delivers everything."""
-    members = [a.uav for a in agents]
-    receivers = set(members)
-    bus.inflight.clear()
-    for agent in sorted(agents, key=lambda a: a.uav):
-        agent.begin(session, members, bus.now, remaining, roll=True, view=view)
+def settle(agents, bus: ScriptedBus, check=lambda: None) -> None:
+    """Deliver everything to ``agents``, their clocks running, until no session is
+    active (``check()`` after every step); AssertionError if that never comes."""
+    receivers = {a.uav for a in agents}
     for _ in range(HEAL_LIMIT):
         if not any(a.active for a in agents):
             return
@@ -300,22 +299,38 @@ def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int =
             bus.now += 1.0
             for agent in agents:
                 agent.tick(bus.now)
-    raise AssertionError('the roll call did not end')
+        check()
+    raise AssertionError(f'the sessions did not end: {[a.progress for a in agents]}')
 
 
-def run(schedules: int, steps: int = 60, seed: int | None = None) -> dict:
-    """Run ``schedules`` adversarial schedules of at most ``steps`` moves; returns counts
-    (the first violation raises, with hypothesis's shrunk schedule)."""
+def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int = 0) -> None:
+    """A session with a roll call among ``agents`` on a bus that delivers everything."""
+    members = [a.uav for a in agents]
+    bus.inflight.clear()
+    for agent in sorted(agents, key=lambda a: a.uav):
+        agent.begin(session, members, bus.now, remaining, roll=True, view=view)
+    settle(agents, bus)
+
+
+def run(schedules: int, steps: int = 60) -> Counter:
+    """Run ``schedules`` adversarial schedules of at most ``steps`` moves each (hypothesis,
+    derandomized: the same schedules every time); returns what they did. The first
+    violation raises, with the schedule that shows it, shrunk."""
     from hypothesis import HealthCheck, settings
     from hypothesis.stateful import run_state_machine_as_test
-    counted = deque(maxlen=1)
+    totals: Counter = Counter()
     config = settings(max_examples=schedules, stateful_step_count=steps, deadline=None,
-                      database=None, derandomize=seed is not None,
-                      suppress_health_check=list(HealthCheck))
+                      database=None, derandomize=True, suppress_health_check=list(HealthCheck))
 
     class Counting(MarketMachine):
         def teardown(self):
+            if not self.agents:
+                return
             super().teardown()
-            counted.append((counted[0] if counted else 0) + 1)
+            totals.update(self.stats)
+            totals['schedules'] += 1
+            totals['trades'] += sum(a.trades for a in self.agents)
+            totals['rounds abandoned at a view change'] += sum(
+                a.rounds.abandoned for a in self.agents)
     run_state_machine_as_test(Counting, settings=config)
-    return {'schedules': counted[0] if counted else 0, 'steps_each': steps}
+    return totals

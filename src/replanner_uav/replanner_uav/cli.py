@@ -228,9 +228,12 @@ def build_parser() -> argparse.ArgumentParser:
                                    '5 and 19 subscriber processes. range: live missions '
                                    '(the live case study at 5 seeds, with 3 and 6 UAVs) '
                                    'flown in-process at radio ranges of 5-30 cells against '
-                                   'unlimited range: TTR and DT ratios.')
+                                   'unlimited range: TTR and DT ratios. adversary: market '
+                                   'sessions under schedules an adversary picks (hypothesis '
+                                   'state machine), every invariant after every step.')
     p.add_argument('target', nargs='?',
-                   choices=('train', 'mission', 'faults', 'allocation', 'dds', 'range'),
+                   choices=('train', 'mission', 'faults', 'allocation', 'dds', 'range',
+                            'adversary'),
                    default='train')
     _common(p, scenario_required=False)
     p.add_argument('--planner', choices=PLANNERS + ('both',), default='both')
@@ -238,6 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help='faults: fault seeds per map and setting (default: 2)')
     p.add_argument('--jobs', type=_positive, default=None,
                    help='faults, allocation: worker processes (default: one per core)')
+    p.add_argument('--schedules', type=_positive, default=1000,
+                   help='adversary: schedules to run (default: 1000)')
+    p.add_argument('--steps', type=_positive, default=60,
+                   help='adversary: the adversary\'s moves per schedule at most (default: 60)')
     p.add_argument('--split', choices=('tuning', 'held-out', 'unseen', 'both'),
                    default='both',
                    help='allocation: which maps (both: tuning and held-out; default)')
@@ -464,7 +471,8 @@ def cmd_evaluate(args) -> int:
 
 def cmd_bench(args) -> int:
     commands = {'mission': bench_mission, 'faults': bench_faults, 'train': bench_train,
-                'allocation': bench_allocation, 'dds': bench_dds, 'range': bench_range}
+                'allocation': bench_allocation, 'dds': bench_dds, 'range': bench_range,
+                'adversary': bench_adversary}
     _check_out(args.out)
     return commands[args.target](args)
 
@@ -504,6 +512,24 @@ def bench_faults(args) -> int:
         if record['broken'] or record['gc'] != 100.0 or record['breaches']:
             print(f"FAILED {record['run']}: gc {record['gc']} breaches {record['breaches']} "
                   f"{record['broken']}")
+    return 0
+
+
+def bench_adversary(args) -> int:
+    from . import adversary
+    start = time.perf_counter()
+    try:
+        totals = adversary.run(args.schedules, args.steps)
+    except AssertionError as error:
+        print(f'VIOLATION: {error}')
+        return 1
+    seconds = time.perf_counter() - start
+    print(f"{totals['schedules']} schedules of at most {args.steps} adversary moves "
+          f'(2-4 UAVs, 1-6 POIs; hypothesis, derandomized), every invariant checked after '
+          f'every delivery and every move: no violation ({seconds:.0f} s)')
+    for key, value in sorted(totals.items()):
+        if key != 'schedules':
+            print(f'  {key}: {value}')
     return 0
 
 

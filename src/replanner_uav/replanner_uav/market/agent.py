@@ -4,6 +4,7 @@ and section 9 (nudges) live here; the round's phases in :mod:`.phases`, the hand
 :mod:`.handshake`, the holdings in :mod:`.holdings`."""
 from __future__ import annotations
 
+import math
 from collections import Counter, deque
 from typing import Protocol
 
@@ -52,6 +53,9 @@ class MarketAgent:
         self.rounds = Rounds(self.terms, holdings, self.journal, self.handshake, self.events,
                              self.dropped)
         self.pending: deque = deque(maxlen=MAX_PENDING)
+        self._passed: dict[int, float] = {}
+        """When this UAV, its session over, last answered each peer's nudge with new
+        messages."""
         self.suspicions = 0
         """Members this UAV waited for ``market.offer_timeout`` in silence (logged)."""
         self.nudges = 0
@@ -251,7 +255,9 @@ class MarketAgent:
         """A peer waits for what this UAV sent about an auction: send it again. About a
         round this UAV has not reached, it sends again what it sent in its own round (the
         peer hears that it is alive and behind). A UAV whose session is over passes the
-        round (an empty announcement and sheet), or sends its claim to a roll call."""
+        round (an empty announcement and sheet), or sends its claim to a roll call: new
+        messages, so at most once per retry interval for each peer (a member with a key
+        cannot make it send without bound by nudging about rounds to come)."""
         sent = self.journal.about(m.auction)
         for message in sent:
             self.journal.again(message, now)
@@ -262,6 +268,9 @@ class MarketAgent:
             for message in self.journal.about(self.rounds.auction(s.round.index)):
                 self.journal.again(message, now)
             return
+        if now - self._passed.get(m.uav, -math.inf) < self.config.retry_interval:
+            return
+        self._passed[m.uav] = now
         slot = parse_auction(m.auction)[1] % self.n_uavs
         view = self.terms.view_of(index)
         if slot == self.uav:

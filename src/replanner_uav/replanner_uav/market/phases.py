@@ -37,6 +37,8 @@ class Rounds:
         self.stale_implied = 0
         """Implied announcements that differed from what this UAV would have announced
         (invariant I5: never)."""
+        self.abandoned = 0
+        """Rounds this UAV abandoned at a view change."""
 
     @property
     def valuer(self):
@@ -74,6 +76,7 @@ class Rounds:
         own award of the round is answered (so that its holdings change only through the
         matching while it trades in the new view)."""
         r = self.session.round
+        self.abandoned += 1
         for award in sorted(r.awards.values(), key=lambda a: a.seller):
             if award.winner == self.uav and award.seller != self.uav:
                 self.handshake.refuse(award)
