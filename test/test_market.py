@@ -836,7 +836,7 @@ def test_a_negative_offer_counts_only_in_a_trust_auction():
         seller = make_agent(0, 2, (0, 0), poi_xy, {} if trust else {0: 0}, 100, bus, [1, 1])
         make_agent(1, 2, (29, 0), poi_xy, {}, 100, bus, [1, 1])
         if trust:       # in trust with a seller that cannot fly there itself
-            seller.trust[0] = 0
+            seller.holdings.adopt({0: 0})
             blind_to(seller, 0)
         seller.begin(0, [0, 1], 0.0, remaining=(1, 1))
         sale, = [m for m in bus.queue if isinstance(m, Announce)]

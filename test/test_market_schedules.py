@@ -7,7 +7,7 @@ from collections import defaultdict
 import pytest
 
 from replanner_msgs_py.messages import Ack, Award, Claim
-from replanner_uav.adversary import TOUR_ONLY, ScriptedBus, make_market, roll_call
+from replanner_uav.adversary import TOUR_ONLY, ScriptedBus, make_market, roll_call, settle
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import (double_holdings, money_problems, stale_implied,
                                       two_trades_in_a_round)
@@ -148,3 +148,28 @@ def test_a_claim_that_comes_late_is_waited_for_and_never_replaced():
         sound(agents, agents, config.capital)
     assert not any(a.active for a in agents)
     held_once(agents, 6)
+
+
+def test_a_message_of_a_newer_view_waits_and_one_of_an_older_view_is_dropped():
+    """Section 1: a member that heard of a loss first restarts in the new view (rounds
+    numbered from view * max_rounds); its messages wait at a member that has not heard
+    yet, and are taken once the world's notice reaches it; what the slow member sent in
+    the old view is dropped, counted, by the one that moved on."""
+    bus = ScriptedBus()
+    agents = make_market(3, 4, [1] * 4, 60, 3, TOUR_ONLY, bus)
+    for agent in agents:
+        agent.begin(0, range(3), 0.0)
+    fast, slow = agents[1], agents[2]
+    bus.crashed.add(0)
+    fast.lose([0], 0.0, view=1)
+    assert fast.session.view == 1 and fast.session.round.index == TOUR_ONLY.max_rounds
+    bus.flush({slow.uav})                 # the fast member's new-view announcement too
+    assert slow.session.view == 0 and any(m.view == 1 for m in slow.pending)
+    bus.flush({fast.uav})                 # the slow member's old-view messages
+    assert fast.dropped['older view'] >= 1
+    slow.lose([0], 1.0, view=1)
+    assert slow.session.view == 1 and not any(m.view == 1 for m in slow.pending)
+    settle([fast, slow], bus)
+    assert fast.session.converged and slow.session.converged
+    roll_call([fast, slow], [1] * 4, bus, view=1)
+    held_once([fast, slow], 4)

@@ -103,6 +103,7 @@ class MarketAgent:
                                       view, roll, None if adopt is None else frozenset(adopt))
         self._entrust_unservable()
         self.journal.forget_before(session - 1)
+        self.handshake.outcome.clear()
         self.rounds.open(now)
         self.rounds.advance(now)
         self._drain(now)

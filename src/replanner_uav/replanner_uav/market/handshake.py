@@ -2,9 +2,8 @@
 
 The seller's award moves the contract into its escrow; the winner answers every award to
 it exactly once, accepting only what its own matching of that round gives it; the seller
-is paid on an accepting ack, and takes the contract back on a refusal, on its own matching
-(an award the matching does not contain), or on the world's notice that the winner is
-lost. No timeout moves a contract.
+is paid on an accepting ack, and takes the contract back on a refusal or on the world's
+notice that the winner is lost. Nothing else, no timeout, moves a contract.
 """
 from __future__ import annotations
 
@@ -28,6 +27,8 @@ class Handshake:
         self.dropped = dropped
         self.open: dict[str, Award] = {}
         """This UAV's awards to another UAV still in escrow, by auction."""
+        self.outcome: dict[str, bool] = {}
+        """How this UAV's awards of the session closed (accepted or not), by auction."""
         self.trades = 0
         """Sales this UAV made (each raised the pair's estimated utility by ``min_gain``)."""
         self.placements = 0
@@ -44,12 +45,9 @@ class Handshake:
             self.open[award.auction] = award
         self.journal.send(award)
 
-    def unmatched(self, award: Award) -> None:
-        """The seller's own matching does not contain its award: the winner refuses it (it
-        matched alike, or not at all), so the contract comes back now (unless its refusal
-        came first)."""
-        if award.auction in self.open:
-            self._close(award, accepted=False)
+    def sold(self, auction: str) -> bool:
+        """The winner accepted this UAV's award of ``auction`` (of the current session)."""
+        return self.outcome.get(auction, False)
 
     def on_ack(self, m: Ack) -> bool:
         """The winner's answer; True if it closed a sale. An ack that contradicts the award
@@ -82,6 +80,7 @@ class Handshake:
 
     def _close(self, award: Award, accepted: bool) -> None:
         del self.open[award.auction]
+        self.outcome[award.auction] = accepted
         if not accepted:
             self.holdings.take_back(award.contract, award.trust)
             return

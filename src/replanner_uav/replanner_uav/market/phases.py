@@ -268,22 +268,26 @@ class Rounds:
         return self.seller.held(r, offer.contract)
 
     def _close_awards(self, now: float) -> None:
-        """Every awarding seller's award is in: match them; close this UAV's own award if
-        the matching does not contain it; answer the awards to this UAV."""
+        """Every awarding seller's award is in: match them and answer the awards to this
+        UAV. Its own award waits for its winner's answer, even one the matching leaves out
+        (a member that signs two messages for one slot can make two honest members match
+        differently: only the winner's answer is evidence), and a purchase the matching
+        gives this UAV while that award is open waits for it too."""
         r = self.session.round
         awards = [a for _, a in sorted(r.awards.items())]
         r.matched = match(awards)
         own = r.award
-        if own is not None and own.winner is not None and r.matched.get(self.uav) != own:
-            if own.winner != self.uav:
-                self.handshake.unmatched(own)
-        elif own is not None and own.winner == self.uav:
+        if own is not None and own.winner == self.uav and r.matched.get(self.uav) == own:
             self.holdings.keep_placed(own.contract)
             self.handshake.placements += 1
             self.handshake.placed_value += own.gain
         for award in awards:
             if award.winner == self.uav and award.seller != self.uav:
-                self._answer(award, r.matched.get(award.seller) == award)
+                matched = r.matched.get(award.seller) == award
+                if matched and own is not None and own.auction in self.handshake.open:
+                    r.purchase = award
+                else:
+                    self._answer(award, matched)
         self._set_phase(Phase.SETTLE, now)
 
     def _answer(self, award: Award, matched: bool) -> None:
@@ -293,7 +297,12 @@ class Rounds:
         r.answered.add(award.seller)
 
     def _close_round(self, now: float) -> None:
+        """This UAV's own award of the round is answered: a purchase that waited for it is
+        accepted if the award was refused (this UAV did not sell), refused otherwise."""
         s, r = self.session, self.session.round
+        if r.purchase is not None:
+            self._answer(r.purchase, not self.handshake.sold(r.award.auction))
+            r.purchase = None
         if r.matched:
             s.tested.clear()
         for award in r.matched.values():
