@@ -173,3 +173,39 @@ def test_a_message_of_a_newer_view_waits_and_one_of_an_older_view_is_dropped():
     assert fast.session.converged and slow.session.converged
     roll_call([fast, slow], [1] * 4, bus, view=1)
     held_once([fast, slow], 4)
+
+
+def test_a_member_that_abandoned_a_round_answers_an_award_of_it_again():
+    """Its refusal of an award it held when a view change came is lost: the seller sends
+    the award again, and gets the refusal again (the seller waits for it, whatever
+    the time)."""
+    for seed in range(40):
+        bus = ScriptedBus()
+        agents = make_market(4, 8, [1] * 8, 60, seed, TOUR_ONLY, bus)
+        for agent in agents:
+            agent.begin(0, range(4), 0.0)
+
+        def holding_an_award():
+            for a in agents:
+                r = a.session.round
+                if r.phase == 'awards' and any(w.winner == a.uav for w in r.awards.values()):
+                    return a, next(w for w in r.awards.values() if w.winner == a.uav)
+            return None
+        found = None
+        while bus.inflight and found is None:
+            bus.deliver(0)
+            found = holding_an_award()
+        if found is None:
+            continue
+        member, award = found
+        gone = next(u for u in range(4) if u not in (member.uav, award.seller))
+        member.lose([gone], bus.now, view=1)
+        assert member.session.round.phase == 'abandoned'
+        refusals = [m for _, m in bus.inflight if isinstance(m, Ack) and m.winner == member.uav]
+        assert refusals and not refusals[0].accepted
+        bus.inflight = [(r, m) for r, m in bus.inflight if not isinstance(m, Ack)]   # lost
+        bus.now += 10.0
+        member.on_message(award, bus.now)
+        assert [m for _, m in bus.inflight if isinstance(m, Ack)] == refusals[:1]
+        return
+    raise AssertionError('no market stopped with an award held in the awards phase')

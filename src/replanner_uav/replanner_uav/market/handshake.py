@@ -96,7 +96,7 @@ class Handshake:
     def answer(self, m: Award, offer_and_quote, matched: bool, can_serve) -> None:
         """Accept the award the matching gave this UAV, if it carries the terms of its own
         offer and it can still honour it; refuse it otherwise. An award is answered once."""
-        if (m.auction, Ack) in self.journal:
+        if self.answered(m):
             return
         offer, quote = offer_and_quote or (None, None)
         expected = 0.0 if m.trust else getattr(offer, 'price', None)
@@ -110,6 +110,9 @@ class Handshake:
             if m.trust:
                 self.placed_value += offer.price
         self._ack(m, accepted)
+
+    def answered(self, m: Award) -> bool:
+        return (m.auction, Ack) in self.journal
 
     def refuse(self, m: Award) -> None:
         self.answer(m, None, False, None)

@@ -124,7 +124,7 @@ class Rounds:
     def _on_award(self, m: Award, now: float) -> None:
         r = self.session.round
         if r.phase in (Phase.SETTLE, Phase.ABANDONED) or m.seller in r.awards:
-            if m.winner == self.uav and (m.seller in r.answered or m.seller not in r.awards):
+            if m.winner == self.uav and (self.handshake.answered(m) or m.seller not in r.awards):
                 self.handshake.answer_late(m, now)   # again, or after it matched the round
             return
         self._keep(r.awards, m.seller, m,
@@ -294,7 +294,6 @@ class Rounds:
         r = self.session.round
         self.handshake.answer(award, r.offers.get((award.seller, award.contract)), matched,
                               self.valuer.can_serve)
-        r.answered.add(award.seller)
 
     def _close_round(self, now: float) -> None:
         """This UAV's own award of the round is answered: a purchase that waited for it is

@@ -53,8 +53,6 @@ class Round:
     """The round's trades, seller -> award, as this UAV matched them (None: not yet)."""
     purchase: Award | None = None
     """The award the matching gives this UAV, waiting for its own award to be answered."""
-    answered: set = field(default_factory=set)
-    """Sellers whose award to this UAV it answered."""
 
 
 @dataclass
