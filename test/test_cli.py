@@ -465,3 +465,12 @@ def test_bench_adversary_reports_a_violation_with_exit_1(monkeypatch, capsys):
 def test_bench_adversary_refuses_a_count_that_is_not_positive(flag):
     done = run('bench', 'adversary', flag, 0)
     assert done.returncode == 2 and flag in done.stderr
+
+
+@pytest.mark.parametrize('rounds', [1, 100_001])
+def test_a_round_cap_the_auction_ids_cannot_number_exits_2_naming_it(tmp_path, rounds):
+    config = tmp_path / 'c.yaml'
+    config.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'market': {'max_rounds': rounds}}}}))
+    done = run('params', '--config', config)
+    assert done.returncode == 2 and 'market.max_rounds' in done.stderr

@@ -117,7 +117,7 @@ class ScriptedBus:
 
 # -- the state machine -----------------------------------------------------------------------
 
-HEAL_LIMIT = 20_000
+HEAL_LIMIT = 200_000
 """Deliveries and clock steps allowed, once the links heal, for every session to end."""
 
 
@@ -278,7 +278,8 @@ class MarketMachine(RuleBasedStateMachine):
         for agent in live:
             self.told_upto(agent, len(self.losses))
         settle(live, bus, self.market_invariants)
-        roll_call(live, self.redundancy, bus, view=len(self.losses))
+        roll_call(live, self.redundancy, bus, view=len(self.losses),
+                  check=self.market_invariants)
         owners = defaultdict(list)
         for agent in live:
             for contract in {*agent.wallet.contracts, *agent.trust}:
@@ -289,13 +290,17 @@ class MarketMachine(RuleBasedStateMachine):
 
 
 def settle(agents, bus: ScriptedBus, check=lambda: None) -> None:
-    """Deliver everything to ``agents``, their clocks running, until no session is
-    active (``check()`` after every step); AssertionError if that never comes."""
+    """Deliver everything to ``agents``, oldest first, their clocks running, until no
+    session is active (``check()`` after every delivery and clock step); AssertionError if
+    that never comes."""
     receivers = {a.uav for a in agents}
     for _ in range(HEAL_LIMIT):
         if not any(a.active for a in agents):
             return
-        if not bus.flush(receivers):
+        waiting = next((i for i, (r, _) in enumerate(bus.inflight) if r in receivers), None)
+        if waiting is not None:
+            bus.deliver(waiting)
+        else:
             bus.now += 1.0
             for agent in agents:
                 agent.tick(bus.now)
@@ -303,13 +308,15 @@ def settle(agents, bus: ScriptedBus, check=lambda: None) -> None:
     raise AssertionError(f'the sessions did not end: {[a.progress for a in agents]}')
 
 
-def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int = 0) -> None:
-    """A session with a roll call among ``agents`` on a bus that delivers everything."""
+def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int = 0,
+              check=lambda: None) -> None:
+    """A session with a roll call among ``agents`` on a bus that delivers everything
+    (``check()`` after every step)."""
     members = [a.uav for a in agents]
     bus.inflight.clear()
     for agent in sorted(agents, key=lambda a: a.uav):
         agent.begin(session, members, bus.now, remaining, roll=True, view=view)
-    settle(agents, bus)
+    settle(agents, bus, check)
 
 
 def run(schedules: int, steps: int = 60) -> Counter:
@@ -329,7 +336,8 @@ def run(schedules: int, steps: int = 60) -> Counter:
             super().teardown()
             totals.update(self.stats)
             totals['schedules'] += 1
-            totals['trades'] += sum(a.trades for a in self.agents)
+            totals['sales closed'] += sum(a.trades for a in self.agents)
+            totals['placements closed'] += sum(a.placements for a in self.agents)
             totals['rounds abandoned at a view change'] += sum(
                 a.rounds.abandoned for a in self.agents)
     run_state_machine_as_test(Counting, settings=config)

@@ -520,8 +520,8 @@ def bench_adversary(args) -> int:
     start = time.perf_counter()
     try:
         totals = adversary.run(args.schedules, args.steps)
-    except AssertionError as error:
-        print(f'VIOLATION: {error}')
+    except Exception as error:      # a broken invariant, or a member that raised (I7)
+        print(f'VIOLATION: {type(error).__name__}: {error}')
         return 1
     seconds = time.perf_counter() - start
     print(f"{totals['schedules']} schedules of at most {args.steps} adversary moves "

@@ -72,7 +72,8 @@ class MarketConfig:
     period: int = 20
     """A market session runs at step 0 and then every ``period`` steps (0: only at step 0)."""
     max_rounds: int = 500
-    """Safety cap on the rounds of one session."""
+    """Safety cap on the rounds of one session in one membership view (a roll call takes
+    the first; rounds of view v are numbered from v * max_rounds)."""
     offer_timeout: float = 30.0
     """Seconds of silence (nothing at all about the session) from a member a UAV still
     waits for after which the UAV logs it as silent (once per session). It keeps waiting
@@ -105,7 +106,9 @@ class MarketConfig:
         require(self.comm_range >= 0, 'market.comm_range', 'must be non-negative (0: unlimited)')
         require(self.min_gain > 0, 'market.min_gain', 'must be positive')
         require(self.period >= 0, 'market.period', 'must be non-negative')
-        require(self.max_rounds >= 1, 'market.max_rounds', 'must be at least 1')
+        require(2 <= self.max_rounds <= 100_000, 'market.max_rounds',
+                'must be 2 to 100000 (a roll call and a round of trading; auction ids '
+                'number the rounds of every view)')
         require(self.offer_timeout > 0, 'market.offer_timeout', 'must be positive')
         require(self.latency_price >= 0, 'market.latency_price', 'must be non-negative')
         require(self.makespan_price >= 0, 'market.makespan_price', 'must be non-negative')

@@ -194,7 +194,8 @@ class MarketAgent:
             return
         index = where[1] // self.n_uavs
         problem = checks.address_problem(message, where[1] % self.n_uavs) \
-            or checks.view_problem(self.terms, message, index)
+            or checks.view_problem(self.terms, message, index) \
+            or checks.shape_problem(self.terms, message)
         if problem:
             self.dropped[problem] += 1
             return
@@ -202,13 +203,15 @@ class MarketAgent:
             self.session.heard[message.sender] = now
         before = self._where()
         if self._try(message, now) == 'wait':
+            if len(self.pending) == MAX_PENDING:
+                self.dropped['waiting messages beyond the buffer'] += 1
             self.pending.append(message)
         elif self._where() != before:
             self._drain(now)
 
     def _where(self) -> tuple:
         s = self.session
-        return () if s is None else (s.id, s.done, s.view, s.round.index,
+        return () if s is None else (s.id, s.done, s.view, s.round.index, s.round.phase,
                                      len(self.handshake.open))
 
     def _drain(self, now: float) -> None:
@@ -233,9 +236,11 @@ class MarketAgent:
             return 'done'
         if s is None or session > s.id:
             return 'wait'
-        if session < s.id or s.done or message.view < s.view or index < s.round.index:
+        # Round indices are numbered by view (docs/market.md, section 1): a later index is
+        # a later round or a newer view, an earlier one a round this UAV is done with.
+        if session < s.id or s.done or index < s.round.index:
             self._answer_late(message, now)
-        elif message.view > s.view or index > s.round.index:
+        elif index > s.round.index or self.rounds.early(message):
             return 'wait'
         elif message.sender not in s.round.members:
             self.dropped['not a member of the session'] += 1

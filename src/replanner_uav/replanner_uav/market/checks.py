@@ -54,6 +54,16 @@ def view_problem(terms: Terms, message: Message, index: int) -> str:
     return '' if message.view == terms.view_of(index) else 'view other than its round\'s'
 
 
+def shape_problem(terms: Terms, m: Message) -> str:
+    """What can be checked of a message before it meets any state: the contracts an award
+    or a claim names exist (a late award is answered without its round)."""
+    if isinstance(m, Award):
+        return award_problem(terms, m, None)
+    if isinstance(m, Claim):
+        return claim_problem(terms, m)
+    return ''
+
+
 def announce_problem(terms: Terms, m: Announce) -> str:
     if m.stage not in (0, 1):
         return 'announcement of a stage that does not exist'

@@ -13,7 +13,7 @@ from .checks import Terms
 from .handshake import Handshake
 from .holdings import Holdings
 from .journal import Journal
-from .roll import orphans
+from .roll import adopt_orphans
 from .rounds import Phase, Round, Session, awarding_sellers, implied, match, sales
 from .seller import Seller
 
@@ -85,12 +85,18 @@ class Rounds:
     def restart(self, now: float) -> None:
         s = self.session
         s.stage, s.converged = 0, False
-        s.tested.clear()
         s.moves.clear()
+        s.clear_offers()
         self.valuer.settle()
         self.open(now)
 
     # -- taking in the round's messages (section 4) ----------------------------------------
+
+    def early(self, message: Message) -> bool:
+        """An award of the current round that comes before its awards phase waits: it is
+        checked against the announcement it awards, which is in by then."""
+        return isinstance(message, Award) and \
+            self.session.round.phase in (Phase.ANNOUNCE, Phase.COLLECT)
 
     def take(self, message: Message, now: float) -> None:
         """A message of the current round, from one of its members."""
@@ -106,20 +112,13 @@ class Rounds:
             self.dropped['announcement other than the one implied or heard'] += 1
         if r.phase is not Phase.ANNOUNCE or known is not None:
             return
-        self._keep(r.announces, m.seller, m, checks.announce_problem(self.terms, m))
-
-    def _keep(self, gathered: dict, sender: int, message: Message, problem: str) -> None:
-        """Keep a message of the round, or drop it and count why."""
-        if problem:
-            self.dropped[problem] += 1
-        else:
-            gathered[sender] = message
+        _keep(r.announces, m.seller, m, checks.announce_problem(self.terms, m), self.dropped)
 
     def _on_bids(self, m: Bids, now: float) -> None:
         r = self.session.round
         if r.phase not in (Phase.ANNOUNCE, Phase.COLLECT) or m.bidder in r.sheets:
             return
-        self._keep(r.sheets, m.bidder, m, checks.sheet_problem(m))
+        _keep(r.sheets, m.bidder, m, checks.sheet_problem(m), self.dropped)
 
     def _on_award(self, m: Award, now: float) -> None:
         r = self.session.round
@@ -127,14 +126,14 @@ class Rounds:
             if m.winner == self.uav and (self.handshake.answered(m) or m.seller not in r.awards):
                 self.handshake.answer_late(m, now)   # again, or after it matched the round
             return
-        self._keep(r.awards, m.seller, m,
-                   checks.award_problem(self.terms, m, r.announces.get(m.seller)))
+        _keep(r.awards, m.seller, m,
+              checks.award_problem(self.terms, m, r.announces.get(m.seller)), self.dropped)
 
     def _on_claim(self, m: Claim, now: float) -> None:
         s = self.session
         if s.round.phase is not Phase.ROLL or m.uav in s.claims:
             return
-        self._keep(s.claims, m.uav, m, checks.claim_problem(self.terms, m))
+        _keep(s.claims, m.uav, m, checks.claim_problem(self.terms, m), self.dropped)
 
     # -- the round's phases (section 4) ----------------------------------------------------
 
@@ -176,24 +175,18 @@ class Rounds:
         if s.round is not None and s.round.view != s.view:
             self.restart(now)          # the view changed while the last round settled
             return
+        previous = s.round
+        s.round = Round(index, s.view, frozenset(s.members))
         if index - s.view * self.config.max_rounds >= self.config.max_rounds:
             self._end_session(converged=False, now=now)
             return
-        previous = s.round
-        s.round = Round(index, s.view, frozenset(s.members))
-        s.round.announces.update(implied(previous, s.round, s.stage, self.auction))
+        s.round.announces.update(implied(previous, s.round, s.stage, s.full, self.auction))
         self._set_phase(Phase.ANNOUNCE, now)
         self._announce()
 
     def _close_roll(self, now: float) -> None:
-        s = self.session
-        found = orphans(s.claims, s.members, self.holdings.answers_for(), s.remaining,
-                        s.adopt, self.terms.contract_pois)
-        if found:
-            self.holdings.adopt(found)
-            self.events.append(('info', f'auctioning contracts {sorted(found)} that no '
-                                        'live UAV holds'))
-        self._start_round(s.round.index + 1, now)
+        adopt_orphans(self.session, self.holdings, self.terms.contract_pois, self.events)
+        self._start_round(self.session.round.index + 1, now)
 
     def _announce(self) -> None:
         """Announce this UAV's lots; an announcement the others can tell (``implied``) is
@@ -221,6 +214,7 @@ class Rounds:
         """Every member announced: a round with no sale ends the stage; otherwise this UAV
         sends its bid sheet."""
         s, r = self.session, self.session.round
+        s.note_full(r.announces)
         selling = sales(r)
         if not selling:
             self._end_stage(now)
@@ -235,8 +229,8 @@ class Rounds:
         s = self.session
         if s.stage == 0 and self.config.rebalance_price > 0:
             s.stage = 1
-            s.tested.clear()
             s.moves.clear()
+            s.clear_offers()
             self.valuer.rebalance()
             self._start_round(s.round.index + 1, now)
         else:
@@ -274,7 +268,7 @@ class Rounds:
         differently: only the winner's answer is evidence), and a purchase the matching
         gives this UAV while that award is open waits for it too."""
         r = self.session.round
-        awards = [a for _, a in sorted(r.awards.items())]
+        awards = [a for u, a in sorted(r.awards.items()) if u in r.awarding]
         r.matched = match(awards)
         own = r.award
         if own is not None and own.winner == self.uav and r.matched.get(self.uav) == own:
@@ -303,7 +297,7 @@ class Rounds:
             self._answer(r.purchase, not self.handshake.sold(r.award.auction))
             r.purchase = None
         if r.matched:
-            s.tested.clear()
+            s.clear_offers()
         for award in r.matched.values():
             s.moves[award.contract] += 1
             if award.swap is not None:
@@ -323,3 +317,10 @@ class Rounds:
     def turn(self, index: int, owner: int | None = None) -> int:
         return index * self.n_uavs + (self.uav if owner is None else owner)
 
+
+def _keep(gathered: dict, sender: int, message: Message, problem: str, dropped) -> None:
+    """Keep a message of the round, or drop it and count why."""
+    if problem:
+        dropped[problem] += 1
+    else:
+        gathered[sender] = message

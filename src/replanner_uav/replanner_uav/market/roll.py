@@ -27,3 +27,13 @@ def orphans(claims: dict, members, own: tuple, remaining, adopt, contract_pois) 
         free = [c for c in contracts_of.get(poi, ()) if c not in held]
         found.update({c: poi for c in free[:max(need - count[poi], 0)]})
     return found
+
+
+def adopt_orphans(s, holdings, contract_pois, events: list) -> None:
+    """The caller, with every member's claim of the view in (``s``: its session), takes
+    the orphans into its trust, to auction them first."""
+    found = orphans(s.claims, s.members, holdings.answers_for(), s.remaining, s.adopt,
+                    contract_pois)
+    if found:
+        holdings.adopt(found)
+        events.append(('info', f'auctioning contracts {sorted(found)} that no live UAV holds'))

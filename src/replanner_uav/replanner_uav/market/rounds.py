@@ -70,6 +70,12 @@ class Session:
     claims: dict = field(default_factory=dict)
     tested: set = field(default_factory=set)
     """Contracts this UAV offered since the last trade."""
+    full: dict = field(default_factory=dict)
+    """Each member's full announcement: its first of its own contracts since offers were
+    last cleared (it offers them all then), what it offers again after a trade."""
+    fresh: set | None = None
+    """Members whose next announcement of their own contracts is their full one (None:
+    every member)."""
     moves: Counter = field(default_factory=Counter)
     """Times each contract changed hands this stage, as this UAV matched the rounds:
     nobody bids for one that moved once per member, so a stage ends."""
@@ -87,6 +93,20 @@ class Session:
     """Members reported silent for ``market.offer_timeout`` (logged once each)."""
     lost: set = field(default_factory=set)
     """UAVs the world counted lost during the session (each raises the view once)."""
+
+
+    def clear_offers(self) -> None:
+        """A trade, a new stage or a new view: every member may offer everything again."""
+        self.tested.clear()
+        self.fresh = None
+
+    def note_full(self, announces: dict) -> None:
+        """Keep each member's full announcement from the round's (all in, in id order)."""
+        for u, a in sorted(announces.items()):
+            if not a.trust and not a.roll and (self.fresh is None or u in self.fresh):
+                self.full[u] = a
+        fresh = set(self.members) if self.fresh is None else self.fresh
+        self.fresh = fresh - {u for u, a in announces.items() if not a.trust}
 
 
 def match(awards) -> dict[int, Award]:
@@ -124,20 +144,22 @@ def awarding_sellers(r: Round, min_gain: float) -> set:
     return awarding
 
 
-def implied(previous: Round | None, r: Round, stage: int, auction_of) -> dict[int, Announce]:
+def implied(previous: Round | None, r: Round, stage: int, full: dict,
+            auction_of) -> dict[int, Announce]:
     """The announcements of round ``r`` that every member tells from the last one, sent by
     nobody: a member in no trade of that round's matching, whose lots were its own, offers
-    again exactly what it offered (its tour did not change) after a round with a trade,
-    and nothing (it offered everything) after a round without one. Only within a stage
-    and a view. ``auction_of(index, uav)`` names the auction."""
+    again its full announcement after a round with a trade (its tour did not change, and
+    everyone may offer everything again), and nothing after a round without one (it
+    offered everything since). Only within a stage and a view. ``full``: each member's
+    full announcement; ``auction_of(index, uav)`` names the auction."""
     if previous is None or previous.matched is None or previous.view != r.view:
         return {}
     busy = {u for award in previous.matched.values() for u in (award.seller, award.winner)}
     return {u: Announce(auction_of(r.index, u), *_session_turn(auction_of(r.index, u)), u,
-                        a.lots if previous.matched else (), False, False, stage, r.view)
+                        full[u].lots if previous.matched else (), False, False, stage, r.view)
             for u, a in sorted(previous.announces.items())
             if u in r.members and u not in busy and not a.trust and not a.roll
-            and a.stage == stage}
+            and a.stage == stage and u in full}
 
 
 def _session_turn(auction: str) -> tuple[int, int]:
