@@ -11,7 +11,7 @@ from hypothesis import example, given, settings, strategies as st
 from replanner_msgs_py.faults import FaultInjector, FaultModel
 from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Lot, Nudge, Offer,
                                         parse_auction)
-from replanner_uav.adversary import TOUR_ONLY, geometry_model, make_agent, make_market
+from replanner_uav.adversary import TOUR_ONLY, blind_to, geometry_model, make_agent, make_market
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import (double_holdings, money_problems, stale_implied,
                                       two_trades_in_a_round)
@@ -756,16 +756,6 @@ def test_losses_duplicates_and_reordering_do_not_change_the_outcome(case, faults
         assert sorted(owners) == list(range(sum(redundancy)))
         assert all(len(h) == 1 for h in owners.values())
     assert outcomes[0] == outcomes[1]
-
-
-def blind_to(agent, poi, reward=REWARD):
-    """Re-cost the agent's tour as if its table could not fly to ``poi`` from anywhere."""
-    model = agent.valuer.tour.model
-    lead = Legs(model.lead.steps.copy(), model.lead.distance.copy())
-    legs = Legs(model.legs.steps.copy(), model.legs.distance.copy())
-    lead.steps[poi] = legs.steps[:, poi] = np.inf
-    agent.valuer.tour = Tour(CostModel(lead, legs, model.now, model.horizon, reward),
-                             agent.valuer.tour.order)
 
 
 def costly(agent, reward):

@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import (RuleBasedStateMachine, initialize, invariant, precondition,
                                  rule)
 
-from replanner_msgs_py.messages import ADDRESSED, Message
+from replanner_msgs_py.messages import ADDRESSED, Message, Nudge
 from replanner_world.reward import RewardConfig
 
 from .config import MarketConfig
@@ -71,6 +71,16 @@ def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=TOUR_ONLY,
             for u in range(n_uavs)]
 
 
+def blind_to(agent: MarketAgent, poi: int) -> None:
+    """Re-cost the agent's tour as if its table could not fly to ``poi`` from anywhere."""
+    model = agent.valuer.tour.model
+    lead = Legs(model.lead.steps.copy(), model.lead.distance.copy())
+    legs = Legs(model.legs.steps.copy(), model.legs.distance.copy())
+    lead.steps[poi] = legs.steps[:, poi] = np.inf
+    agent.valuer.tour = Tour(CostModel(lead, legs, model.now, model.horizon, model.reward,
+                                       model.latency_price), agent.valuer.tour.order)
+
+
 # -- a bus the adversary drives ---------------------------------------------------------------
 
 class ScriptedBus:
@@ -82,6 +92,8 @@ class ScriptedBus:
         self.inflight: list[tuple[int, Message]] = []
         self.cut: set[tuple[int, int]] = set()
         self.crashed: set[int] = set()
+        self.history: list[Message] = []
+        """Everything published, for copies that come back late."""
         self.now = 0.0
         self.deliveries = 0
 
@@ -91,11 +103,14 @@ class ScriptedBus:
     def publish(self, message: Message) -> None:
         if message.sender in self.crashed:
             return
+        self.history.append(message)
+        self.inflight += [(r, message) for r in self.receivers(message)
+                          if (message.sender, r) not in self.cut]
+
+    def receivers(self, message: Message) -> list[int]:
         if isinstance(message, ADDRESSED):
-            receivers = [message.auctioneer] if message.auctioneer in self.agents else []
-        else:
-            receivers = [u for u in sorted(self.agents) if u != message.sender]
-        self.inflight += [(r, message) for r in receivers if (message.sender, r) not in self.cut]
+            return [message.auctioneer] if message.auctioneer in self.agents else []
+        return [u for u in sorted(self.agents) if u != message.sender]
 
     def deliver(self, i: int) -> None:
         receiver, message = self.inflight.pop(i)
@@ -140,18 +155,40 @@ class MarketMachine(RuleBasedStateMachine):
         self.redundancy: list[int] = []
         self.stats: Counter = Counter()
         """What the adversary did, for ``replanner bench adversary``."""
+        self.config = TOUR_ONLY
 
     @initialize(n_uavs=st.integers(2, 4), n_pois=st.integers(1, 6), seed=st.integers(0, 10**4),
-                k=st.integers(1, 2), priced=st.booleans(), roll=st.booleans())
-    def start(self, n_uavs, n_pois, seed, k, priced, roll):
+                k=st.integers(1, 2), priced=st.booleans(), roll=st.booleans(),
+                lost_first=st.one_of(st.none(), st.integers(0, 3)),
+                told_first=st.sets(st.integers(0, 3)),
+                blind=st.sets(st.tuples(st.integers(0, 3), st.integers(0, 5)), max_size=6))
+    def start(self, n_uavs, n_pois, seed, k, priced, roll, lost_first, told_first, blind):
+        """A market session; with ``lost_first``, that UAV dies as it begins, and the
+        members of ``told_first`` begin already knowing (their first tick counted it);
+        each (UAV, POI) of ``blind``: that UAV's table cannot fly to that POI (its
+        contracts go into trust, and some may be nobody's to serve)."""
         config = MarketConfig(offer_timeout=5.0, retry_interval=1.0) if priced else \
             TOUR_ONLY
+        self.config = config
         self.redundancy = [min(k, n_uavs - 1)] * n_pois
         self.contracts = sum(self.redundancy)
         self.agents = make_market(n_uavs, n_pois, self.redundancy, 60, seed, config, self.bus)
         self.capital = config.capital
+        for uav, poi in sorted(blind):
+            if uav < n_uavs and poi < n_pois:
+                blind_to(self.agents[uav], poi)
+        if lost_first is not None and n_uavs > 2:
+            self.bus.crashed.add(lost_first % n_uavs)
+            self.losses.append(lost_first % n_uavs)
         for agent in self.agents:
-            agent.begin(0, range(n_uavs), 0.0, self.redundancy, roll=roll)
+            if agent.uav in self.bus.crashed:
+                continue
+            if self.losses and agent.uav in told_first:
+                self.known[agent.uav] = 1
+                members = [u for u in range(n_uavs) if u not in self.losses]
+                agent.begin(0, members, 0.0, self.redundancy, roll=roll, view=1)
+            else:
+                agent.begin(0, range(n_uavs), 0.0, self.redundancy, roll=roll)
 
     # -- the adversary's moves ---------------------------------------------------------------
 
@@ -191,6 +228,28 @@ class MarketMachine(RuleBasedStateMachine):
     def duplicate(self, i):
         self.bus.inflight.append(self.bus.inflight[self._pick(i)])
         self.stats['duplicated'] += 1
+
+    @precondition(lambda self: self.bus.history)
+    @rule(i=st.integers(0, 10**6), j=st.integers(0, 3))
+    def copy_comes_back(self, i, j):
+        """A copy of any message ever sent arrives again, however late (a re-send, a
+        middleware's history): to one of its receivers."""
+        message = self.bus.history[i % len(self.bus.history)]
+        receivers = [r for r in self.bus.receivers(message)
+                     if r not in self.bus.crashed and r not in self.out]
+        if receivers:
+            self.agents[receivers[j % len(receivers)]].on_message(message, self.bus.now)
+            self.stats['late copies'] += 1
+
+    @rule(a=st.integers(0, 3), b=st.integers(0, 3), session=st.integers(0, 2),
+          turn=st.one_of(st.integers(0, 40), st.integers(0, 4000), st.integers(0, 10**9)))
+    def nudge_about_anything(self, a, b, session, turn):
+        """A member asks about any auction at all, of any session and round."""
+        a, b = a % len(self.agents), b % len(self.agents)
+        if a != b and b not in self.bus.crashed and b not in self.out:
+            view = turn // len(self.agents) // self.config.max_rounds
+            self.agents[b].on_message(Nudge(f'{session}:{turn}', a, b, view), self.bus.now)
+            self.stats['nudges about anything'] += 1
 
     @rule(a=st.integers(0, 3), b=st.integers(0, 3))
     def cut_or_heal_one_way(self, a, b):

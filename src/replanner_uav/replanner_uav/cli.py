@@ -521,7 +521,10 @@ def bench_adversary(args) -> int:
     try:
         totals = adversary.run(args.schedules, args.steps)
     except Exception as error:      # a broken invariant, or a member that raised (I7)
-        print(f'VIOLATION: {type(error).__name__}: {error}')
+        found = error.exceptions if isinstance(error, ExceptionGroup) else (error,)
+        for each in found:
+            print(f'VIOLATION: {type(each).__name__}: {each}')
+        print('(the schedules that show them, shrunk, are printed above)')
         return 1
     seconds = time.perf_counter() - start
     print(f"{totals['schedules']} schedules of at most {args.steps} adversary moves "
