@@ -524,7 +524,8 @@ def bench_adversary(args) -> int:
         found = error.exceptions if isinstance(error, ExceptionGroup) else (error,)
         for each in found:
             print(f'VIOLATION: {type(each).__name__}: {each}')
-        print('(the schedules that show them, shrunk, are printed above)')
+            for note in getattr(each, '__notes__', ()):    # hypothesis: the schedule, shrunk
+                print(note)
         return 1
     seconds = time.perf_counter() - start
     print(f"{totals['schedules']} schedules of at most {args.steps} adversary moves "

@@ -86,7 +86,7 @@ class Rounds:
         s = self.session
         s.stage, s.converged = 0, False
         s.moves.clear()
-        s.clear_offers()
+        s.clear_offers(anew=True)
         self.valuer.settle()
         self.open(now)
 
@@ -180,7 +180,7 @@ class Rounds:
         if index - s.view * self.config.max_rounds >= self.config.max_rounds:
             self._end_session(converged=False, now=now)
             return
-        s.round.announces.update(implied(previous, s.round, s.stage, s.full, self.auction))
+        s.round.announces.update(implied(previous, s.round, s, self.auction))
         self._set_phase(Phase.ANNOUNCE, now)
         self._announce()
 
@@ -230,7 +230,7 @@ class Rounds:
         if s.stage == 0 and self.config.rebalance_price > 0:
             s.stage = 1
             s.moves.clear()
-            s.clear_offers()
+            s.clear_offers(anew=True)
             self.valuer.rebalance()
             self._start_round(s.round.index + 1, now)
         else:

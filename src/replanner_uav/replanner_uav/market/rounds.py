@@ -76,6 +76,9 @@ class Session:
     fresh: set | None = None
     """Members whose next announcement of their own contracts is their full one (None:
     every member)."""
+    entrusted: set = field(default_factory=set)
+    """Members that announced contracts in trust in this stage and view: they offer them
+    again after every trade, so they are never implied."""
     moves: Counter = field(default_factory=Counter)
     """Times each contract changed hands this stage, as this UAV matched the rounds:
     nobody bids for one that moved once per member, so a stage ends."""
@@ -95,13 +98,19 @@ class Session:
     """UAVs the world counted lost during the session (each raises the view once)."""
 
 
-    def clear_offers(self) -> None:
-        """A trade, a new stage or a new view: every member may offer everything again."""
+    def clear_offers(self, anew: bool = False) -> None:
+        """A trade, or (``anew``) a new stage or view: every member may offer everything
+        again; and in a new stage or view, nobody's full announcement is known yet."""
         self.tested.clear()
         self.fresh = None
+        if anew:
+            self.full.clear()
+            self.entrusted.clear()
 
     def note_full(self, announces: dict) -> None:
-        """Keep each member's full announcement from the round's (all in, in id order)."""
+        """Keep each member's full announcement from the round's (all in, in id order),
+        and which members hold contracts in trust."""
+        self.entrusted |= {u for u, a in announces.items() if a.trust}
         for u, a in sorted(announces.items()):
             if not a.trust and not a.roll and (self.fresh is None or u in self.fresh):
                 self.full[u] = a
@@ -144,22 +153,22 @@ def awarding_sellers(r: Round, min_gain: float) -> set:
     return awarding
 
 
-def implied(previous: Round | None, r: Round, stage: int, full: dict,
-            auction_of) -> dict[int, Announce]:
+def implied(previous: Round | None, r: Round, s: Session, auction_of) -> dict[int, Announce]:
     """The announcements of round ``r`` that every member tells from the last one, sent by
     nobody: a member in no trade of that round's matching, whose lots were its own, offers
     again its full announcement after a round with a trade (its tour did not change, and
     everyone may offer everything again), and nothing after a round without one (it
-    offered everything since). Only within a stage and a view. ``full``: each member's
-    full announcement; ``auction_of(index, uav)`` names the auction."""
+    offered everything since). Only within a stage and a view, and never for a member
+    that holds contracts in trust. ``auction_of(index, uav)`` names the auction."""
     if previous is None or previous.matched is None or previous.view != r.view:
         return {}
     busy = {u for award in previous.matched.values() for u in (award.seller, award.winner)}
     return {u: Announce(auction_of(r.index, u), *_session_turn(auction_of(r.index, u)), u,
-                        full[u].lots if previous.matched else (), False, False, stage, r.view)
+                        s.full[u].lots if previous.matched else (), False, False, s.stage,
+                        r.view)
             for u, a in sorted(previous.announces.items())
             if u in r.members and u not in busy and not a.trust and not a.roll
-            and a.stage == stage and u in full}
+            and a.stage == s.stage and u in s.full and u not in s.entrusted}
 
 
 def _session_turn(auction: str) -> tuple[int, int]:
