@@ -3,7 +3,7 @@
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/setup.sh"
 # DDS stays on this machine unless REPLANNER_DISCOVERY_RANGE says otherwise (SUBNET: the
-# hosts of the LAN; with ROS_STATIC_PEERS, the hosts named there too). See the README,
+# hosts of the LAN; with ROS_STATIC_PEERS, the hosts named there too). See docs/ros2.md,
 # "Across hosts".
 case "${REPLANNER_DISCOVERY_RANGE:-LOCALHOST}" in
   LOCALHOST|SUBNET|OFF|SYSTEM_DEFAULT) ;;

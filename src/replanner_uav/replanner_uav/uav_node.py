@@ -142,7 +142,7 @@ One UAV node (named uav, or as -r __node:=NAME renames it), or the nodes named, 
 configured by its own block of the parameter files (NAME: {ros__parameters: {uav_id: ...,
 table: ...}}), all on one executor in this process. The parameters are the UAV's
 (uav_id, table, planner, scenario_file or scenario.*, key_file, roster_file, faults, ...)
-and the learning.*, reward.* and market.* settings; see README.md."""
+and the learning.*, reward.* and market.* settings; see docs/ros2.md."""
 
 
 def node_names(argv: list[str]) -> list[str]:
