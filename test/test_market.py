@@ -200,13 +200,13 @@ def test_a_live_peer_that_never_sends_its_part_holds_the_round_and_moves_nothing
     config = replace(MarketConfig(), offer_timeout=5.0)
     agents = make_market(3, 6, [1] * 6, 80, 2, config)
     silenced(agents[1], kind)
-    before = {a.uav: a.holdings_claimed() for a in agents}
+    before = {a.uav: a.holdings.answers_for() for a in agents}
     capital = [a.wallet.capital for a in agents]
     run_until_done(agents, until=5_000.0, step=50.0)
     stuck = [a for a in agents if a.active]
     assert stuck and sum(a.suspicions for a in agents) >= 1
     # A contract may sit in a seller's escrow (its award went unheard), never elsewhere.
-    assert {a.uav: a.holdings_claimed() for a in agents} == before
+    assert {a.uav: a.holdings.answers_for() for a in agents} == before
     assert [a.wallet.capital for a in agents] == capital
     now = 5_000.0
     for a in agents:

@@ -88,10 +88,6 @@ class MarketAgent:
             return ()
         return s.id, s.done, s.round.index, s.round.phase, len(self.handshake.open)
 
-    def holdings_claimed(self) -> tuple[int, ...]:
-        """Everything this UAV answers for: its own contracts, in trust and in escrow."""
-        return self.holdings.answers_for()
-
     # -- session control (section 1) -------------------------------------------------------
 
     def begin(self, session: int, members, now: float, remaining=(), roll: bool = False,
@@ -283,7 +279,7 @@ class MarketAgent:
             self.journal.send(Announce(m.auction, session, index * self.n_uavs + slot,
                                        self.uav, view=view))
             self.journal.send(Bids(m.auction, self.uav, (), view))
-        elif slot == m.uav and s.roll and index % self.config.max_rounds == 0:
+        elif slot == m.uav and s.roll and index == self.terms.first_round(view):
             self.journal.send(Claim(m.auction, self.uav, slot, self.holdings.answers_for(),
                                     view))
 

@@ -30,6 +30,10 @@ class Terms:
         """The view a round index belongs to (rounds of view v start at v * max_rounds)."""
         return index // self.config.max_rounds
 
+    def first_round(self, view: int) -> int:
+        """The index of a view's first round (its roll call, in a session with one)."""
+        return view * self.config.max_rounds
+
     def price_possible(self, price: float, signed: bool) -> bool:
         """No price beyond all the money there is; below zero only where a price may be
         negative (a contract in trust, a swap)."""

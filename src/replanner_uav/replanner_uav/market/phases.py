@@ -53,7 +53,7 @@ class Rounds:
     def open(self, now: float) -> None:
         """The session's first round in its view: the roll call, or the first trading round."""
         s = self.session
-        base = s.view * self.config.max_rounds
+        base = self.terms.first_round(s.view)
         s.round = None
         if not s.roll:
             self._start_round(base, now)
@@ -177,7 +177,7 @@ class Rounds:
             return
         previous = s.round
         s.round = Round(index, s.view, frozenset(s.members))
-        if index - s.view * self.config.max_rounds >= self.config.max_rounds:
+        if index - self.terms.first_round(s.view) >= self.config.max_rounds:
             self._end_session(converged=False, now=now)
             return
         s.round.announces.update(implied(previous, s.round, s, self.auction))

@@ -7,7 +7,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from enum import Enum
 
-from replanner_msgs_py.messages import Announce, Award
+from replanner_msgs_py.messages import Announce, Award, parse_auction
 
 
 class Phase(str, Enum):
@@ -163,14 +163,13 @@ def implied(previous: Round | None, r: Round, s: Session, auction_of) -> dict[in
     if previous is None or previous.matched is None or previous.view != r.view:
         return {}
     busy = {u for award in previous.matched.values() for u in (award.seller, award.winner)}
-    return {u: Announce(auction_of(r.index, u), *_session_turn(auction_of(r.index, u)), u,
-                        s.full[u].lots if previous.matched else (), False, False, s.stage,
-                        r.view)
+    return {u: _announce(auction_of(r.index, u), u,
+                         s.full[u].lots if previous.matched else (), s.stage, r.view)
             for u, a in sorted(previous.announces.items())
             if u in r.members and u not in busy and not a.trust and not a.roll
             and a.stage == s.stage and u in s.full and u not in s.entrusted}
 
 
-def _session_turn(auction: str) -> tuple[int, int]:
-    session, turn = auction.split(':')
-    return int(session), int(turn)
+def _announce(auction: str, seller: int, lots, stage: int, view: int) -> Announce:
+    session, turn = parse_auction(auction)
+    return Announce(auction, session, turn, seller, lots, False, False, stage, view)
