@@ -209,3 +209,17 @@ def test_a_member_that_abandoned_a_round_answers_an_award_of_it_again():
         assert [m for _, m in bus.inflight if isinstance(m, Ack)] == refusals[:1]
         return
     raise AssertionError('no market stopped with an award held in the awards phase')
+
+
+def test_a_late_award_naming_a_contract_that_does_not_exist_is_dropped_not_answered():
+    """The codec cannot know the scenario's contracts: the agent checks an award's before
+    anything else, so a late one (answered without its round) cannot make it raise."""
+    bus = ScriptedBus()
+    agents = make_market(2, 3, [1] * 3, 60, 2, TOUR_ONLY, bus)
+    for agent in agents:
+        agent.begin(0, range(2), 0.0)
+    settle(agents, bus)
+    late = Award('0:0', 0, 999, 1, 5.0)          # round 0 is over: it would be refused
+    agents[1].on_message(late, bus.now)
+    assert agents[1].dropped['award that contradicts the auction'] == 1
+    assert not [m for _, m in bus.inflight if isinstance(m, Ack)]
