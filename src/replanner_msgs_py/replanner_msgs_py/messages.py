@@ -423,9 +423,22 @@ def from_dict(data) -> Envelope:
                                                      f'{auction[:40]!r}')
     if kind == 'control' and message.command not in ('start', 'reset'):
         raise InputError('message(control).command', "expected 'start' or 'reset'")
-    if kind == 'announce' and auction != f'{message.session}:{message.turn}':
+    if kind == 'announce' and auction != auction_id(message.session, message.turn):
         raise InputError('message(announce).auction', 'does not match session and turn')
     return Envelope(epoch, seq, message)
+
+
+def auction_id(session: int, turn: int) -> str:
+    """The id of the auction of ``turn`` (``round * n_uavs + seller``) in ``session``."""
+    return f'{session}:{turn}'
+
+
+def is_for(message: Message, uav: int) -> bool:
+    """A message sent to the UAVs is for ``uav``: it is addressed to it, or to nobody in
+    particular and from another sender."""
+    if isinstance(message, ADDRESSED):
+        return message.auctioneer == uav
+    return message.sender != uav
 
 
 @functools.lru_cache(maxsize=8192)

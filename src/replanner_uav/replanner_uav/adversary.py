@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import (RuleBasedStateMachine, initialize, invariant, precondition,
                                  rule)
 
-from replanner_msgs_py.messages import ADDRESSED, Message, Nudge
+from replanner_msgs_py.messages import Message, Nudge, auction_id, is_for
 from replanner_world.reward import RewardConfig
 
 from .config import MarketConfig
@@ -108,9 +108,7 @@ class ScriptedBus:
                           if (message.sender, r) not in self.cut]
 
     def receivers(self, message: Message) -> list[int]:
-        if isinstance(message, ADDRESSED):
-            return [message.auctioneer] if message.auctioneer in self.agents else []
-        return [u for u in sorted(self.agents) if u != message.sender]
+        return [u for u in sorted(self.agents) if is_for(message, u)]
 
     def deliver(self, i: int) -> None:
         receiver, message = self.inflight.pop(i)
@@ -248,7 +246,7 @@ class MarketMachine(RuleBasedStateMachine):
         a, b = a % len(self.agents), b % len(self.agents)
         if a != b and b not in self.bus.crashed and b not in self.out:
             view = turn // len(self.agents) // self.config.max_rounds
-            self.agents[b].on_message(Nudge(f'{session}:{turn}', a, b, view), self.bus.now)
+            self.agents[b].on_message(Nudge(auction_id(session, turn), a, b, view), self.bus.now)
             self.stats['nudges about anything'] += 1
 
     @rule(a=st.integers(0, 3), b=st.integers(0, 3))

@@ -13,8 +13,8 @@ from collections import Counter
 from dataclasses import dataclass
 
 from replanner_msgs_py.faults import FaultInjector, FaultModel, Kill
-from replanner_msgs_py.messages import (ADDRESSED, MARKET_TYPES, TOPICS, WORLD, ActionReport,
-                                        Envelope, Heartbeat, Message, Tick, encode)
+from replanner_msgs_py.messages import (MARKET_TYPES, TOPICS, WORLD, ActionReport, Envelope,
+                                        Heartbeat, Message, Tick, encode, is_for)
 
 LATENCY = 0.001
 """Simulated seconds a message takes to arrive."""
@@ -133,10 +133,8 @@ class SimNetwork:
 
     def _receivers(self, sender: int, message: Message) -> list[int]:
         out = [WORLD] if sender != WORLD and isinstance(message, TO_WORLD) else []
-        if isinstance(message, ADDRESSED):
-            out += [message.auctioneer] if message.auctioneer in self.agents else []
-        elif isinstance(message, TO_UAVS):
-            out += [u for u in sorted(self.agents) if u != sender]
+        if isinstance(message, TO_UAVS):
+            out += [u for u in sorted(self.agents) if is_for(message, u)]
         return out
 
     def _check_kills(self) -> None:

@@ -206,18 +206,16 @@ class MarketAgent:
             self._drain(now)
 
     def _where(self) -> tuple:
-        s = self.session
-        return () if s is None else (s.id, s.done, s.view, s.round.index, s.round.phase,
-                                     len(self.handshake.open))
+        """Where the session stands, its view included: what a waiting message waits for."""
+        return self.progress and (*self.progress, self.session.view)
 
     def _drain(self, now: float) -> None:
         """Try the waiting messages again while the state moves on."""
         where = None
         while self.pending and where != self._where():
             where = self._where()
-            for message in list(self.pending):
-                if self._try(message, now) != 'wait':
-                    self.pending.remove(message)
+            waiting = [m for m in self.pending if self._try(m, now) == 'wait']
+            self.pending = deque(waiting, maxlen=MAX_PENDING)
 
     def _try(self, message: Message, now: float) -> str:
         """'done' (taken or dropped) or 'wait' (it is ahead of this UAV's state)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections import deque
 
-from replanner_msgs_py.messages import ADDRESSED, Message
+from replanner_msgs_py.messages import Message, is_for
 
 from .agent import MarketAgent
 
@@ -28,8 +28,7 @@ class LocalBus:
 
     def deliver(self, message: Message, now: float = 0.0) -> None:
         for agent in self.agents:
-            if agent.uav != message.sender and (not isinstance(message, ADDRESSED)
-                                                or agent.uav == message.auctioneer):
+            if is_for(message, agent.uav):
                 agent.on_message(message, now)
                 self.delivered += 1
 

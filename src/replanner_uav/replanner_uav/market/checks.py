@@ -62,7 +62,7 @@ def shape_problem(terms: Terms, m: Message) -> str:
     """What can be checked of a message before it meets any state: the contracts an award
     or a claim names exist (a late award is answered without its round)."""
     if isinstance(m, Award):
-        return award_problem(terms, m, None)
+        return award_problem(terms, m)
     if isinstance(m, Claim):
         return claim_problem(terms, m)
     return ''
@@ -94,12 +94,18 @@ def sheet_problem(m: Bids) -> str:
     return ''
 
 
-def award_problem(terms: Terms, m: Award, announced: Announce | None) -> str:
-    """An award of a lot announced (when the announcement is known), to a UAV that
-    exists, at a price there can be, in trust for nothing."""
+def award_contradicts(m: Award, announced: Announce | None) -> str:
+    """An award of a lot the seller announced (when the announcement is known), in trust
+    as announced."""
     if announced is not None and (m.contract not in {lot.contract for lot in announced.lots}
                                   or m.trust != announced.trust):
         return 'award that contradicts the auction'
+    return ''
+
+
+def award_problem(terms: Terms, m: Award) -> str:
+    """An award of a contract that exists, to a UAV that exists, at a price there can
+    be, in trust for nothing."""
     if not terms.is_contract(m.contract) \
             or (m.winner is not None and not 0 <= m.winner < terms.n_uavs) \
             or (m.swap is not None and not terms.is_contract(m.swap)) \

@@ -50,6 +50,10 @@ class Holdings:
         for contract, poi in dict(contracts or {}).items():   # in the order given
             self._own(contract, poi)
 
+    def held(self, in_trust: bool) -> dict[int, int]:
+        """Its contracts in trust, or its own."""
+        return self.trust if in_trust else self.contracts
+
     def holds_poi(self, poi: int) -> bool:
         return poi in self.contracts.values()
 
@@ -98,13 +102,12 @@ class Holdings:
 
     def to_escrow(self, contract: int, from_trust: bool) -> None:
         """Its award names another UAV: the contract waits in escrow for the answer."""
-        held = self.trust if from_trust else self.contracts
-        self.escrow[contract] = held.pop(contract)
+        self.escrow[contract] = self.held(from_trust).pop(contract)
 
     def take_back(self, contract: int, to_trust: bool) -> None:
         """Its award was refused, unmatched, or its winner is lost (the tour still has
         the POI: it was never given away)."""
-        (self.trust if to_trust else self.contracts)[contract] = self.escrow.pop(contract)
+        self.held(to_trust)[contract] = self.escrow.pop(contract)
 
     def settle_sale(self, award: Award, swap_poi: int | None) -> None:
         """The winner accepted: the contract leaves escrow; a sale is paid, and a swap's

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from replanner_msgs_py.messages import Announce, Award, Bids, Claim, Message
+from replanner_msgs_py.messages import Announce, Award, Bids, Claim, Message, auction_id
 
 from . import checks
 from .bidder import Bidder
@@ -126,14 +126,14 @@ class Rounds:
             if m.winner == self.uav and (self.handshake.answered(m) or m.seller not in r.awards):
                 self.handshake.answer_late(m, now)   # again, or after it matched the round
             return
-        _keep(r.awards, m.seller, m,
-              checks.award_problem(self.terms, m, r.announces.get(m.seller)), self.dropped)
+        _keep(r.awards, m.seller, m, checks.award_contradicts(m, r.announces.get(m.seller)),
+              self.dropped)
 
     def _on_claim(self, m: Claim, now: float) -> None:
         s = self.session
         if s.round.phase is not Phase.ROLL or m.uav in s.claims:
             return
-        _keep(s.claims, m.uav, m, checks.claim_problem(self.terms, m), self.dropped)
+        s.claims[m.uav] = m         # its contracts exist: checked on the way in
 
     # -- the round's phases (section 4) ----------------------------------------------------
 
@@ -180,7 +180,7 @@ class Rounds:
         if index - self.terms.first_round(s.view) >= self.config.max_rounds:
             self._end_session(converged=False, now=now)
             return
-        s.round.announces.update(implied(previous, s.round, s, self.auction))
+        s.round.announces.update(implied(previous, s.round, s, self.n_uavs))
         self._set_phase(Phase.ANNOUNCE, now)
         self._announce()
 
@@ -312,7 +312,7 @@ class Rounds:
         self.valuer.settle()
 
     def auction(self, index: int, owner: int | None = None) -> str:
-        return f'{self.session.id}:{self.turn(index, owner)}'
+        return auction_id(self.session.id, self.turn(index, owner))
 
     def turn(self, index: int, owner: int | None = None) -> int:
         return index * self.n_uavs + (self.uav if owner is None else owner)

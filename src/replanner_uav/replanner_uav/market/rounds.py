@@ -7,7 +7,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from enum import Enum
 
-from replanner_msgs_py.messages import Announce, Award, parse_auction
+from replanner_msgs_py.messages import Announce, Award, auction_id
 
 
 class Phase(str, Enum):
@@ -153,23 +153,23 @@ def awarding_sellers(r: Round, min_gain: float) -> set:
     return awarding
 
 
-def implied(previous: Round | None, r: Round, s: Session, auction_of) -> dict[int, Announce]:
+def implied(previous: Round | None, r: Round, s: Session, n_uavs: int) -> dict[int, Announce]:
     """The announcements of round ``r`` that every member tells from the last one, sent by
     nobody: a member in no trade of that round's matching, whose lots were its own, offers
     again its full announcement after a round with a trade (its tour did not change, and
     everyone may offer everything again), and nothing after a round without one (it
     offered everything since). Only within a stage and a view, and never for a member
-    that holds contracts in trust. ``auction_of(index, uav)`` names the auction."""
+    that holds contracts in trust."""
     if previous is None or previous.matched is None or previous.view != r.view:
         return {}
     busy = {u for award in previous.matched.values() for u in (award.seller, award.winner)}
-    return {u: _announce(auction_of(r.index, u), u,
+    return {u: _announce(s.id, r.index * n_uavs + u, u,
                          s.full[u].lots if previous.matched else (), s.stage, r.view)
             for u, a in sorted(previous.announces.items())
             if u in r.members and u not in busy and not a.trust and not a.roll
             and a.stage == s.stage and u in s.full and u not in s.entrusted}
 
 
-def _announce(auction: str, seller: int, lots, stage: int, view: int) -> Announce:
-    session, turn = parse_auction(auction)
-    return Announce(auction, session, turn, seller, lots, False, False, stage, view)
+def _announce(session: int, turn: int, seller: int, lots, stage: int, view: int) -> Announce:
+    return Announce(auction_id(session, turn), session, turn, seller, lots, False, False,
+                    stage, view)

@@ -41,7 +41,7 @@ class Seller:
     def held(self, r: Round, contract: int) -> bool:
         """The lot is still this UAV's to award (its implied lots could, in principle,
         name one it no longer holds: that lot gets no award)."""
-        return contract in (self.holdings.trust if r.trust else self.holdings.contracts)
+        return contract in self.holdings.held(r.trust)
 
     def decide(self, r: Round, offers, awarding: bool, auction: str) -> Award:
         """This UAV's award of the round (``offers``: (bidder, offer) that fit, for lots it
