@@ -206,7 +206,8 @@ def test_a_member_that_abandoned_a_round_answers_an_award_of_it_again():
         bus.inflight = [(r, m) for r, m in bus.inflight if not isinstance(m, Ack)]   # lost
         bus.now += 10.0
         member.on_message(award, bus.now)
-        assert [m for _, m in bus.inflight if isinstance(m, Ack)] == refusals[:1]
+        # Acks are broadcast: one copy per receiver, all the same message.
+        assert {m for _, m in bus.inflight if isinstance(m, Ack)} == {refusals[0]}
         return
     raise AssertionError('no market stopped with an award held in the awards phase')
 

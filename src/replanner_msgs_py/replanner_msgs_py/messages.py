@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 8
+SCHEMA_VERSION = 9
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -100,6 +100,9 @@ class Bids:
     view: int = 0
     """The membership view the sender computed this in: the number of UAVs the world's
     tick counts as not alive (see docs/market.md, section 1)."""
+    ledger: str = ''
+    """A digest of the sender's public ledger at this round (docs/market.md, section 13):
+    members whose ledgers agree may convict on it."""
 
     @property
     def sender(self) -> int:
@@ -173,12 +176,13 @@ class Award:
 @dataclass(frozen=True)
 class Ack:
     """The winner confirms: it took the contract and paid ``price`` (or refused: the award
-    was not matched, or stale); ``swap``: the contract it handed the seller in exchange."""
+    was not matched, or stale); ``swap``: the contract it handed the seller in exchange.
+    Every member hears it: each keeps a public ledger of the trades."""
 
     auction: str
     winner: int
     auctioneer: int
-    """The seller, to whom the ack goes (filtered like :class:`Claim`)."""
+    """The seller whose award it answers."""
     contract: int
     price: float
     accepted: bool
@@ -187,6 +191,9 @@ class Ack:
     view: int = 0
     """The membership view the sender computed this in: the number of UAVs the world's
     tick counts as not alive (see docs/market.md, section 1)."""
+    matching: str = ''
+    """A digest of the round's matching as the winner computed it ('' if it never matched
+    the round): a refusal of a trade of that very matching is a breach."""
 
     @property
     def sender(self) -> int:
@@ -282,7 +289,7 @@ OPERATOR = -2
 Message = (Announce | Bids | Claim | Nudge | Award | Ack | Heartbeat | Tick | ActionReport
            | Control)
 MARKET_TYPES = (Announce, Bids, Claim, Nudge, Award, Ack)
-ADDRESSED = (Claim, Nudge, Ack)
+ADDRESSED = (Claim, Nudge)
 """Messages to one UAV (field ``auctioneer``): only it, and the world that counts them,
 receive them."""
 

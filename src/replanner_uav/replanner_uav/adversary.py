@@ -25,7 +25,8 @@ from replanner_msgs_py.messages import Message, Nudge, auction_id, is_for
 from replanner_world.reward import RewardConfig
 
 from .config import MarketConfig
-from .invariants import double_holdings, money_problems, stale_implied, two_trades_in_a_round
+from .invariants import (double_holdings, honest_convicted, money_problems, stale_implied,
+                         two_trades_in_a_round)
 from .market import Holdings, LocalBus, MarketAgent, initial_deal
 from .qtable import Legs
 from .tour import CostModel, Tour, TourValuer
@@ -67,8 +68,11 @@ def make_market(n_uavs, n_pois, redundancy, horizon, seed, config=TOUR_ONLY,
     poi_xy = rng.integers(0, 30, size=(n_pois, 2))
     bus = LocalBus() if bus is None else bus
     held = initial_deal(redundancy, range(n_uavs), seed)
-    return [make_agent(u, n_uavs, uav_xy[u], poi_xy, held[u], horizon, bus, redundancy, config)
-            for u in range(n_uavs)]
+    agents = [make_agent(u, n_uavs, uav_xy[u], poi_xy, held[u], horizon, bus, redundancy,
+                         config) for u in range(n_uavs)]
+    for agent in agents:
+        agent.ledger.deal(held)         # the deal is public: every member keeps a ledger
+    return agents
 
 
 def blind_to(agent: MarketAgent, poi: int) -> None:
@@ -154,6 +158,8 @@ class MarketMachine(RuleBasedStateMachine):
         self.stats: Counter = Counter()
         """What the adversary did, for ``replanner bench adversary``."""
         self.config = TOUR_ONLY
+        self.liars: set[int] = set()
+        """Members that break the rules on purpose (none unless a test says so)."""
 
     @initialize(n_uavs=st.integers(2, 4), n_pois=st.integers(1, 6), seed=st.integers(0, 10**4),
                 k=st.integers(1, 2), priced=st.booleans(), roll=st.booleans(),
@@ -319,7 +325,8 @@ class MarketMachine(RuleBasedStateMachine):
         if not self.agents:
             return
         found = double_holdings(self.live()) + money_problems(self.agents, self.capital) \
-            + two_trades_in_a_round(self.agents) + stale_implied(self.agents)
+            + two_trades_in_a_round(self.agents) + stale_implied(self.agents) \
+            + honest_convicted(self.agents, self.liars)
         assert not found, found
 
     def teardown(self):

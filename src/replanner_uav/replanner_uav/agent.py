@@ -177,7 +177,9 @@ class UavAgent:
             if roll and adopt is None:
                 self.placed_roster = tick.roster
             self.market.begin(tick.step, members, now, tick.remaining, roll=roll,
-                              adopt=adopt, view=market_view(tick))
+                              adopt=adopt, view=market_view(tick),
+                              live=[u for u, alive in enumerate(tick.alive) if alive],
+                              visited=tick.visited)
 
     def _radio_group(self, tick: Tick) -> tuple[list[int], set | None]:
         """The members of this UAV's session: every live UAV, or under ``market.comm_range``
@@ -270,6 +272,7 @@ class UavAgent:
         deal = initial_deal(self.scenario.redundancy, range(self.scenario.n_uavs),
                             self.deal_seed, present=[r > 0 for r in tick.remaining])
         self.brain.deal(deal[self.uav])
+        self.market.ledger.deal(deal)
 
     def _left_out(self) -> None:
         """The world counts this UAV as lost (it was slow, or restarted): the others are

@@ -75,6 +75,12 @@ def stale_implied(markets) -> list[str]:
             for m in markets if m.stale_implied]
 
 
+def honest_convicted(markets, liars=()) -> list[str]:
+    """Members convicted of breaking the rules that did not (docs/market.md, section 13)."""
+    return [f'UAV {m.uav} convicted UAV {u}: {b.offence} ({b.auction})'
+            for m in markets for u, b in sorted(m.breaches.items()) if u not in set(liars)]
+
+
 def check_network(network) -> None:
     """Raise :class:`InvariantBroken` if the agents of a
     :class:`~replanner_uav.network.SimNetwork` break an invariant."""
@@ -85,6 +91,7 @@ def check_network(network) -> None:
     found = double_holdings(live_markets(agents, network.dead, network.world.alive))
     found += money_problems(markets, agents[0].settings.market.capital)
     found += two_trades_in_a_round(markets) + stale_implied(markets)
+    found += honest_convicted(markets)
     if found:
         raise InvariantBroken(f'after delivery {network.deliveries} (step '
                               f'{network.step}): ' + '; '.join(found))

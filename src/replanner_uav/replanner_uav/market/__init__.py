@@ -9,6 +9,7 @@
 - :mod:`.journal`: what a member sends again (9);
 - :mod:`.holdings`: contracts, trust, escrow, capital and the tour, kept in step (3);
 - :mod:`.checks`: what a member drops, and why (2 to 8);
+- :mod:`.ledger`, :mod:`.conduct`: the public ledger, and the breaches it shows (13);
 - :mod:`.deal`, :mod:`.bus`: the initial deal; an in-process bus without faults.
 """
 from .agent import Bus, MarketAgent
@@ -17,7 +18,7 @@ from .deal import initial_deal
 from .holdings import Holdings, Valuer
 from .rounds import Phase, match
 
-MARKET_RULES = 16
+MARKET_RULES = 17
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 
 __all__ = ['Bus', 'Holdings', 'LocalBus', 'MARKET_RULES', 'MarketAgent', 'Phase', 'Valuer',

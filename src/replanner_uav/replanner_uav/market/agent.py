@@ -8,8 +8,8 @@ import math
 from collections import Counter, deque
 from typing import Protocol
 
-from replanner_msgs_py.messages import (ADDRESSED, Ack, Announce, Award, Bids, Claim, Message,
-                                        Nudge, parse_auction)
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Message,
+                                        Nudge, is_for, parse_auction)
 
 from ..config import MarketConfig
 from . import checks
@@ -17,6 +17,7 @@ from .checks import Terms
 from .handshake import Handshake
 from .holdings import Holdings
 from .journal import Journal
+from .ledger import Ledger
 from .phases import Rounds
 from .rounds import UNMATCHED, Phase, Session
 
@@ -50,8 +51,9 @@ class MarketAgent:
         """(level, text) for the node's log."""
         self.journal = Journal(config.retry_interval, self._publish)
         self.handshake = Handshake(self.terms, holdings, self.journal, self.dropped)
-        self.rounds = Rounds(self.terms, holdings, self.journal, self.handshake, self.events,
-                             self.dropped)
+        self.ledger = Ledger(n_uavs, self.contract_pois, config.capital)
+        self.rounds = Rounds(self.terms, holdings, self.journal, self.handshake, self.ledger,
+                             self.events, self.dropped)
         self.pending: deque = deque(maxlen=MAX_PENDING)
         self._passed: dict[int, float] = {}
         """When this UAV, its session over, last answered each peer's nudge with new
@@ -75,6 +77,7 @@ class MarketAgent:
     auctions = property(lambda self: self.rounds.auctions)
     stale_implied = property(lambda self: self.rounds.stale_implied)
     active = property(lambda self: self.rounds.active)
+    breaches = property(lambda self: self.ledger.breaches)
 
     @property
     def session(self) -> Session | None:
@@ -91,14 +94,21 @@ class MarketAgent:
     # -- session control (section 1) -------------------------------------------------------
 
     def begin(self, session: int, members, now: float, remaining=(), roll: bool = False,
-              adopt=None, view: int = 0) -> None:
+              adopt=None, view: int = 0, live=None, visited=()) -> None:
         """Start session ``session`` among ``members`` in ``view``; with ``roll``, the caller
         takes the contracts nobody holds into trust (of the POIs ``adopt`` only, when given:
-        a group that is not the whole swarm knows only that nobody held a new POI's)."""
-        self.rounds.session = Session(session, set(members) | {self.uav}, tuple(remaining),
+        a group that is not the whole swarm knows only that nobody held a new POI's).
+        ``live`` (the world's live UAVs, by default the members) and ``visited`` (the POIs
+        each UAV's visits counted for) keep the public ledger; members it caught breaking
+        the rules take no part."""
+        members = set(members) | {self.uav}
+        self.ledger.begin(members, members if live is None else live, remaining, visited)
+        members -= set(self.ledger.breaches)
+        self.rounds.session = Session(session, members, tuple(remaining),
                                       view, roll, None if adopt is None else frozenset(adopt))
         self._entrust_unservable()
         self.journal.forget_before(session - 1)
+        self.ledger.forget_before(session - 1)
         self.handshake.outcome.clear()
         self.rounds.open(now)
         self.rounds.advance(now)
@@ -129,6 +139,7 @@ class MarketAgent:
             return
         lost = set(uavs) - {self.uav}
         self.handshake.winners_lost(lost)
+        self.ledger.lose(lost - s.lost)
         new_view = s.view + len(lost - s.lost) if view is None else view
         s.lost |= lost
         if new_view > s.view:
@@ -167,6 +178,10 @@ class MarketAgent:
         s, r = self.session, self.session.round
         if r.phase in (Phase.SETTLE, Phase.ABANDONED):
             self.handshake.resend(now)      # the award itself asks for its answer
+            if r.phase is Phase.SETTLE:
+                for award in self.rounds.unanswered():
+                    self.nudges += 1
+                    self._publish(Nudge(award.auction, self.uav, award.winner, r.view))
         else:
             for peer in sorted(self.rounds.waiting_for()):
                 owner = self.uav if r.phase is Phase.ROLL else peer
@@ -181,8 +196,7 @@ class MarketAgent:
         """Handle one market message. Topics need not keep causal order between them, so a
         message ahead of this UAV's state (a later round, a newer view, the next session)
         waits in a buffer until the state it needs."""
-        if message.sender == self.uav or (isinstance(message, ADDRESSED)
-                                          and message.auctioneer != self.uav):
+        if not is_for(message, self.uav):
             return      # a middleware that cannot filter delivers what is for another UAV
         where = parse_auction(message.auction)
         if where is None:
@@ -197,6 +211,8 @@ class MarketAgent:
             return
         if self.session is not None and where[0] == self.session.id:
             self.session.heard[message.sender] = now
+        if isinstance(message, (Award, Ack)):
+            self.ledger.hear(message)
         before = self._where()
         if self._try(message, now) == 'wait':
             if len(self.pending) == MAX_PENDING:
@@ -225,9 +241,7 @@ class MarketAgent:
             self._on_nudge(message, session, index, now)
             return 'done'
         if isinstance(message, Ack):
-            if self.handshake.on_ack(message):
-                self.rounds.advance(now)
-            return 'done'
+            return self.rounds.on_ack(message, session, index, now)
         if s is None or session > s.id:
             return 'wait'
         # Round indices are numbered by view (docs/market.md, section 1): a later index is
@@ -282,5 +296,7 @@ class MarketAgent:
                                     view))
 
     def _publish(self, message: Message) -> None:
+        if isinstance(message, (Award, Ack)):
+            self.ledger.hear(message)
         self.sent[type(message).__name__.lower()] += 1
         self.bus.publish(message)

@@ -18,12 +18,14 @@ class Bidder:
     def valuer(self):
         return self.holdings.valuer
 
-    def sheet(self, s: Session, r: Round, selling: dict[int, Announce], auction: str) -> Bids:
+    def sheet(self, s: Session, r: Round, selling: dict[int, Announce], auction: str,
+              ledger: str) -> Bids:
         """This UAV's offers for the lots of every other seller of the round (kept in
-        ``r.offers`` for checking the awards)."""
+        ``r.offers`` for checking the awards), naming the digest of its ``ledger``."""
         offers = [self._offer(s, r, a, lot) for u, a in sorted(selling.items())
                   if u != self.terms.uav for lot in a.lots]
-        return Bids(auction, self.terms.uav, tuple(o for o in offers if o is not None), r.view)
+        return Bids(auction, self.terms.uav, tuple(o for o in offers if o is not None), r.view,
+                    ledger)
 
     def _offer(self, s: Session, r: Round, a: Announce, lot: Lot) -> Offer | None:
         """This UAV's offer for an announced lot; None if it cannot or would not buy it."""

@@ -16,6 +16,12 @@ from .holdings import Holdings
 from .journal import Journal
 
 
+def answers(ack: Ack, award: Award) -> bool:
+    """The ack answers this award, with its terms."""
+    return (ack.auction, ack.winner, ack.contract, ack.price, ack.swap) == \
+        (award.auction, award.winner, award.contract, award.price, award.swap)
+
+
 class Handshake:
     """This UAV's open sales (awards in escrow, by auction) and its answers to awards."""
 
@@ -55,8 +61,7 @@ class Handshake:
         award = self.open.get(m.auction)
         if award is None:
             return False
-        if (m.winner, m.contract, m.price, m.swap) != (award.winner, award.contract,
-                                                       award.price, award.swap):
+        if not answers(m, award):
             self.dropped['ack that contradicts the award'] += 1
             return False
         self._close(award, m.accepted)
@@ -93,11 +98,13 @@ class Handshake:
 
     # -- the winner's side -----------------------------------------------------------------
 
-    def answer(self, m: Award, offer_and_quote, matched: bool, can_serve) -> None:
+    def answer(self, m: Award, offer_and_quote, matched: bool, can_serve,
+               matching: str = '') -> Ack:
         """Accept the award the matching gave this UAV, if it carries the terms of its own
-        offer and it can still honour it; refuse it otherwise. An award is answered once."""
+        offer and it can still honour it; refuse it otherwise. An award is answered once;
+        the answer names the digest of the ``matching`` it was decided by."""
         if self.answered(m):
-            return
+            return self.journal[(m.auction, Ack)]
         offer, quote = offer_and_quote or (None, None)
         expected = 0.0 if m.trust else getattr(offer, 'price', None)
         if matched and (offer is None or m.price != expected or m.swap != offer.swap):
@@ -109,7 +116,10 @@ class Handshake:
             self.holdings.buy(m, poi, quote, bid=m.swap is None)
             if m.trust:
                 self.placed_value += offer.price
-        self._ack(m, accepted)
+        ack = Ack(m.auction, self.terms.uav, m.seller, m.contract, m.price, accepted, m.swap,
+                  m.view, matching)
+        self.journal.send(ack)
+        return ack
 
     def answered(self, m: Award) -> bool:
         return (m.auction, Ack) in self.journal
@@ -125,7 +135,3 @@ class Handshake:
             self.journal.again(ack, now)
         else:
             self.refuse(m)
-
-    def _ack(self, m: Award, accepted: bool) -> None:
-        self.journal.send(Ack(m.auction, self.terms.uav, m.seller, m.contract, m.price,
-                              accepted, m.swap, m.view))

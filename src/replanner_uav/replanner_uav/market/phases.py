@@ -5,16 +5,17 @@ from __future__ import annotations
 
 from collections import Counter
 
-from replanner_msgs_py.messages import Announce, Award, Bids, Claim, Message, auction_id
+from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Message, auction_id
 
-from . import checks
+from . import checks, conduct
 from .bidder import Bidder
 from .checks import Terms
-from .handshake import Handshake
+from .handshake import Handshake, answers
 from .holdings import Holdings
 from .journal import Journal
+from .ledger import Breach, Ledger
 from .roll import adopt_orphans
-from .rounds import Phase, Round, Session, awarding_sellers, implied, match, sales
+from .rounds import UNMATCHED, Phase, Round, Session, awarding_sellers, implied, match, sales
 from .seller import Seller
 
 
@@ -22,8 +23,9 @@ class Rounds:
     """This UAV's session and the round it is in."""
 
     def __init__(self, terms: Terms, holdings: Holdings, journal: Journal,
-                 handshake: Handshake, events: list, dropped: Counter):
+                 handshake: Handshake, ledger: Ledger, events: list, dropped: Counter):
         self.terms = terms
+        self.ledger = ledger
         self.uav, self.n_uavs, self.config = terms.uav, terms.n_uavs, terms.config
         self.holdings = holdings
         self.journal = journal
@@ -129,6 +131,31 @@ class Rounds:
         _keep(r.awards, m.seller, m, checks.award_contradicts(m, r.announces.get(m.seller)),
               self.dropped)
 
+    def on_ack(self, m: Ack, session: int, index: int, now: float) -> str:
+        """A winner's answer, which every member hears: the seller's handshake takes its
+        own; every member notes the answers to the round's awards in its ledger. 'wait'
+        for an answer to a round this UAV has not matched yet."""
+        closed = self.handshake.on_ack(m)
+        s = self.session
+        if s is None or session > s.id:
+            return 'wait'
+        if session == s.id and not s.done and index >= s.round.index:
+            if index > s.round.index or s.round.phase in UNMATCHED:
+                return 'wait'
+            if s.round.phase is Phase.SETTLE:
+                self._note_ack(m)
+                closed = True
+        if closed:
+            self.advance(now)
+        return 'done'
+
+    def _note_ack(self, m: Ack) -> None:
+        r = self.session.round
+        award = r.awards.get(m.auctioneer)
+        if award is None or m.auctioneer in r.acks or not answers(m, award):
+            return
+        r.acks[m.auctioneer] = m
+
     def _on_claim(self, m: Claim, now: float) -> None:
         s = self.session
         if s.round.phase is not Phase.ROLL or m.uav in s.claims:
@@ -150,8 +177,26 @@ class Rounds:
         if r.phase is Phase.AWARDS:
             return r.awarding - {self.uav} - set(r.awards)
         if r.phase is Phase.SETTLE:
-            return self.handshake.waiting_for(self.auction(r.index))
+            own = self.handshake.waiting_for(self.auction(r.index))
+            if r.purchase is not None:
+                return own      # then this UAV answers its purchase, and hears the rest
+            return own | {a.winner for a in self.unanswered()}
         return self.handshake.waiting_for()         # abandoned
+
+    def unanswered(self) -> list[Award]:
+        """The awards of the round being settled whose answer this UAV has not heard, both
+        parties still members (every member hears every answer before the next round:
+        its ledger, and the checks of section 13, need them all; of a lost party's trade
+        the ledger keeps every outcome possible)."""
+        s, r = self.session, self.session.round
+        return [a for a in self._awarded(r) if a.seller not in r.acks
+                and {a.winner, a.seller} <= s.members and a.winner != self.uav]
+
+    @staticmethod
+    def _awarded(r: Round) -> list[Award]:
+        """The awards of the round's awarding sellers that name another UAV, by seller."""
+        return [a for u, a in sorted(r.awards.items()) if u in r.awarding
+                and a.winner is not None and a.winner != a.seller]
 
     def advance(self, now: float) -> None:
         while self.active and not self.waiting_for():
@@ -219,7 +264,7 @@ class Rounds:
         if not selling:
             self._end_stage(now)
             return
-        sheet = self.bidder.sheet(s, r, selling, self.auction(r.index))
+        sheet = self.bidder.sheet(s, r, selling, self.auction(r.index), self.ledger.digest())
         r.sheets[self.uav] = sheet
         self.journal.send(sheet)
         self._set_phase(Phase.COLLECT, now)
@@ -237,12 +282,14 @@ class Rounds:
             self._end_session(converged=True, now=now)
 
     def _close_collection(self, now: float) -> None:
-        """Every member's bid sheet is in: award a lot, if this UAV is one of the sellers
-        that do."""
+        """Every member's bid sheet is in: check them and the announcements against the
+        ledger (section 13), then award a lot, if this UAV is one of the sellers that do."""
         r = self.session.round
+        self._audit_offers()
         r.awarding = awarding_sellers(r, self.config.min_gain)
         if self.uav in sales(r):
             offers = [(bidder, o) for bidder, sheet in sorted(r.sheets.items())
+                      if bidder in r.members
                       for o in sheet.offers if o.seller == self.uav and self._fits(o)]
             award = self.seller.decide(r, offers, self.uav in r.awarding,
                                        self.auction(r.index))
@@ -252,6 +299,37 @@ class Rounds:
             else:
                 del r.awards[self.uav]      # it sends nothing: no offer could clear
         self._set_phase(Phase.AWARDS, now)
+
+    def _audit_offers(self) -> None:
+        """Convict on the round's offers if every member's ledger agrees with this UAV's;
+        the contracts announced by members not convicted are theirs."""
+        s, r = self.session, self.session.round
+        mine = self.ledger.digest()
+        r.agreed = all(sheet.ledger == mine for u, sheet in r.sheets.items()
+                       if u in r.members)
+        adopter = min(r.members) if s.roll and \
+            r.index == self.terms.first_round(r.view) + 1 else None
+        if r.agreed:
+            self._convict(conduct.offer_breaches(self.ledger, s, r, adopter))
+        for uav, a in sorted(r.announces.items()):
+            if uav not in r.members:
+                continue
+            s.offered.setdefault(uav, set()).update(lot.contract for lot in a.lots)
+            for lot in a.lots:
+                if self.ledger.may_hold(uav, lot.contract, uav == adopter and a.trust):
+                    self.ledger.offered(uav, lot.contract, a.trust)
+
+    def _convict(self, breaches: list[Breach]) -> None:
+        """Stop trading with each member caught, from now on and for the mission."""
+        s, r = self.session, self.session.round
+        for breach in breaches:
+            if breach.uav == self.uav or breach.uav in self.ledger.breaches:
+                continue
+            self.ledger.breaches[breach.uav] = breach
+            s.members.discard(breach.uav)
+            r.members = r.members - {breach.uav}
+            self.events.append(('warning', f'UAV {breach.uav} {breach.offence} (auction '
+                                           f'{breach.auction}); trading without it'))
 
     def _fits(self, offer) -> bool:
         r = self.session.round
@@ -270,6 +348,7 @@ class Rounds:
         r = self.session.round
         awards = [a for u, a in sorted(r.awards.items()) if u in r.awarding]
         r.matched = match(awards)
+        r.matching = conduct.matching_digest(r.matched)
         own = r.award
         if own is not None and own.winner == self.uav and r.matched.get(self.uav) == own:
             self.holdings.keep_placed(own.contract)
@@ -282,12 +361,16 @@ class Rounds:
                     r.purchase = award
                 else:
                     self._answer(award, matched)
+        for seller, award in sorted(r.awards.items()):
+            if seller not in r.awarding and award.winner == self.uav:
+                self.handshake.refuse(award)    # a seller that was not to award (caught)
         self._set_phase(Phase.SETTLE, now)
 
     def _answer(self, award: Award, matched: bool) -> None:
         r = self.session.round
-        self.handshake.answer(award, r.offers.get((award.seller, award.contract)), matched,
-                              self.valuer.can_serve)
+        ack = self.handshake.answer(award, r.offers.get((award.seller, award.contract)),
+                                    matched, self.valuer.can_serve, r.matching)
+        r.acks[award.seller] = ack
 
     def _close_round(self, now: float) -> None:
         """This UAV's own award of the round is answered: a purchase that waited for it is
@@ -296,6 +379,13 @@ class Rounds:
         if r.purchase is not None:
             self._answer(r.purchase, not self.handshake.sold(r.award.auction))
             r.purchase = None
+            if self.waiting_for():
+                return
+        if r.agreed:
+            self._convict(conduct.answer_breaches(r, self._awarded(r), r.matching))
+        for award in r.matched.values():
+            if award.winner == award.seller:
+                self.ledger.placed(award)
         if r.matched:
             s.clear_offers()
         for award in r.matched.values():

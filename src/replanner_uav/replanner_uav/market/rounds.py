@@ -51,8 +51,15 @@ class Round:
     awarding: set = field(default_factory=set)
     matched: dict | None = None
     """The round's trades, seller -> award, as this UAV matched them (None: not yet)."""
+    matching: str = ''
+    """The digest of ``matched`` its answers name."""
     purchase: Award | None = None
     """The award the matching gives this UAV, waiting for its own award to be answered."""
+    acks: dict = field(default_factory=dict)
+    """seller -> the winner's answer to its award, as every member hears it."""
+    agreed: bool = False
+    """Every bid sheet of the round named this UAV's ledger: the members decide on the
+    same public record, and may convict on it (docs/market.md, section 13)."""
 
 
 @dataclass
@@ -70,6 +77,9 @@ class Session:
     claims: dict = field(default_factory=dict)
     tested: set = field(default_factory=set)
     """Contracts this UAV offered since the last trade."""
+    offered: dict = field(default_factory=dict)
+    """member -> the contracts it offered since the last trade (nobody offers one twice
+    between trades)."""
     full: dict = field(default_factory=dict)
     """Each member's full announcement: its first of its own contracts since offers were
     last cleared (it offers them all then), what it offers again after a trade."""
@@ -102,6 +112,7 @@ class Session:
         """A trade, or (``anew``) a new stage or view: every member may offer everything
         again; and in a new stage or view, nobody's full announcement is known yet."""
         self.tested.clear()
+        self.offered.clear()
         self.fresh = None
         if anew:
             self.full.clear()

@@ -1,0 +1,96 @@
+"""Catching a dishonest member (docs/market.md, section 13): the rules every member checks
+of every other, on the round's public messages and the public ledger. Each function
+returns the breaches found; every member that decides the round on the same messages and
+the same ledger finds the same, at the same point of the round, so all stop trading with
+the member from the same round on."""
+from __future__ import annotations
+
+import hashlib
+
+from replanner_msgs_py.messages import Award
+
+from .ledger import Breach, Ledger
+from .rounds import Round, Session
+
+
+def digest(items) -> str:
+    return hashlib.blake2b(repr(items).encode(), digest_size=8).hexdigest()
+
+
+def matching_digest(matched: dict) -> str:
+    """What a winner's ack names of the matching it answered by."""
+    return digest(sorted((seller, a.auction, a.contract, a.winner) for seller, a
+                         in matched.items()))
+
+
+def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None) -> list[Breach]:
+    """With every announcement and bid sheet of the round in: a member that offers a
+    contract the ledger does not give it (``adopter``: the caller of the roll call that
+    opened this view, in its first round, may take what may be nobody's), offers one
+    again before a trade, bids more money than the ledger gives it, or offers a swap of a
+    contract it does not hold."""
+    found = []
+    for uav, a in sorted(r.announces.items()):
+        if uav not in r.members:
+            continue
+        for lot in a.lots:
+            if not ledger.may_hold(uav, lot.contract, adopting=uav == adopter and a.trust):
+                found.append(Breach(uav, 'offered a contract it does not hold', a.auction,
+                                    (a,)))
+                break
+            if lot.contract in s.offered.get(uav, ()):
+                found.append(Breach(uav, 'offered a contract again before a trade',
+                                    a.auction, (a,)))
+                break
+    trust = {u for u, a in r.announces.items() if a.trust}
+    for bidder, sheet in sorted(r.sheets.items()):
+        if bidder not in r.members:
+            continue
+        for o in sheet.offers:
+            if o.swap is not None and not ledger.may_hold(bidder, o.swap):
+                found.append(Breach(bidder, 'offered a swap of a contract it does not hold',
+                                    sheet.auction, (sheet,)))
+                break
+            if o.seller not in trust and not ledger.can_pay(bidder, o.price):
+                found.append(Breach(bidder, 'offered more money than it has', sheet.auction,
+                                    (sheet,)))
+                break
+    return _first_each(found)
+
+
+def answer_breaches(r: Round, awards: list[Award], mine: str) -> list[Breach]:
+    """With every award of the round answered: a winner that answered by the same matching
+    as this member (``mine``: its digest) and refused a trade of it carrying its own
+    offer's terms (an honest winner always accepts one: its offers were capped by its
+    capital and priced on its tour at the start of the round), unless its own award was
+    accepted; or accepted an award the matching does not give it."""
+    found = []
+    sold = {a.seller for a in awards if (ack := r.acks.get(a.seller)) and ack.accepted}
+    for award in awards:
+        ack = r.acks.get(award.seller)
+        if ack is None or ack.matching != mine:
+            continue
+        matched = r.matched.get(award.seller) == award
+        if matched and not ack.accepted and award.winner not in sold \
+                and _own_terms(r, award):
+            found.append(Breach(award.winner, 'refused an award it won', award.auction,
+                                (award, ack, r.sheets[award.winner])))
+        elif not matched and ack.accepted:
+            found.append(Breach(award.winner, 'accepted an award the matching does not give '
+                                'it', award.auction, (award, ack)))
+    return _first_each(found)
+
+
+def _own_terms(r: Round, award: Award) -> bool:
+    sheet = r.sheets.get(award.winner)
+    offer = next((o for o in getattr(sheet, 'offers', ()) if (o.seller, o.contract)
+                  == (award.seller, award.contract)), None)
+    return offer is not None and award.swap == offer.swap \
+        and (award.trust or award.price == offer.price)
+
+
+def _first_each(found: list[Breach]) -> list[Breach]:
+    first: dict[int, Breach] = {}
+    for breach in found:
+        first.setdefault(breach.uav, breach)
+    return list(first.values())

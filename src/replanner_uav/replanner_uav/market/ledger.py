@@ -1,0 +1,196 @@
+"""The public ledger (docs/market.md, section 13): who holds which contract and how much
+money each member has, as every member can tell from public facts alone (the initial deal,
+the configured capital, the world's signed ticks, and the market's announcements, awards
+and acks, which every member hears).
+
+Where the public facts leave a holding open (a UAV that joined late knows nothing of the
+past; a radio group does not hear the other groups; a winner lost before its answer was
+heard may or may not have taken the contract), the ledger keeps every possible holder,
+or forgets a capital: it never accuses on what it cannot tell.
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+from replanner_msgs_py.messages import Ack, Award, Message, parse_auction
+
+from .handshake import answers
+
+NOBODY = -1
+"""A possible "holder" of a contract that may be held by no live UAV (an orphan)."""
+EPSILON = 1e-6
+"""Prices are rounded to 6 decimals: an honest bid capped at its capital is within this."""
+
+
+@dataclass(frozen=True)
+class Breach:
+    """A member caught breaking the rules, with the signed messages that show it."""
+
+    uav: int
+    offence: str
+    auction: str
+    evidence: tuple[Message, ...]
+
+
+class Ledger:
+    def __init__(self, n_uavs: int, contract_pois, capital: float):
+        self.n_uavs = n_uavs
+        self.contract_pois = tuple(contract_pois)
+        self.start_capital = float(capital)
+        everyone = frozenset(range(n_uavs)) | {NOBODY}
+        self.holders: dict[int, frozenset] = dict.fromkeys(range(len(self.contract_pois)),
+                                                           everyone)
+        """Contract -> its possible holders (one: the ledger knows)."""
+        self.trusted: set[int] = set()
+        """Contracts known to be held in trust (a visit by their holder does not fulfil
+        them)."""
+        self.capital: dict[int, float | None] = dict.fromkeys(range(n_uavs))
+        """Each UAV's money (None: the ledger cannot tell)."""
+        self.live: set[int] | None = None
+        """The live UAVs of the last session (None: none yet)."""
+        self.sold: dict[int, tuple[int, int]] = {}
+        """Contracts that changed hands in the current session: (seller, buyer). A loss of
+        either leaves the contract to either or nobody: the seller takes it back if the
+        world's notice came before the answer."""
+        self.lost: set[int] = set()
+        """UAVs the world counted lost during the current session."""
+        self.awards: dict[str, Award] = {}
+        self.acks: dict[str, Ack] = {}
+        """The awards and answers heard in the latest sessions, by auction: a trade is
+        entered once both are heard, in whatever order, however late."""
+        self.breaches: dict[int, Breach] = {}
+        """The members caught, with the first breach found (they are out for the mission)."""
+
+    # -- public facts --------------------------------------------------------------------
+
+    def deal(self, shares: dict[int, dict[int, int]]) -> None:
+        """The initial deal: every UAV's share, and the configured capital, are known."""
+        self.holders = dict.fromkeys(self.holders, frozenset({NOBODY}))
+        for uav, held in shares.items():
+            for contract in held:
+                self.holders[contract] = frozenset({uav})
+            self.capital[uav] = self.start_capital
+        self.live = set(shares)
+
+    def begin(self, members, live, remaining, visited) -> None:
+        """A session opens (the world's tick): UAVs that joined hold nothing; the UAVs out
+        of this radio group may have traded among themselves; fulfilled contracts go."""
+        live = set(live)
+        if self.live is not None:
+            for uav in live - self.live:
+                self._forget(uav)           # joined since: it holds nothing
+                self.capital[uav] = self.start_capital
+        for uav in set(range(self.n_uavs)) - live:
+            self._forget(uav)
+        self.live = live
+        outside = live - set(members)
+        if outside:
+            for contract, held in self.holders.items():
+                if held & (outside | {NOBODY}):
+                    self.holders[contract] = held | outside
+            self.capital.update(dict.fromkeys(outside))
+        self._drop(remaining, visited)
+        self.sold.clear()
+        self.lost.clear()
+
+    def _drop(self, remaining, visited) -> None:
+        for contract, poi in enumerate(self.contract_pois):
+            held = self.holders[contract]
+            if remaining and remaining[poi] <= 0:
+                self.holders[contract] = frozenset({NOBODY})
+                self.trusted.discard(contract)
+            elif visited and contract not in self.trusted \
+                    and any(u != NOBODY and poi in visited[u] for u in held):
+                # A visit fulfils the visitor's own contract (it drops it).
+                self.holders[contract] = held - {u for u in held if u != NOBODY
+                                                 and poi in visited[u]} | {NOBODY}
+
+    def lose(self, uavs) -> None:
+        """The world counts ``uavs`` lost: what they held is nobody's. A contract that one
+        of them bought or sold this session (now, or when the answer is heard) may be with
+        either party or nobody: a seller takes it back if the world's notice reached it
+        before the answer."""
+        self.lost |= set(uavs)
+        for uav in uavs:
+            self._forget(uav)
+        for contract in self.sold:
+            self._unsure(contract)
+
+    def _unsure(self, contract: int) -> None:
+        seller, buyer = self.sold[contract]
+        if self.lost & {seller, buyer}:
+            self.holders[contract] = frozenset({seller, buyer, NOBODY}) - self.lost
+            self.capital.update(dict.fromkeys({seller, buyer} - self.lost))
+
+    def _forget(self, uav: int) -> None:
+        for contract, held in self.holders.items():
+            if uav in held:
+                self.holders[contract] = (held - {uav}) | {NOBODY}
+
+    # -- the market's public messages ----------------------------------------------------
+
+    def may_hold(self, uav: int, contract: int, adopting: bool = False) -> bool:
+        """``uav`` may hold ``contract``; the caller of a roll call (``adopting``) may also
+        take one that may be nobody's."""
+        held = self.holders[contract]
+        return uav in held or (adopting and NOBODY in held)
+
+    def offered(self, uav: int, contract: int, trust: bool) -> None:
+        """``uav`` announced ``contract`` and nobody caught it: it holds it."""
+        self.holders[contract] = frozenset({uav})
+        (self.trusted.add if trust else self.trusted.discard)(contract)
+
+    def hear(self, message: Award | Ack) -> None:
+        """An award or an answer (heard, or sent): the trade is entered once both are in."""
+        kept = self.awards if isinstance(message, Award) else self.acks
+        if message.auction in kept:
+            return
+        kept[message.auction] = message
+        award, ack = self.awards.get(message.auction), self.acks.get(message.auction)
+        if award is not None and ack is not None and ack.accepted and answers(ack, award):
+            self._trade(award)
+
+    def forget_before(self, session: int) -> None:
+        for kept in (self.awards, self.acks):
+            for auction in [a for a in kept if parse_auction(a)[0] < session]:
+                del kept[auction]
+
+    def _trade(self, award: Award) -> None:
+        """An accepted award moves the contract (and the swap's) and the price."""
+        self.holders[award.contract] = frozenset({award.winner})
+        self.trusted.discard(award.contract)
+        self.sold[award.contract] = (award.seller, award.winner)
+        if award.swap is not None:
+            self.holders[award.swap] = frozenset({award.seller})
+            self.sold[award.swap] = (award.winner, award.seller)
+        if not award.trust:
+            self._pay(award.winner, -award.price)
+            self._pay(award.seller, award.price)
+        for contract in (award.contract, award.swap):
+            if contract is not None:
+                self._unsure(contract)
+
+    def placed(self, award: Award) -> None:
+        """A seller placed a contract in trust with itself (the matching says so)."""
+        self.trusted.discard(award.contract)
+
+    def _pay(self, uav: int, amount: float) -> None:
+        if self.capital[uav] is not None:
+            self.capital[uav] += amount
+
+    def can_pay(self, uav: int, price: float) -> bool:
+        capital = self.capital[uav]
+        return capital is None or price <= capital + EPSILON
+
+    def certain(self) -> dict[int, int]:
+        """Contract -> holder, for the contracts whose holder the ledger knows."""
+        return {c: next(iter(h)) for c, h in self.holders.items()
+                if len(h) == 1 and NOBODY not in h}
+
+    def digest(self) -> str:
+        """What two members compare to tell their ledgers agree."""
+        state = (sorted((c, sorted(h)) for c, h in self.holders.items()), sorted(self.trusted),
+                 sorted((u, None if v is None else round(v, 6))
+                        for u, v in self.capital.items()))
+        return hashlib.blake2b(repr(state).encode(), digest_size=8).hexdigest()

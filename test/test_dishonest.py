@@ -1,0 +1,127 @@
+"""A member with valid keys that breaks the rules (docs/market.md, section 13): every honest
+member catches it on the public record, stops trading with it from the same round on, and
+loses nothing; the session ends within a bound no member's behaviour can raise."""
+from dataclasses import replace
+
+import pytest
+
+from replanner_msgs_py.messages import Announce, Bids, Lot
+from replanner_uav.adversary import TOUR_ONLY, ScriptedBus, make_market
+from replanner_uav.config import MarketConfig
+from replanner_uav.invariants import double_holdings, two_trades_in_a_round
+
+PRICED = MarketConfig(offer_timeout=5.0, retry_interval=1.0)
+LIMIT = 200_000
+
+
+def offers_what_it_does_not_hold(bus, liar, agents):
+    """Its announcements carry a lot of a contract another member holds."""
+    theirs = next(c for a in agents if a.uav != liar.uav for c in sorted(a.wallet.contracts))
+    poi = liar.contract_pois[theirs]
+
+    def lie(m):
+        if isinstance(m, Announce) and m.seller == liar.uav and not m.roll and not m.trust \
+                and not any(lot.contract == theirs for lot in m.lots):
+            return replace(m, lots=m.lots + (Lot(theirs, poi, 10.0, 5.0, 0.0),))
+        return m
+    return lie
+
+
+def pays_more_than_it_has(bus, liar, agents):
+    """Every offer of its sheets is twice its capital."""
+    def lie(m):
+        if isinstance(m, Bids) and m.bidder == liar.uav:
+            return replace(m, offers=tuple(replace(o, price=2 * liar.config.capital)
+                                           for o in m.offers))
+        return m
+    return lie
+
+
+def refuses_what_it_wins(bus, liar, agents):
+    """It bids, and refuses every award it wins (it cannot take anything)."""
+    liar.holdings.can_take = lambda award, poi: False
+    return None
+
+
+def offers_again_and_again(bus, liar, agents):
+    """It announces the same lots round after round, as if it never offered them."""
+    original = liar.rounds.seller.lots
+
+    def lots(s):
+        s.tested.clear()
+        return original(s)
+    liar.rounds.seller.lots = lots
+    return None
+
+
+BEHAVIOURS = {
+    'offered a contract it does not hold': offers_what_it_does_not_hold,
+    'offered more money than it has': pays_more_than_it_has,
+    'refused an award it won': refuses_what_it_wins,
+    'offered a contract again before a trade': offers_again_and_again,
+}
+
+
+def run_with_liar(behaviour, n, pois, seed, config):
+    bus = ScriptedBus()
+    agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
+    liar = agents[seed % n]
+    lie = BEHAVIOURS[behaviour](bus, liar, agents)
+    if lie is not None:
+        publish = bus.publish
+        bus.publish = lambda m: publish(lie(m) if m.sender == liar.uav else m)
+    for agent in agents:
+        agent.begin(0, range(n), 0.0, [1] * pois)
+    honest = [a for a in agents if a is not liar]
+    for _ in range(LIMIT):
+        if not any(a.active for a in honest):
+            break
+        if bus.inflight:
+            bus.deliver(0)
+        else:
+            bus.now += 1.0
+            for agent in agents:
+                agent.tick(bus.now)
+        assert double_holdings(honest) == [] and two_trades_in_a_round(honest) == []
+    return agents, liar, honest
+
+
+CASES = [(n, pois, seed) for n in (3, 4) for pois in (4, 6) for seed in range(4)]
+
+
+@pytest.mark.parametrize('behaviour', sorted(BEHAVIOURS))
+def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
+    caught = 0
+    for n, pois, seed in CASES:
+        config = PRICED if behaviour == 'offered a contract again before a trade' else TOUR_ONLY
+        agents, liar, honest = run_with_liar(behaviour, n, pois, seed, config)
+        assert not any(a.active for a in honest), [a.progress for a in honest]
+        verdicts = {a.uav: a.breaches.get(liar.uav) for a in honest}
+        # No honest member is ever convicted; the liar is caught by all or, if its lie never
+        # showed (it had nothing to lie about), by none.
+        assert all(set(a.breaches) <= {liar.uav} for a in honest), verdicts
+        found = {b.offence for b in verdicts.values() if b is not None}
+        if found:
+            caught += 1
+            assert all(b is not None for b in verdicts.values()), verdicts
+            assert found == {behaviour}
+            evidence = {b.evidence for b in verdicts.values()}
+            assert len(evidence) == 1 and all(m.sender == liar.uav or m.sender in verdicts
+                                              for m in next(iter(evidence)))
+        # Nothing lost for the honest: every contract not the liar's is held once by them.
+        theirs = {c for a in honest for c in {*a.wallet.contracts, *a.trust, *a.escrow}}
+        assert all(len(h) == 1 for h in (a.ledger.holders[c] for a in honest for c in theirs))
+        assert not any(a.escrow for a in honest)
+        # Money only moves between honest members once the liar is out.
+        assert all(a.wallet.capital >= 0 for a in honest)
+        # The session's rounds: within the bound a stage's trades imply, whatever the liar.
+        trades = sum(a.trades + a.placements for a in honest)
+        contracts = pois
+        rounds = max(a.session.round.index for a in honest) + 1
+        assert rounds <= 2 * (trades + 1) * (contracts + 1), (rounds, trades)
+    if behaviour == 'offered a contract again before a trade':
+        # Own lots offered again are neutralised before any check: after a round without a
+        # trade the others imply an empty announcement for it, and what it sends instead
+        # is dropped (section 4); only contracts in trust could be offered again.
+        return
+    assert caught >= len(CASES) // 2, caught
