@@ -125,3 +125,15 @@ def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
         # is dropped (section 4); only contracts in trust could be offered again.
         return
     assert caught >= len(CASES) // 2, caught
+
+
+def test_an_honest_bid_of_all_its_capital_is_one_it_can_pay():
+    """Prices travel rounded to 6 decimals. A bidder capped at a capital such as
+    635.5384779999999 used to offer 635.538478, then refuse the award it won (it could not
+    pay) and, with a public ledger, be convicted of refusing a win: a 3-UAV evaluation
+    map stalled so. Its offer now never exceeds its capital."""
+    agent = make_market(2, 2, [1, 1], 60, 0, TOUR_ONLY)[0]
+    for capital in (635.5384779999999, 0.1 + 0.2, 1e-7, 4000.0):
+        agent.holdings.capital = capital
+        price = agent.rounds.bidder._affordable(10_000.0)
+        assert price <= capital and capital - price < 2e-6 and round(price, 6) == price

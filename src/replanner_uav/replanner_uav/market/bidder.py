@@ -47,10 +47,21 @@ class Bidder:
         offers."""
         config = self.terms.config
         finish_price = config.rebalance_price if stage else config.makespan_price
-        price = min(self.valuer.marginal(poi, quote, finish_price), self.holdings.capital)
-        if trust:
-            return round(float(max(price, -self.terms.max_price)), 6)
-        return round(float(price), 6) if price > 0 else None
+        price = self.valuer.marginal(poi, quote, finish_price)
+        if trust:       # paid nothing: the price only ranks the offers
+            return round(float(max(min(price, self.holdings.capital),
+                                   -self.terms.max_price)), 6)
+        return self._affordable(price) if price > 0 else None
+
+    def _affordable(self, price: float) -> float:
+        """The price as a message carries it (6 decimals), capped by the capital: rounding
+        must not lift it above the capital, or the bidder could not honour its own offer
+        (and every member would see it bid more than it has)."""
+        capital = self.holdings.capital
+        price = round(float(min(price, capital)), 6)
+        while price > capital:
+            price = round(price - 1e-6, 6)
+        return price
 
     def _swap_offer(self, s: Session, a: Announce, lot: Lot, quote) -> Offer | None:
         """In a rebalancing stage, a member that would not buy the contract outright may
@@ -65,5 +76,5 @@ class Bidder:
         if found is None:
             return None
         out, value, finish, after = found
-        price = round(float(min(value, self.holdings.capital)), 6)
+        price = self._affordable(value)
         return Offer(a.seller, lot.contract, price, own[out], round(finish, 6), round(after, 6))
