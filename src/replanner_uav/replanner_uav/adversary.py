@@ -15,6 +15,7 @@ and the session must end and a roll call leave every contract with exactly one l
 from __future__ import annotations
 
 from collections import Counter, defaultdict
+from dataclasses import replace
 
 import numpy as np
 from hypothesis import strategies as st
@@ -165,14 +166,19 @@ class MarketMachine(RuleBasedStateMachine):
                 k=st.integers(1, 2), priced=st.booleans(), roll=st.booleans(),
                 lost_first=st.one_of(st.none(), st.integers(0, 3)),
                 told_first=st.sets(st.integers(0, 3)),
-                blind=st.sets(st.tuples(st.integers(0, 3), st.integers(0, 5)), max_size=6))
-    def start(self, n_uavs, n_pois, seed, k, priced, roll, lost_first, told_first, blind):
+                blind=st.sets(st.tuples(st.integers(0, 3), st.integers(0, 5)), max_size=6),
+                capital=st.sampled_from([None, 3.1415926535, 47.000000049]))
+    def start(self, n_uavs, n_pois, seed, k, priced, roll, lost_first, told_first, blind,
+              capital):
         """A market session; with ``lost_first``, that UAV dies as it begins, and the
         members of ``told_first`` begin already knowing (their first tick counted it);
         each (UAV, POI) of ``blind``: that UAV's table cannot fly to that POI (its
-        contracts go into trust, and some may be nobody's to serve)."""
+        contracts go into trust, and some may be nobody's to serve); ``capital`` (not a
+        round sum, and small enough that bids are capped by it) replaces the configured."""
         config = MarketConfig(offer_timeout=5.0, retry_interval=1.0) if priced else \
             TOUR_ONLY
+        if capital is not None:
+            config = replace(config, capital=capital)
         self.config = config
         self.redundancy = [min(k, n_uavs - 1)] * n_pois
         self.contracts = sum(self.redundancy)
