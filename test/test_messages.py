@@ -133,8 +133,7 @@ def test_the_seller_of_every_answer_is_within_what_dds_filters_on():
     from replanner_msgs_py.messages import ADDRESSED
     big = 10 ** 17
     auction = '9' * 11 + ':' + '9' * 12
-    worst = [Ack(auction, big, big, big, -1.234567890123e300, False, big),
-             Claim(auction, big, big, tuple(range(1000))), Nudge(auction, big, big)]
+    worst = [Claim(auction, big, big, tuple(range(1000))), Nudge(auction, big, big)]
     assert {type(m) for m in worst} == set(ADDRESSED)
     for message in worst:
         text = encode(Envelope(big, big, message), lambda data: 'A' * 88)

@@ -267,10 +267,11 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                   contracts=[10**6], trust=[], idle=True)],
             'market/heartbeat': [wire('heartbeat', 99, uav=99, step=0, contracts=[],
                                       capital=1.0, trading=False)],
-            # An ack reaches only its seller: one to each UAV.
-            'market/ack': [wire('ack', 77, auction=f'0:{u}', winner=77, auctioneer=u,
-                                contract=0, price=1.0, accepted=True, swap=None, view=0)
-                           for u in range(len(uavs))],
+            # Acks reach every UAV (each keeps the public ledger): one from a UAV that
+            # does not exist, well formed, so that the member check drops it.
+            'market/ack': [wire('ack', 77, auction='0:0', winner=77, auctioneer=0,
+                                contract=0, price=1.0, accepted=True, swap=None, view=0,
+                                matching='')],
         }
         for topic, pub in pubs.items():
             for text in undecodable:
@@ -285,10 +286,10 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
                                 if why.startswith('bad '))
             bad_uavs = [sum(u.link.bad.values()) for u in uavs]
             checked_uavs = [sum(u.agent.dropped.values()) for u in uavs]
-            # Undecodable text is addressed to nobody: the UAVs see it on their 4 topics not
+            # Undecodable text is addressed to nobody: the UAVs see it on their 5 topics not
             # filtered (the world on all 7 it hears).
             return bad_world >= 5 * 7 and checked_world >= 4 \
-                and all(b >= 5 * 4 for b in bad_uavs) and all(c >= 3 for c in checked_uavs)
+                and all(b >= 5 * 5 for b in bad_uavs) and all(c >= 3 for c in checked_uavs)
         assert spin_until(executor, counted, timeout=20.0), (
             world.link.bad, world.controller.dropped, [u.agent.dropped for u in uavs])
         # The world says what it dropped, by reason, on world/state.
