@@ -43,6 +43,29 @@ def refuses_what_it_wins(bus, liar, agents):
     return None
 
 
+def refuses_as_if_it_had_left_the_view(bus, liar, agents):
+    """It refuses every award it wins, saying it never matched the round (as an honest
+    member says after a view change made it abandon the round), and trades on."""
+    answer = liar.handshake.answer
+
+    def refuse(m, offer_and_quote, matched, can_serve, matching=''):
+        return answer(m, None, False, None)
+    liar.handshake.answer = refuse
+    return None
+
+
+def refuses_naming_another_matching(bus, liar, agents):
+    """It refuses every award it wins and names a matching nobody computed: as an honest
+    member would whom a third member's two versions of a message made match otherwise.
+    Nobody can convict it of that; it must still not keep the session going."""
+    answer = liar.handshake.answer
+
+    def refuse(m, offer_and_quote, matched, can_serve, matching=''):
+        return answer(m, None, False, None, 'not the matching')
+    liar.handshake.answer = refuse
+    return None
+
+
 def offers_again_and_again(bus, liar, agents):
     """It announces the same lots round after round, as if it never offered them."""
     original = liar.rounds.seller.lots
@@ -58,7 +81,17 @@ BEHAVIOURS = {
     'offered a contract it does not hold': offers_what_it_does_not_hold,
     'offered more money than it has': pays_more_than_it_has,
     'refused an award it won': refuses_what_it_wins,
+    'refused an award it won, as if it had left the view': refuses_as_if_it_had_left_the_view,
     'offered a contract again before a trade': offers_again_and_again,
+    'refused, naming another matching': refuses_naming_another_matching,
+}
+NOT_CAUGHT = {
+    # Own lots offered again are neutralised before any check: after a round without a
+    # trade the others imply an empty announcement for it, and what it sends instead is
+    # dropped (section 4); only contracts in trust could be offered again.
+    'offered a contract again before a trade',
+    # A refused trade is no trade: it opens no offers, so the stage still ends.
+    'refused, naming another matching',
 }
 
 
@@ -119,10 +152,7 @@ def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
         contracts = pois
         rounds = max(a.session.round.index for a in honest) + 1
         assert rounds <= 2 * (trades + 1) * (contracts + 1), (rounds, trades)
-    if behaviour == 'offered a contract again before a trade':
-        # Own lots offered again are neutralised before any check: after a round without a
-        # trade the others imply an empty announcement for it, and what it sends instead
-        # is dropped (section 4); only contracts in trust could be offered again.
+    if behaviour in NOT_CAUGHT:
         return
     assert caught >= len(CASES) // 2, caught
 

@@ -81,6 +81,25 @@ def answer_breaches(r: Round, awards: list[Award], mine: str) -> list[Breach]:
     return _first_each(found)
 
 
+def unmatched_refusals(r: Round, awards: list[Award]) -> dict:
+    """Winner -> (award, refusal) for the trades of the matching refused by a winner that
+    says it never matched the round (an honest winner does so only when a view change
+    made it abandon the round: it then trades in the new view only)."""
+    return {a.winner: (a, ack) for a in awards if r.matched.get(a.seller) == a
+            and (ack := r.acks.get(a.seller)) is not None and not ack.accepted
+            and ack.matching == ''}
+
+
+def went_on(s: Session, r: Round) -> list[Breach]:
+    """A member that refused a trade as if it had abandoned the round, and then announced
+    in that round's view: the refusal was a lie (a trade's parties are never implied,
+    so the announcement is its own, signed)."""
+    return [Breach(uav, 'refused an award it won, as if it had left the view', award.auction,
+                   (award, ack, r.announces[uav]))
+            for uav, (award, ack) in sorted(s.refused.items())
+            if award.view == r.view and uav in r.announces and uav in r.members]
+
+
 def _own_terms(r: Round, award: Award) -> bool:
     sheet = r.sheets.get(award.winner)
     offer = next((o for o in getattr(sheet, 'offers', ()) if (o.seller, o.contract)

@@ -259,6 +259,8 @@ class Rounds:
         """Every member announced: a round with no sale ends the stage; otherwise this UAV
         sends its bid sheet."""
         s, r = self.session, self.session.round
+        self._convict(conduct.went_on(s, r))
+        s.refused = {}
         s.note_full(r.announces)
         selling = sales(r)
         if not selling:
@@ -373,22 +375,27 @@ class Rounds:
         r.acks[award.seller] = ack
 
     def _close_round(self, now: float) -> None:
-        """This UAV's own award of the round is answered: a purchase that waited for it is
-        accepted if the award was refused (this UAV did not sell), refused otherwise."""
+        """Every award of the round is answered: a purchase that waited for this UAV's own
+        is accepted if that was refused (this UAV did not sell), refused otherwise. Only
+        trades that happened (every member heard their answers) open the offers again:
+        a member that refuses what it wins cannot keep a stage going."""
         s, r = self.session, self.session.round
         if r.purchase is not None:
             self._answer(r.purchase, not self.handshake.sold(r.award.auction))
             r.purchase = None
             if self.waiting_for():
                 return
+        s.refused = conduct.unmatched_refusals(r, self._awarded(r))
         if r.agreed:
             self._convict(conduct.answer_breaches(r, self._awarded(r), r.matching))
-        for award in r.matched.values():
+        r.traded = {seller: a for seller, a in r.matched.items() if a.winner == a.seller
+                    or getattr(r.acks.get(seller), 'accepted', False)}
+        for award in r.traded.values():
             if award.winner == award.seller:
                 self.ledger.placed(award)
-        if r.matched:
-            s.clear_offers()
-        for award in r.matched.values():
+        if r.traded:
+            s.clear_offers()    # a trade: every member may offer everything again
+        for award in r.traded.values():
             s.moves[award.contract] += 1
             if award.swap is not None:
                 s.moves[award.swap] += 1

@@ -53,6 +53,8 @@ class Round:
     """The round's trades, seller -> award, as this UAV matched them (None: not yet)."""
     matching: str = ''
     """The digest of ``matched`` its answers name."""
+    traded: dict = field(default_factory=dict)
+    """The matched trades that happened (accepted, or placed with the seller itself)."""
     purchase: Award | None = None
     """The award the matching gives this UAV, waiting for its own award to be answered."""
     acks: dict = field(default_factory=dict)
@@ -80,6 +82,9 @@ class Session:
     offered: dict = field(default_factory=dict)
     """member -> the contracts it offered since the last trade (nobody offers one twice
     between trades)."""
+    refused: dict = field(default_factory=dict)
+    """member -> (award, refusal) of the last round: a trade it refused as if a view
+    change had made it abandon the round (see :func:`.conduct.went_on`)."""
     full: dict = field(default_factory=dict)
     """Each member's full announcement: its first of its own contracts since offers were
     last cleared (it offers them all then), what it offers again after a trade."""
@@ -175,7 +180,7 @@ def implied(previous: Round | None, r: Round, s: Session, n_uavs: int) -> dict[i
         return {}
     busy = {u for award in previous.matched.values() for u in (award.seller, award.winner)}
     return {u: _announce(s.id, r.index * n_uavs + u, u,
-                         s.full[u].lots if previous.matched else (), s.stage, r.view)
+                         s.full[u].lots if previous.traded else (), s.stage, r.view)
             for u, a in sorted(previous.announces.items())
             if u in r.members and u not in busy and not a.trust and not a.roll
             and a.stage == s.stage and u in s.full and u not in s.entrusted}
