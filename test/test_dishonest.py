@@ -167,3 +167,64 @@ def test_an_honest_bid_of_all_its_capital_is_one_it_can_pay():
         agent.holdings.capital = capital
         price = agent.rounds.bidder._affordable(10_000.0)
         assert price <= capital and capital - price < 2e-6 and round(price, 6) == price
+
+
+def test_a_mission_lists_the_member_caught_with_the_evidence(small_scenario, small_tables,
+                                                             monkeypatch):
+    """Flown in-process with the world: one UAV refuses every award it wins. The others
+    catch it, tell the world in their heartbeats, and the result lists it, who reported
+    it, and the signed messages the world heard that show it; the mission still ends."""
+    from conftest import small_settings
+    from replanner_uav.market.handshake import Handshake
+    from replanner_uav.mission import fly
+    liar = 0
+    answer = Handshake.answer
+
+    def refuse(self, m, offer_and_quote, matched, can_serve, matching=''):
+        if self.terms.uav == liar:
+            return answer(self, m, offer_and_quote, matched, lambda poi: False, matching)
+        return answer(self, m, offer_and_quote, matched, can_serve, matching)
+    monkeypatch.setattr(Handshake, 'answer', refuse)
+    result = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
+    excluded = result['market_excluded']
+    assert [e['uav'] for e in excluded] == [liar], excluded
+    entry = excluded[0]
+    assert entry['offence'] == 'refused an award it won'
+    assert entry['reported_by'] == [u for u in range(small_scenario.n_uavs) if u != liar]
+    kinds = {(m['type'], m.get('winner')) for m in entry['evidence']}
+    assert ('award', liar) in kinds and ('ack', liar) in kinds, kinds
+    # Every other UAV caught it: the world counted it lost, its contracts were re-placed,
+    # and the mission ended with every POI served and no audit breach.
+    assert result['market_breaches'] == [] and result['unserved'] == []
+    assert result['gc'] == 100.0
+
+
+def test_one_members_word_excludes_nobody(small_scenario, small_tables, monkeypatch):
+    """A liar's heartbeat accuses an honest UAV, at once as a UAV tells a catch: the
+    result lists the accusation with its one reporter, and the world takes nobody out for
+    it (it needs every other UAV's word), so the mission is flown as without it."""
+    from conftest import small_settings
+    from replanner_msgs_py.messages import Caught
+    from replanner_uav.agent import UavAgent
+    from replanner_uav.mission import fly
+    from replanner_uav.uav import UavBrain
+    honest = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
+    heartbeat, tell = UavBrain.heartbeat, UavAgent._tell_caught
+
+    def accuse(self, step, trading):
+        beat = heartbeat(self, step, trading)
+        if self.uav != 0:
+            return beat
+        return replace(beat, caught=(Caught(1, 'offered a contract it does not hold', '0:1'),))
+
+    def tell_at_once(self, now):
+        if self.uav == 0 and self.flying and not self.told_caught:
+            self.told_caught = 1
+            self.heartbeat(now)
+        tell(self, now)
+    monkeypatch.setattr(UavBrain, 'heartbeat', accuse)
+    monkeypatch.setattr(UavAgent, '_tell_caught', tell_at_once)
+    result = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
+    assert [(e['uav'], e['reported_by']) for e in result['market_excluded']] == [(1, [0])]
+    assert {k: v for k, v in result.items() if k != 'market_excluded'} == \
+        {k: v for k, v in honest.items() if k != 'market_excluded'}

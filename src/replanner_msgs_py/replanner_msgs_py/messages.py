@@ -201,6 +201,16 @@ class Ack:
 
 
 @dataclass(frozen=True)
+class Caught:
+    """A member a UAV caught breaking the market's rules, and no longer trades with: what
+    it did, and the auction whose messages show it (docs/market.md, section 13)."""
+
+    uav: int
+    offence: str
+    auction: str
+
+
+@dataclass(frozen=True)
 class Heartbeat:
     """A UAV is alive, with its holdings for anyone watching. ``step`` is the step it last
     flew, -1 while it is not flying (before its first tick, or after the world counted it
@@ -212,6 +222,8 @@ class Heartbeat:
     capital: float
     trading: bool
     """A market session is under way: the holdings may be mid-trade."""
+    caught: tuple[Caught, ...] = ()
+    """The members this UAV caught breaking the rules (the world lists them)."""
 
     @property
     def sender(self) -> int:
@@ -325,10 +337,14 @@ class Envelope:
 
 
 def to_dict(envelope: Envelope) -> dict:
-    message = envelope.message
+    return {'schema': SCHEMA_VERSION, 'epoch': envelope.epoch, 'seq': envelope.seq,
+            **message_dict(envelope.message)}
+
+
+def message_dict(message: Message) -> dict:
+    """A message as plain data, with its ``type``."""
     body = {k: _plain(v) for k, v in dataclasses.asdict(message).items()}
-    return {'schema': SCHEMA_VERSION, 'type': TYPE_NAMES[type(message)],
-            'epoch': envelope.epoch, 'seq': envelope.seq, **body}
+    return {'type': TYPE_NAMES[type(message)], **body}
 
 
 def _plain(value):

@@ -69,6 +69,8 @@ class UavAgent:
         self.answered = -1
         self.report: ActionReport | None = None
         self.finished = False
+        self.told_caught = 0
+        """How many caught members the world has been told of."""
         self._grouped: tuple | None = None
         """The latest tick and its radio groups."""
         self.placed_roster = -1
@@ -101,6 +103,7 @@ class UavAgent:
             elif isinstance(message, MARKET_TYPES) and self.market is not None and self.flying:
                 self._check_member(message.sender)
                 self.market.on_message(message, now)
+            self._tell_caught(now)
             self._try_report(now)
         except InputError as error:
             self.dropped[f'bad {error.field}'] += 1
@@ -113,8 +116,17 @@ class UavAgent:
             self.market.tick(now)
         if now - self._last_heartbeat >= self.heartbeat_period:
             self.heartbeat(now)
+        self._tell_caught(now)
         self._try_report(now)
         return self._flush()
+
+    def _tell_caught(self, now: float) -> None:
+        """A member this UAV caught breaking the market's rules goes to the world at once,
+        in a heartbeat (docs/market.md, section 13)."""
+        caught = 0 if self.market is None else len(self.market.breaches)
+        if caught > self.told_caught:
+            self.told_caught = caught
+            self.heartbeat(now)
 
     def heartbeat(self, now: float) -> None:
         self._last_heartbeat = now

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from replanner_msgs_py.messages import ActionReport, Heartbeat, Tick
+from replanner_msgs_py.messages import ActionReport, Caught, Heartbeat, Tick
 from replanner_world.rules import HOVER, shortest_steps
 from replanner_world.scenario import Scenario
 
@@ -172,9 +172,13 @@ class UavBrain:
                             goal is None)
 
     def heartbeat(self, step: int, trading: bool) -> Heartbeat:
-        """Liveness, with what it holds (its own contracts, in trust and in escrow)."""
+        """Liveness, with what it holds (its own contracts, in trust and in escrow), and the
+        members it caught breaking the market's rules."""
         held = self.wallet.answers_for()
-        return Heartbeat(self.uav, step, held, round(float(self.wallet.capital), 6), trading)
+        caught = () if self.market is None else tuple(
+            Caught(b.uav, b.offence, b.auction) for _, b in sorted(self.market.breaches.items()))
+        return Heartbeat(self.uav, step, held, round(float(self.wallet.capital), 6), trading,
+                         caught)
 
     def act(self, cells: np.ndarray, priorities: list, alive: np.ndarray,
             regroup: int | None = None) -> int:

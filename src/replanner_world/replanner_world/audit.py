@@ -13,7 +13,8 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, parse_auction
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, message_dict,
+                                        parse_auction)
 
 COUNTED = {Bids: 'bid_sheets', Award: 'awards', Claim: 'claims'}
 KEYS = ('auctions', 'lots', 'bid_sheets', 'offers', 'claims', 'awards', 'acks', 'turn_passes',
@@ -28,6 +29,11 @@ class MarketAudit:
         self._heard: set = set()
         self._last: dict[int, list] = {}
         """session -> [the last round heard of it, an award of that round named a winner]."""
+        self._rounds: dict[tuple[int, int], list] = {}
+        """(session, round) -> the messages heard of it, for the latest two sessions: the
+        evidence against a member the UAVs caught."""
+        self.caught: dict[tuple, dict] = {}
+        """(uav, offence, auction) -> what the UAVs reported, with the evidence."""
 
     def hear(self, message) -> None:
         kind = type(message)
@@ -38,6 +44,7 @@ class MarketAudit:
             return
         self._heard.add(key)
         self._follow(message)
+        self._keep(message)
         if kind is Announce:
             name = 'roll_calls' if message.roll else \
                 'auctions' if message.lots else 'turn_passes'
@@ -61,6 +68,33 @@ class MarketAudit:
         if turn // self.n_uavs == last[0] and isinstance(message, Award) \
                 and message.winner is not None:
             last[1] = True
+
+    def _keep(self, message) -> None:
+        session, turn = parse_auction(message.auction)
+        self._rounds.setdefault((session, turn // self.n_uavs), []).append(message)
+        for old in [k for k in self._rounds if k[0] < session - 1]:
+            del self._rounds[old]
+
+    def report_caught(self, reporter: int, caught) -> None:
+        """A UAV's heartbeat names members it caught breaking the rules: list each, with
+        who reported it and the messages the world heard of that auction's round from the
+        member and of the auction itself (kept from the first report)."""
+        for c in caught:
+            key = (c.uav, c.offence, c.auction)
+            entry = self.caught.get(key)
+            if entry is None:
+                session, turn = parse_auction(c.auction)
+                heard = self._rounds.get((session, turn // self.n_uavs), [])
+                entry = self.caught[key] = {
+                    'uav': c.uav, 'offence': c.offence, 'auction': c.auction,
+                    'reported_by': [],
+                    'evidence': [message_dict(m) for m in heard
+                                 if m.auction == c.auction or m.sender == c.uav]}
+            if reporter not in entry['reported_by']:
+                entry['reported_by'] = sorted(entry['reported_by'] + [reporter])
+
+    def excluded(self) -> list[dict]:
+        return [self.caught[k] for k in sorted(self.caught)]
 
     def summary(self) -> dict:
         summary = {key: int(self.counts[key]) for key in KEYS}

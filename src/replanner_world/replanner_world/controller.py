@@ -109,6 +109,8 @@ class WorldController:
         self.seen: set[int] = set()
         """UAVs heard in this mission's epoch (one that then says it is not flying restarted)."""
         self.joining: set[int] = set()
+        self.banned: set[int] = set()
+        """UAVs every other one caught breaking the market's rules: out for the mission."""
         self.admitted: set[int] = set()
         """UAVs let in that have not reported yet (their heartbeats may still say that
         they are not flying)."""
@@ -236,6 +238,24 @@ class WorldController:
             if self.alive[uav] and now - heard > self.params.lost_after:
                 self._lose(uav, f'UAV {uav} is silent: lost at step {self.referee.step}', now)
 
+    def _on_caught(self, beat: Heartbeat, now: float) -> None:
+        """A UAV's heartbeat names members it caught breaking the market's rules. One that
+        every other live UAV names, two at least, is out of the mission: counted lost (its
+        contracts are re-placed by a roll call) and never let in again. The world judges
+        nothing: one member's word (a liar may accuse anyone) changes nothing but the list,
+        so of two UAVs neither can put the other out."""
+        if not beat.caught:
+            return
+        self.referee.audit.report_caught(beat.uav, beat.caught)
+        for entry in self.referee.audit.excluded():
+            uav = entry['uav']
+            others = {u for u in range(self.scenario.n_uavs) if self.alive[u]} - {uav}
+            if self.alive[uav] and len(others) >= 2 and others <= set(entry['reported_by']):
+                self.banned.add(uav)
+                self._lose(uav, f'UAV {uav} {entry["offence"]} (auction {entry["auction"]}): '
+                                f'every other UAV caught it; out of the mission at step '
+                                f'{self.referee.step}', now)
+
     def _lose(self, uav: int, why: str, now: float) -> None:
         self.events.append(('warning', why))
         self.referee.lose(uav)
@@ -273,6 +293,11 @@ class WorldController:
 
     def _on_heartbeat(self, beat: Heartbeat, epoch: int, now: float) -> None:
         self._check_uav(beat.uav)
+        for caught in beat.caught:
+            require(0 <= caught.uav < self.scenario.n_uavs, 'heartbeat.caught.uav',
+                    f'no UAV {caught.uav} in this scenario')
+            require(parse_auction(caught.auction) is not None, 'heartbeat.caught.auction',
+                    'not an auction id')
         if epoch > self.epoch:
             self.dropped['another mission epoch'] += 1
             return
@@ -281,6 +306,7 @@ class WorldController:
             self.last_heard[beat.uav] = now
         if flying:
             self.seen.add(beat.uav)
+            self._on_caught(beat, now)
             return
         if not self.running:
             return
@@ -290,7 +316,7 @@ class WorldController:
         if self.alive[beat.uav] and beat.uav in self.seen and beat.uav not in self.admitted:
             self._lose(beat.uav, f'UAV {beat.uav} restarted: lost at step '
                                  f'{self.referee.step}, it joins again', now)
-        if not self.alive[beat.uav]:
+        if not self.alive[beat.uav] and beat.uav not in self.banned:
             self.joining.add(beat.uav)   # it joins with the next tick
 
     def _on_control(self, control: Control, now: float) -> None:

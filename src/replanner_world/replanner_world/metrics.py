@@ -51,7 +51,8 @@ def build_result(scenario: Scenario, planner: str, world, rewards, messages: dic
 
 RESULT_FIELDS = {'format', 'scenario', 'planner', 'steps', 'ttr', 'gc', 'dt', 'ear',
                  'collisions', 'nfz_violations', 'paths', 'visits', 'messages', 'per_uav',
-                 'market_breaches', 'unserved', 'faults', 'unheld_while_split'}
+                 'market_breaches', 'market_excluded', 'unserved', 'faults',
+                 'unheld_while_split'}
 
 
 def read_result(path) -> dict:

@@ -146,6 +146,7 @@ class Referee:
         result = build_result(self.scenario, self.planner, self.world, self.rewards,
                               self.audit.summary())
         result['market_breaches'] = list(self.breaches)
+        result['market_excluded'] = self.audit.excluded()
         if self.comm_range > 0:
             result['unheld_while_split'] = list(self.unheld_while_split)
         result['unserved'] = self.unserved()
