@@ -5,8 +5,9 @@ from dataclasses import replace
 
 import pytest
 
-from replanner_msgs_py.messages import Announce, Bids, Lot
-from replanner_uav.adversary import TOUR_ONLY, ScriptedBus, make_market
+from replanner_uav.adversary import (EQUIVOCATES, LIES, NOT_CAUGHT, TOUR_ONLY, ScriptedBus,
+                                     make_market)
+from replanner_uav.invariants import honest_convicted, money_problems
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import double_holdings, two_trades_in_a_round
 
@@ -14,99 +15,19 @@ PRICED = MarketConfig(offer_timeout=5.0, retry_interval=1.0)
 LIMIT = 200_000
 
 
-def offers_what_it_does_not_hold(bus, liar, agents):
-    """Its announcements carry a lot of a contract another member holds."""
-    theirs = next(c for a in agents if a.uav != liar.uav for c in sorted(a.wallet.contracts))
-    poi = liar.contract_pois[theirs]
-
-    def lie(m):
-        if isinstance(m, Announce) and m.seller == liar.uav and not m.roll and not m.trust \
-                and not any(lot.contract == theirs for lot in m.lots):
-            return replace(m, lots=m.lots + (Lot(theirs, poi, 10.0, 5.0, 0.0),))
-        return m
-    return lie
+BEHAVIOURS = {offence: lie for offence, lie in LIES.items() if offence != EQUIVOCATES}
 
 
-def pays_more_than_it_has(bus, liar, agents):
-    """Every offer of its sheets is twice its capital."""
-    def lie(m):
-        if isinstance(m, Bids) and m.bidder == liar.uav:
-            return replace(m, offers=tuple(replace(o, price=2 * liar.config.capital)
-                                           for o in m.offers))
-        return m
-    return lie
-
-
-def refuses_what_it_wins(bus, liar, agents):
-    """It bids, and refuses every award it wins (it cannot take anything)."""
-    liar.holdings.can_take = lambda award, poi: False
-    return None
-
-
-def refuses_as_if_it_had_left_the_view(bus, liar, agents):
-    """It refuses every award it wins, saying it never matched the round (as an honest
-    member says after a view change made it abandon the round), and trades on."""
-    answer = liar.handshake.answer
-
-    def refuse(m, offer_and_quote, matched, can_serve, matching=''):
-        return answer(m, None, False, None)
-    liar.handshake.answer = refuse
-    return None
-
-
-def refuses_naming_another_matching(bus, liar, agents):
-    """It refuses every award it wins and names a matching nobody computed: as an honest
-    member would whom a third member's two versions of a message made match otherwise.
-    Nobody can convict it of that; it must still not keep the session going."""
-    answer = liar.handshake.answer
-
-    def refuse(m, offer_and_quote, matched, can_serve, matching=''):
-        return answer(m, None, False, None, 'not the matching')
-    liar.handshake.answer = refuse
-    return None
-
-
-def offers_again_and_again(bus, liar, agents):
-    """It announces the same lots round after round, as if it never offered them."""
-    original = liar.rounds.seller.lots
-
-    def lots(s):
-        s.tested.clear()
-        return original(s)
-    liar.rounds.seller.lots = lots
-    return None
-
-
-BEHAVIOURS = {
-    'offered a contract it does not hold': offers_what_it_does_not_hold,
-    'offered more money than it has': pays_more_than_it_has,
-    'refused an award it won': refuses_what_it_wins,
-    'refused an award it won, as if it had left the view': refuses_as_if_it_had_left_the_view,
-    'offered a contract again before a trade': offers_again_and_again,
-    'refused, naming another matching': refuses_naming_another_matching,
-}
-NOT_CAUGHT = {
-    # Own lots offered again are neutralised before any check: after a round without a
-    # trade the others imply an empty announcement for it, and what it sends instead is
-    # dropped (section 4); only contracts in trust could be offered again.
-    'offered a contract again before a trade',
-    # A refused trade is no trade: it opens no offers, so the stage still ends.
-    'refused, naming another matching',
-}
-
-
-def run_with_liar(behaviour, n, pois, seed, config):
+def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT):
     bus = ScriptedBus()
     agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
     liar = agents[seed % n]
-    lie = BEHAVIOURS[behaviour](bus, liar, agents)
-    if lie is not None:
-        publish = bus.publish
-        bus.publish = lambda m: publish(lie(m) if m.sender == liar.uav else m)
+    forge = LIES[behaviour](liar, agents)
+    bus.forger = None if forge is None else (liar.uav, forge)
     for agent in agents:
         agent.begin(0, range(n), 0.0, [1] * pois)
     honest = [a for a in agents if a is not liar]
-    for _ in range(LIMIT):
+    for _ in range(limit):
         if not any(a.active for a in honest):
             break
         if bus.inflight:
@@ -120,6 +41,28 @@ def run_with_liar(behaviour, n, pois, seed, config):
 
 
 CASES = [(n, pois, seed) for n in (3, 4) for pois in (4, 6) for seed in range(4)]
+
+
+def test_two_versions_of_a_liars_announcements_cost_the_honest_nothing():
+    """A member that sends one member its announcements without their first lot: whatever
+    the honest members then do, after every delivery no contract is held twice among
+    them, none trades twice in a round, money is conserved and nobody honest is
+    convicted (the handshake moves a contract only on its winner's answer)."""
+    for n, pois, seed in CASES:
+        agents, liar, honest = run_with_liar(EQUIVOCATES, n, pois, seed, TOUR_ONLY,
+                                             limit=5_000)
+        assert money_problems(agents, TOUR_ONLY.capital) == []
+        assert honest_convicted(honest, {liar.uav}) == []
+
+
+@pytest.mark.xfail(strict=True, reason='issue 21: two signed versions of one message are not '
+                                       'caught yet; honest members that saw different ones '
+                                       'can wait for each other for good')
+def test_two_versions_of_a_liars_announcements_do_not_stall_the_session():
+    for n, pois, seed in CASES:
+        agents, liar, honest = run_with_liar(EQUIVOCATES, n, pois, seed, TOUR_ONLY,
+                                             limit=5_000)
+        assert not any(a.active for a in honest), (n, pois, seed)
 
 
 @pytest.mark.parametrize('behaviour', sorted(BEHAVIOURS))

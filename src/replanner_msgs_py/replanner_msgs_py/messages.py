@@ -101,8 +101,9 @@ class Bids:
     """The membership view the sender computed this in: the number of UAVs the world's
     tick counts as not alive (see docs/market.md, section 1)."""
     ledger: str = ''
-    """A digest of the sender's public ledger at this round (docs/market.md, section 13):
-    members whose ledgers agree may convict on it."""
+    """A digest of the public record the sender convicts on at this round (its ledger, and
+    what each member offered since the last trade; docs/market.md, section 13): members
+    whose records agree may convict on them."""
 
     @property
     def sender(self) -> int:

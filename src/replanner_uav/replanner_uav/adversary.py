@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import (RuleBasedStateMachine, initialize, invariant, precondition,
                                  rule)
 
-from replanner_msgs_py.messages import Message, Nudge, auction_id, is_for
+from replanner_msgs_py.messages import Announce, Bids, Lot, Message, Nudge, auction_id, is_for
 from replanner_world.reward import RewardConfig
 
 from .config import MarketConfig
@@ -86,6 +86,115 @@ def blind_to(agent: MarketAgent, poi: int) -> None:
                                        model.latency_price), agent.valuer.tour.order)
 
 
+# -- one member with a valid key that lies (docs/market.md, section 13) ------------------------
+
+def offers_what_it_does_not_hold(liar, agents):
+    """Its announcements carry a lot of a contract another member holds."""
+    theirs = next((c for a in agents if a.uav != liar.uav for c in sorted(a.wallet.contracts)),
+                  None)
+    if theirs is None:
+        return None             # nobody else holds anything to lie about
+    poi = liar.contract_pois[theirs]
+
+    def lie(m, receiver):
+        if isinstance(m, Announce) and not m.roll and not m.trust \
+                and not any(lot.contract == theirs for lot in m.lots):
+            return replace(m, lots=m.lots + (Lot(theirs, poi, 10.0, 5.0, 0.0),))
+        return m
+    return lie
+
+
+def pays_more_than_it_has(liar, agents):
+    """Every offer of its sheets is twice its capital."""
+    def lie(m, receiver):
+        if isinstance(m, Bids):
+            return replace(m, offers=tuple(replace(o, price=2 * liar.config.capital)
+                                           for o in m.offers))
+        return m
+    return lie
+
+
+def refuses_what_it_wins(liar, agents):
+    """It bids, and refuses every award it wins (it cannot take anything)."""
+    liar.holdings.can_take = lambda award, poi: False
+    return None
+
+
+def refuses_as_if_it_had_left_the_view(liar, agents):
+    """It refuses every award it wins, saying it never matched the round (as an honest
+    member says after a view change made it abandon the round), and trades on."""
+    answer = liar.handshake.answer
+
+    def refuse(m, offer_and_quote, matched, can_serve, matching=''):
+        return answer(m, None, False, None)
+    liar.handshake.answer = refuse
+    return None
+
+
+def refuses_naming_another_matching(liar, agents):
+    """It refuses every award it wins and names a matching nobody computed: as an honest
+    member would whom a third member's two versions of a message made match otherwise.
+    Nobody can convict it of that; it must still not keep the session going."""
+    answer = liar.handshake.answer
+
+    def refuse(m, offer_and_quote, matched, can_serve, matching=''):
+        return answer(m, None, False, None, 'not the matching')
+    liar.handshake.answer = refuse
+    return None
+
+
+def offers_again_and_again(liar, agents):
+    """It announces the same lots round after round, as if it never offered them."""
+    original = liar.rounds.seller.lots
+
+    def lots(s):
+        s.tested.clear()
+        return original(s)
+    liar.rounds.seller.lots = lots
+    return None
+
+
+def equivocates(liar, agents):
+    """It signs two versions of its announcements: the lowest other member gets them
+    without their first lot, the others as they are (section 13: not caught yet; the
+    honest members must lose nothing all the same)."""
+    first = min(a.uav for a in agents if a is not liar)
+
+    def lie(m, receiver):
+        if isinstance(m, Announce) and m.lots and receiver == first:
+            return replace(m, lots=m.lots[1:])
+        return m
+    return lie
+
+
+EQUIVOCATES = 'signed two different messages for one slot'
+LIES = {
+    'offered a contract it does not hold': offers_what_it_does_not_hold,
+    'offered more money than it has': pays_more_than_it_has,
+    'refused an award it won': refuses_what_it_wins,
+    'refused an award it won, as if it had left the view': refuses_as_if_it_had_left_the_view,
+    'offered a contract again before a trade': offers_again_and_again,
+    'refused, naming another matching': refuses_naming_another_matching,
+    EQUIVOCATES: equivocates,
+}
+"""What a lying member does, by the offence it is caught for: each returns how it alters
+what it sends (``forge(message, receiver)``), or None if it changes its own conduct."""
+NOT_CAUGHT = {
+    # Own lots offered again are neutralised before any check: after a round without a
+    # trade the others imply an empty announcement for it, and what it sends instead is
+    # dropped (section 4); only contracts in trust could be offered again.
+    'offered a contract again before a trade',
+    # A refused trade is no trade: it opens no offers, so the stage still ends.
+    'refused, naming another matching',
+    EQUIVOCATES,
+}
+"""Lies that are harmless rather than caught."""
+MACHINE_LIES = {lie for lie in LIES if lie != EQUIVOCATES}
+"""The lies the state machine draws: two signed versions of one message can still make
+honest members wait for each other (docs/market.md, section 13), so that one is tested
+for safety alone (test/test_dishonest.py)."""
+
+
 # -- a bus the adversary drives ---------------------------------------------------------------
 
 class ScriptedBus:
@@ -101,6 +210,9 @@ class ScriptedBus:
         """Everything published, for copies that come back late."""
         self.now = 0.0
         self.deliveries = 0
+        self.forger: tuple[int, object] | None = None
+        """(UAV, forge): what that member sends, each receiver gets as
+        ``forge(message, receiver)`` (a member with a valid key signs what it likes)."""
 
     def attach(self, agent: MarketAgent) -> None:
         self.agents[agent.uav] = agent
@@ -109,8 +221,9 @@ class ScriptedBus:
         if message.sender in self.crashed:
             return
         self.history.append(message)
-        self.inflight += [(r, message) for r in self.receivers(message)
-                          if (message.sender, r) not in self.cut]
+        forge = self.forger[1] if self.forger and self.forger[0] == message.sender else None
+        self.inflight += [(r, message if forge is None else forge(message, r))
+                          for r in self.receivers(message) if (message.sender, r) not in self.cut]
 
     def receivers(self, message: Message) -> list[int]:
         return [u for u in sorted(self.agents) if is_for(message, u)]
@@ -167,14 +280,17 @@ class MarketMachine(RuleBasedStateMachine):
                 lost_first=st.one_of(st.none(), st.integers(0, 3)),
                 told_first=st.sets(st.integers(0, 3)),
                 blind=st.sets(st.tuples(st.integers(0, 3), st.integers(0, 5)), max_size=6),
-                capital=st.sampled_from([None, 3.1415926535, 47.000000049]))
+                capital=st.sampled_from([None, 3.1415926535, 47.000000049]),
+                liar=st.one_of(st.none(), st.tuples(st.integers(0, 3),
+                                                     st.sampled_from(sorted(MACHINE_LIES)))))
     def start(self, n_uavs, n_pois, seed, k, priced, roll, lost_first, told_first, blind,
-              capital):
+              capital, liar):
         """A market session; with ``lost_first``, that UAV dies as it begins, and the
         members of ``told_first`` begin already knowing (their first tick counted it);
         each (UAV, POI) of ``blind``: that UAV's table cannot fly to that POI (its
         contracts go into trust, and some may be nobody's to serve); ``capital`` (not a
-        round sum, and small enough that bids are capped by it) replaces the configured."""
+        round sum, and small enough that bids are capped by it) replaces the configured;
+        ``liar``: (member, lie) one member lies so, with its valid key (section 13)."""
         config = MarketConfig(offer_timeout=5.0, retry_interval=1.0) if priced else \
             TOUR_ONLY
         if capital is not None:
@@ -187,6 +303,8 @@ class MarketMachine(RuleBasedStateMachine):
         for uav, poi in sorted(blind):
             if uav < n_uavs and poi < n_pois:
                 blind_to(self.agents[uav], poi)
+        if liar is not None:
+            self._lie(self.agents[liar[0] % n_uavs], liar[1])
         if lost_first is not None and n_uavs > 2:
             self.bus.crashed.add(lost_first % n_uavs)
             self.losses.append(lost_first % n_uavs)
@@ -199,6 +317,13 @@ class MarketMachine(RuleBasedStateMachine):
                 agent.begin(0, members, 0.0, self.redundancy, roll=roll, view=1)
             else:
                 agent.begin(0, range(n_uavs), 0.0, self.redundancy, roll=roll)
+
+    def _lie(self, agent: MarketAgent, lie: str) -> None:
+        forge = LIES[lie](agent, self.agents)
+        if forge is not None:
+            self.bus.forger = (agent.uav, forge)
+        self.liars = {agent.uav}
+        self.stats[f'liars: {lie}'] += 1
 
     # -- the adversary's moves ---------------------------------------------------------------
 
@@ -326,18 +451,34 @@ class MarketMachine(RuleBasedStateMachine):
     def live(self) -> list[MarketAgent]:
         return [a for a in self.agents if a.uav not in self.world_lost]
 
+    def honest(self) -> list[MarketAgent]:
+        return [a for a in self.agents if a.uav not in self.liars]
+
     @invariant()
     def market_invariants(self):
         if not self.agents:
             return
-        found = double_holdings(self.live()) + money_problems(self.agents, self.capital) \
-            + two_trades_in_a_round(self.agents) + stale_implied(self.agents) \
-            + honest_convicted(self.agents, self.liars)
+        honest = [a for a in self.live() if a.uav not in self.liars]
+        found = double_holdings(honest) + money_problems(self.agents, self.capital) \
+            + two_trades_in_a_round(self.agents) + stale_implied(self.honest()) \
+            + honest_convicted(self.honest(), self.liars)
         assert not found, found
 
     def teardown(self):
         if self.agents:
             self.heal_and_finish()
+
+    def _put_out(self, liar: set, live: list, honest: list) -> list:
+        """The world counts the liar lost: every other member caught it (section 13), or
+        the honest members wait for it alone (a member with a key can always stall a
+        session by silence, section 12; the world's failure detector is what ends that).
+        Returns the members left."""
+        self.losses += sorted(liar - set(self.losses))
+        for agent in live:
+            self.told_upto(agent, len(self.losses))
+        self.stats['liars put out by the world'] += 1
+        settle(honest, self.bus, self.market_invariants)
+        return honest
 
     def heal_and_finish(self) -> None:
         """The links heal and the world's notices reach everyone: every session ends (I6),
@@ -347,9 +488,20 @@ class MarketMachine(RuleBasedStateMachine):
         live = self.live()
         for agent in live:
             self.told_upto(agent, len(self.losses))
-        settle(live, bus, self.market_invariants)
-        roll_call(live, self.redundancy, bus, view=len(self.losses),
-                  check=self.market_invariants)
+        honest = [a for a in live if a.uav not in self.liars]
+        stuck = settle(live, bus, self.market_invariants, until=honest, stuck_on=self.liars)
+        liar = self.liars & {a.uav for a in live}
+        caught = bool(liar) and all(liar <= set(a.breaches) for a in honest)
+        self.stats['liars caught by every honest member'] += caught
+        if liar and (stuck or caught):
+            live = self._put_out(liar, live, honest)
+        if not live:
+            return          # no honest member left to hold anything
+        if roll_call(live, self.redundancy, bus, view=len(self.losses),
+                     check=self.market_invariants, stuck_on=self.liars):
+            live = self._put_out(liar, live, honest)
+            roll_call(live, self.redundancy, bus, session=2, view=len(self.losses),
+                      check=self.market_invariants)
         owners = defaultdict(list)
         for agent in live:
             for contract in {*agent.wallet.contracts, *agent.trust}:
@@ -359,34 +511,42 @@ class MarketMachine(RuleBasedStateMachine):
         self.market_invariants()
 
 
-def settle(agents, bus: ScriptedBus, check=lambda: None) -> None:
+def settle(agents, bus: ScriptedBus, check=lambda: None, until=None, stuck_on=()) -> bool:
     """Deliver everything to ``agents``, oldest first, their clocks running, until no
-    session is active (``check()`` after every delivery and clock step); AssertionError if
-    that never comes."""
+    session of ``until`` (by default: of them all) is active (``check()`` after every
+    delivery and clock step), or (True) each one still active waits for members of
+    ``stuck_on`` only, with nothing left in flight; AssertionError if neither comes."""
     receivers = {a.uav for a in agents}
+    until = agents if until is None else until
     for _ in range(HEAL_LIMIT):
-        if not any(a.active for a in agents):
-            return
-        waiting = next((i for i, (r, _) in enumerate(bus.inflight) if r in receivers), None)
-        if waiting is not None:
-            bus.deliver(waiting)
+        active = [a for a in until if a.active]
+        if not active:
+            return False
+        if stuck_on and not bus.inflight and all(a.rounds.waiting_for() <= set(stuck_on)
+                                                 for a in active):
+            return True
+        while bus.inflight and bus.inflight[0][0] not in receivers:
+            bus.inflight.pop(0)         # to a member no longer there: it never arrives
+        if bus.inflight:
+            bus.deliver(0)
         else:
             bus.now += 1.0
             for agent in agents:
                 agent.tick(bus.now)
         check()
-    raise AssertionError(f'the sessions did not end: {[a.progress for a in agents]}')
+    raise AssertionError(f'the sessions did not end: {[a.progress for a in until]}')
 
 
 def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int = 0,
-              check=lambda: None) -> None:
+              check=lambda: None, stuck_on=()) -> bool:
     """A session with a roll call among ``agents`` on a bus that delivers everything
-    (``check()`` after every step)."""
+    (``check()`` after every step); True if it is left waiting for ``stuck_on`` alone."""
     members = [a.uav for a in agents]
     bus.inflight.clear()
     for agent in sorted(agents, key=lambda a: a.uav):
         agent.begin(session, members, bus.now, remaining, roll=True, view=view)
-    settle(agents, bus, check)
+    honest = [a for a in agents if a.uav not in set(stuck_on)]
+    return settle(agents, bus, check, until=honest, stuck_on=stuck_on)
 
 
 def run(schedules: int, steps: int = 60) -> Counter:

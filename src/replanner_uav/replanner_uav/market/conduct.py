@@ -17,6 +17,13 @@ def digest(items) -> str:
     return hashlib.blake2b(repr(items).encode(), digest_size=8).hexdigest()
 
 
+def record_digest(ledger: Ledger, s: Session) -> str:
+    """What a bid sheet names of the public record its sender convicts on: the ledger,
+    and what each member offered since the last trade (members whose matchings differed
+    differ there, and then convict nobody)."""
+    return digest((ledger.digest(), sorted((u, sorted(c)) for u, c in s.offered.items())))
+
+
 def matching_digest(matched: dict) -> str:
     """What a winner's ack names of the matching it answered by."""
     return digest(sorted((seller, a.auction, a.contract, a.winner) for seller, a

@@ -130,6 +130,15 @@ class Ledger:
 
     # -- the market's public messages ----------------------------------------------------
 
+    def snapshot(self) -> Ledger:
+        """The ledger as it stands (a round's checks go by the ledger at its start: the
+        trades of the round itself may be heard before this member has checked it)."""
+        copy = Ledger.__new__(Ledger)
+        copy.__dict__.update(self.__dict__)
+        copy.holders, copy.capital = dict(self.holders), dict(self.capital)
+        copy.trusted = set(self.trusted)
+        return copy
+
     def may_hold(self, uav: int, contract: int, adopting: bool = False) -> bool:
         """``uav`` may hold ``contract``; the caller of a roll call (``adopting``) may also
         take one that may be nobody's."""

@@ -266,7 +266,9 @@ class Rounds:
         if not selling:
             self._end_stage(now)
             return
-        sheet = self.bidder.sheet(s, r, selling, self.auction(r.index), self.ledger.digest())
+        r.record = self.ledger.snapshot()
+        sheet = self.bidder.sheet(s, r, selling, self.auction(r.index),
+                                  conduct.record_digest(r.record, s))
         r.sheets[self.uav] = sheet
         self.journal.send(sheet)
         self._set_phase(Phase.COLLECT, now)
@@ -303,16 +305,17 @@ class Rounds:
         self._set_phase(Phase.AWARDS, now)
 
     def _audit_offers(self) -> None:
-        """Convict on the round's offers if every member's ledger agrees with this UAV's;
-        the contracts announced by members not convicted are theirs."""
+        """Convict on the round's offers if every member's public record (the digest its
+        sheet names) agrees with this UAV's; the contracts announced by members not
+        convicted are theirs."""
         s, r = self.session, self.session.round
-        mine = self.ledger.digest()
+        mine = r.sheets[self.uav].ledger
         r.agreed = all(sheet.ledger == mine for u, sheet in r.sheets.items()
                        if u in r.members)
         adopter = min(r.members) if s.roll and \
             r.index == self.terms.first_round(r.view) + 1 else None
         if r.agreed:
-            self._convict(conduct.offer_breaches(self.ledger, s, r, adopter))
+            self._convict(conduct.offer_breaches(r.record, s, r, adopter))
         for uav, a in sorted(r.announces.items()):
             if uav not in r.members:
                 continue

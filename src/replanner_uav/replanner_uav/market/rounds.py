@@ -59,6 +59,9 @@ class Round:
     """The award the matching gives this UAV, waiting for its own award to be answered."""
     acks: dict = field(default_factory=dict)
     """seller -> the winner's answer to its award, as every member hears it."""
+    record: object = None
+    """The public ledger at the start of the round (this UAV's bid sheet names its
+    digest), which the round's checks go by."""
     agreed: bool = False
     """Every bid sheet of the round named this UAV's ledger: the members decide on the
     same public record, and may convict on it (docs/market.md, section 13)."""
