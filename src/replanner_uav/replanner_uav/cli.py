@@ -243,6 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='faults, allocation: worker processes (default: one per core)')
     p.add_argument('--schedules', type=_positive, default=1000,
                    help='adversary: schedules to run (default: 1000)')
+    p.add_argument('--liars', action='store_true',
+                   help='adversary: let one member of some schedules lie with its valid key')
     p.add_argument('--steps', type=_positive, default=60,
                    help='adversary: the adversary\'s moves per schedule at most (default: 60)')
     p.add_argument('--split', choices=('tuning', 'held-out', 'unseen', 'both'),
@@ -519,7 +521,7 @@ def bench_adversary(args) -> int:
     from . import adversary
     start = time.perf_counter()
     try:
-        totals = adversary.run(args.schedules, args.steps)
+        totals = adversary.run(args.schedules, args.steps, args.liars)
     except Exception as error:      # a broken invariant, or a member that raised (I7)
         found = error.exceptions if isinstance(error, ExceptionGroup) else (error,)
         for each in found:

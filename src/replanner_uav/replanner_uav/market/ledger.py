@@ -145,10 +145,16 @@ class Ledger:
         held = self.holders[contract]
         return uav in held or (adopting and NOBODY in held)
 
-    def offered(self, uav: int, contract: int, trust: bool) -> None:
-        """``uav`` announced ``contract`` and nobody caught it: it holds it."""
-        self.holders[contract] = frozenset({uav})
-        (self.trusted.add if trust else self.trusted.discard)(contract)
+    def offered(self, uav: int, contract: int, trust: bool, adopting: bool) -> None:
+        """``uav`` announced ``contract`` and nobody caught it. An announcement settles no
+        open holding (a liar may offer a contract the ledger cannot place, and then its
+        holder would look the liar): only the caller of a roll call that adopts one that
+        may be nobody's becomes one of its possible holders. In trust, it is known so."""
+        held = self.holders[contract]
+        if adopting and NOBODY in held:
+            self.holders[contract] = (held - {NOBODY}) | {uav}
+        if trust:
+            self.trusted.add(contract)
 
     def hear(self, message: Award | Ack) -> None:
         """An award or an answer (heard, or sent): the trade is entered once both are in."""

@@ -320,9 +320,10 @@ class Rounds:
             if uav not in r.members:
                 continue
             s.offered.setdefault(uav, set()).update(lot.contract for lot in a.lots)
+            adopting = uav == adopter and a.trust
             for lot in a.lots:
-                if self.ledger.may_hold(uav, lot.contract, uav == adopter and a.trust):
-                    self.ledger.offered(uav, lot.contract, a.trust)
+                if self.ledger.may_hold(uav, lot.contract, adopting):
+                    self.ledger.offered(uav, lot.contract, a.trust, adopting)
 
     def _convict(self, breaches: list[Breach]) -> None:
         """Stop trading with each member caught, from now on and for the mission."""
