@@ -19,6 +19,10 @@ BEHAVIOURS = {offence: lie for offence, lie in LIES.items() if offence != EQUIVO
 
 
 def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT):
+    """The liar among honest members on a bus that delivers everything, oldest first. Once
+    every honest member caught it (and told the world), the world counts it lost: its
+    signed notice reaches one honest member per step, the lowest first (each learns at its
+    own time), as the world's ticks would."""
     bus = ScriptedBus()
     agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
     liar = agents[seed % n]
@@ -27,10 +31,15 @@ def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT):
     for agent in agents:
         agent.begin(0, range(n), 0.0, [1] * pois)
     honest = [a for a in agents if a is not liar]
+    told: list = []
     for _ in range(limit):
         if not any(a.active for a in honest):
             break
-        if bus.inflight:
+        if len(told) < len(honest) and all(liar.uav in a.breaches for a in honest):
+            agent = honest[len(told)]
+            agent.lose([liar.uav], bus.now, view=1)
+            told.append(agent.uav)
+        elif bus.inflight:
             bus.deliver(0)
         else:
             bus.now += 1.0
@@ -93,7 +102,7 @@ def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
         # The session's rounds: within the bound a stage's trades imply, whatever the liar.
         trades = sum(a.trades + a.placements for a in honest)
         contracts = pois
-        rounds = max(a.session.round.index for a in honest) + 1
+        rounds = max(a.rounds.played for a in honest)
         assert rounds <= 2 * (trades + 1) * (contracts + 1), (rounds, trades)
     if behaviour in NOT_CAUGHT:
         return

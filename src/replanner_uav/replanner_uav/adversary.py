@@ -189,13 +189,10 @@ NOT_CAUGHT = {
     EQUIVOCATES,
 }
 """Lies that are harmless rather than caught."""
-MACHINE_LIES = {lie for lie in LIES
-                if lie not in (EQUIVOCATES, 'offered a contract it does not hold')}
+MACHINE_LIES = {lie for lie in LIES if lie != EQUIVOCATES}
 """The lies the state machine draws. Two signed versions of one message can still make
 honest members wait for each other (docs/market.md, section 13), so that one is tested
-for safety alone (test/test_dishonest.py); and with a liar offering what it does not
-hold, 10,000 schedules found an honest caller convicted for the orphans of a last roll
-call (issue 21: not yet understood)."""
+for safety alone (test/test_dishonest.py)."""
 
 
 # -- a bus the adversary drives ---------------------------------------------------------------
@@ -429,6 +426,19 @@ class MarketMachine(RuleBasedStateMachine):
         if u not in self.losses:
             self.losses.append(u)
             self.stats['live members counted lost'] += 1
+
+    def _caught_by_all(self) -> bool:
+        live = [a for a in self.live() if a.uav not in self.liars]
+        return bool(live) and any(liar not in self.losses and all(
+            liar in a.breaches for a in live) for liar in self.liars)
+
+    @precondition(_caught_by_all)
+    @rule()
+    def world_puts_out_the_liar(self):
+        """Every honest member caught the liar and told the world in its heartbeat: the
+        world counts it lost (its notice then reaches each member at its own time)."""
+        self.losses += sorted(self.liars - set(self.losses))
+        self.stats['liars put out during the session'] += 1
 
     @rule(who=st.integers(0, 3), jump=st.booleans())
     def tell(self, who, jump):

@@ -247,10 +247,15 @@ class WorldController:
         if not beat.caught:
             return
         self.referee.audit.report_caught(beat.uav, beat.caught)
+        first: dict[int, dict] = {}
+        reporters: dict[int, set] = {}
         for entry in self.referee.audit.excluded():
-            uav = entry['uav']
+            # Members may catch one liar for different breaches, in different rounds.
+            first.setdefault(entry['uav'], entry)
+            reporters.setdefault(entry['uav'], set()).update(entry['reported_by'])
+        for uav, entry in sorted(first.items()):
             others = {u for u in range(self.scenario.n_uavs) if self.alive[u]} - {uav}
-            if self.alive[uav] and len(others) >= 2 and others <= set(entry['reported_by']):
+            if self.alive[uav] and len(others) >= 2 and others <= reporters[uav]:
                 self.banned.add(uav)
                 self._lose(uav, f'UAV {uav} {entry["offence"]} (auction {entry["auction"]}): '
                                 f'every other UAV caught it; out of the mission at step '

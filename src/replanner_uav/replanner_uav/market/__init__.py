@@ -3,6 +3,7 @@
 - :mod:`.agent`: what a UAV does with each message and the clock; views (section 1),
   retries (section 9);
 - :mod:`.phases` and :mod:`.rounds`: a round's phases, the matching, stages (4, 10);
+- :mod:`.intake`: which of a round's messages it keeps (4);
 - :mod:`.seller`, :mod:`.bidder`: what a member offers and bids (5, 6);
 - :mod:`.handshake`: award and acknowledgement (7);
 - :mod:`.roll`: the roll call (8);

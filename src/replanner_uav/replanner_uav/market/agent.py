@@ -19,7 +19,7 @@ from .holdings import Holdings
 from .journal import Journal
 from .ledger import Ledger
 from .phases import Rounds
-from .rounds import UNMATCHED, Phase, Session
+from .rounds import UNMATCHED, Phase, Session, unanswered
 
 MAX_PENDING = 1000
 """Messages kept waiting for their round or view at most (a flood of future ones cannot
@@ -99,11 +99,10 @@ class MarketAgent:
         takes the contracts nobody holds into trust (of the POIs ``adopt`` only, when given:
         a group that is not the whole swarm knows only that nobody held a new POI's).
         ``live`` (the world's live UAVs, by default the members) and ``visited`` (the POIs
-        each UAV's visits counted for) keep the public ledger; members it caught breaking
-        the rules take no part."""
+        each UAV's visits counted for) keep the public ledger. Members this UAV caught
+        breaking the rules are members still, until the world leaves them out (section 13)."""
         members = set(members) | {self.uav}
         self.ledger.begin(members, members if live is None else live, remaining, visited)
-        members -= set(self.ledger.breaches)
         self.rounds.session = Session(session, members, tuple(remaining),
                                       view, roll, None if adopt is None else frozenset(adopt))
         self._entrust_unservable()
@@ -179,7 +178,7 @@ class MarketAgent:
         if r.phase in (Phase.SETTLE, Phase.ABANDONED):
             self.handshake.resend(now)      # the award itself asks for its answer
             if r.phase is Phase.SETTLE:
-                for award in self.rounds.unanswered():
+                for award in unanswered(s, self.uav):
                     self.nudges += 1
                     self._publish(Nudge(award.auction, self.uav, award.winner, r.view))
         else:
@@ -248,7 +247,7 @@ class MarketAgent:
         # a later round or a newer view, an earlier one a round this UAV is done with.
         if session < s.id or s.done or index < s.round.index:
             self._answer_late(message, now)
-        elif index > s.round.index or self.rounds.early(message):
+        elif index > s.round.index or self.rounds.intake.early(s.round, message):
             return 'wait'
         elif message.sender not in s.round.members:
             self.dropped['not a member of the session'] += 1

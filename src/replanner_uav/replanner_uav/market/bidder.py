@@ -19,11 +19,12 @@ class Bidder:
         return self.holdings.valuer
 
     def sheet(self, s: Session, r: Round, selling: dict[int, Announce], auction: str,
-              ledger: str) -> Bids:
-        """This UAV's offers for the lots of every other seller of the round (kept in
-        ``r.offers`` for checking the awards), naming the digest of its ``ledger``."""
+              ledger: str, caught=()) -> Bids:
+        """This UAV's offers for the lots of every other seller of the round but those it
+        ``caught`` breaking the rules (kept in ``r.offers`` for checking the awards), naming
+        the digest of its ``ledger``."""
         offers = [self._offer(s, r, a, lot) for u, a in sorted(selling.items())
-                  if u != self.terms.uav for lot in a.lots]
+                  if u != self.terms.uav and u not in caught for lot in a.lots]
         return Bids(auction, self.terms.uav, tuple(o for o in offers if o is not None), r.view,
                     ledger)
 

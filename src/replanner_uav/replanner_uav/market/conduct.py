@@ -1,16 +1,79 @@
 """Catching a dishonest member (docs/market.md, section 13): the rules every member checks
 of every other, on the round's public messages and the public ledger. Each function
 returns the breaches found; every member that decides the round on the same messages and
-the same ledger finds the same, at the same point of the round, so all stop trading with
-the member from the same round on."""
+the same ledger finds the same, at the same point of the round. :class:`Judge` applies
+them for one member, and keeps whom it caught."""
 from __future__ import annotations
 
 import hashlib
 
 from replanner_msgs_py.messages import Award
 
+from .checks import Terms
 from .ledger import Breach, Ledger
 from .rounds import Round, Session
+
+
+class Judge:
+    """This UAV's checks of the other members' conduct, round by round, and the members it
+    caught. A member caught stays a member of the session (waited for, and matched) until
+    the world's signed view leaves it out: a member that abandoned the round at a view
+    change never checked it, and every member must go by one membership. This UAV only
+    stops trading with it: no bid for its lots, no award to it, a refusal of its awards."""
+
+    def __init__(self, terms: Terms, ledger: Ledger, events: list):
+        self.terms = terms
+        self.ledger = ledger
+        self.events = events
+
+    @property
+    def caught(self) -> dict[int, Breach]:
+        """The members this UAV caught, with the first breach of each (for the mission)."""
+        return self.ledger.breaches
+
+    def record(self, s: Session, r: Round) -> str:
+        """Keep the record the round's checks go by (the ledger as the round starts: its
+        own trades may be heard before a slow member checks it); the digest this UAV's
+        bid sheet names."""
+        r.record = self.ledger.snapshot()
+        return record_digest(r.record, s)
+
+    def announcements(self, s: Session, r: Round) -> None:
+        """Every announcement of the round is in."""
+        self._convict(went_on(s, r))
+
+    def offers(self, s: Session, r: Round) -> None:
+        """Every bid sheet of the round is in: convict on its offers if every member's
+        record (the digest its sheet names) agrees with this UAV's; the contracts
+        announced are then noted offered (an adopter's, possibly held)."""
+        mine = r.sheets[self.terms.uav].ledger
+        r.agreed = all(sheet.ledger == mine for u, sheet in r.sheets.items()
+                       if u in r.members)
+        adopter = min(r.members) if s.roll and \
+            r.index == self.terms.first_round(r.view) + 1 else None
+        if r.agreed:
+            self._convict(offer_breaches(r.record, s, r, adopter))
+        for uav, a in sorted(r.announces.items()):
+            if uav not in r.members:
+                continue
+            s.offered.setdefault(uav, set()).update(lot.contract for lot in a.lots)
+            adopting = uav == adopter and a.trust
+            for lot in a.lots:
+                if self.ledger.may_hold(uav, lot.contract, adopting):
+                    self.ledger.offered(uav, lot.contract, a.trust, adopting)
+
+    def answers(self, r: Round, awarded: list[Award]) -> None:
+        """Every award of the round is answered."""
+        if r.agreed:
+            self._convict(answer_breaches(r, awarded, r.matching, set(self.caught)))
+
+    def _convict(self, breaches: list[Breach]) -> None:
+        for breach in breaches:
+            if breach.uav == self.terms.uav or breach.uav in self.caught:
+                continue
+            self.caught[breach.uav] = breach
+            self.events.append(('warning', f'UAV {breach.uav} {breach.offence} (auction '
+                                           f'{breach.auction}); trading without it'))
 
 
 def digest(items) -> str:
@@ -65,12 +128,14 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None) ->
     return _first_each(found)
 
 
-def answer_breaches(r: Round, awards: list[Award], mine: str) -> list[Breach]:
+def answer_breaches(r: Round, awards: list[Award], mine: str, caught) -> list[Breach]:
     """With every award of the round answered: a winner that answered by the same matching
     as this member (``mine``: its digest) and refused a trade of it carrying its own
     offer's terms (an honest winner always accepts one: its offers were capped by its
     capital and priced on its tour at the start of the round), unless its own award was
-    accepted; or accepted an award the matching does not give it."""
+    accepted or the seller is one this member ``caught`` (every member that checks this
+    round caught the round's offenders alike; a winner that caught the seller earlier made
+    it no offer); or accepted an award the matching does not give it."""
     found = []
     sold = {a.seller for a in awards if (ack := r.acks.get(a.seller)) and ack.accepted}
     for award in awards:
@@ -79,7 +144,7 @@ def answer_breaches(r: Round, awards: list[Award], mine: str) -> list[Breach]:
             continue
         matched = r.matched.get(award.seller) == award
         if matched and not ack.accepted and award.winner not in sold \
-                and _own_terms(r, award):
+                and award.seller not in caught and _own_terms(r, award):
             found.append(Breach(award.winner, 'refused an award it won', award.auction,
                                 (award, ack, r.sheets[award.winner])))
         elif not matched and ack.accepted:

@@ -49,10 +49,9 @@ class Ledger:
         """Each UAV's money (None: the ledger cannot tell)."""
         self.live: set[int] | None = None
         """The live UAVs of the last session (None: none yet)."""
-        self.sold: dict[int, tuple[int, int]] = {}
-        """Contracts that changed hands in the current session: (seller, buyer). A loss of
-        either leaves the contract to either or nobody: the seller takes it back if the
-        world's notice came before the answer."""
+        self.sold: dict[int, Award] = {}
+        """The trades of the current session, by each contract they moved: a loss of a
+        party may leave the contract with nobody (see :meth:`_unsure`)."""
         self.lost: set[int] = set()
         """UAVs the world counted lost during the current session."""
         self.awards: dict[str, Award] = {}
@@ -107,10 +106,9 @@ class Ledger:
                                                  and poi in visited[u]} | {NOBODY}
 
     def lose(self, uavs) -> None:
-        """The world counts ``uavs`` lost: what they held is nobody's. A contract that one
-        of them bought or sold this session (now, or when the answer is heard) may be with
-        either party or nobody: a seller takes it back if the world's notice reached it
-        before the answer."""
+        """The world counts ``uavs`` lost: what they held is nobody's, and so, perhaps, is
+        a contract a trade of this session with one of them moved (now, or when the
+        answer is heard)."""
         self.lost |= set(uavs)
         for uav in uavs:
             self._forget(uav)
@@ -118,10 +116,20 @@ class Ledger:
             self._unsure(contract)
 
     def _unsure(self, contract: int) -> None:
-        seller, buyer = self.sold[contract]
-        if self.lost & {seller, buyer}:
-            self.holders[contract] = frozenset({seller, buyer, NOBODY}) - self.lost
-            self.capital.update(dict.fromkeys({seller, buyer} - self.lost))
+        """A trade whose answer was accepting, one party now lost. The winner took the
+        contract (and gave its swap) when it accepted; the seller gave the contract up,
+        took the swap and was paid when it heard the answer, unless the world's notice of
+        the winner's loss reached it first (it then took the contract back). So with the
+        seller lost the contract is the winner's; with the winner lost, the contract and
+        the swap may be the seller's, or nobody's, and so may the seller's money."""
+        award = self.sold[contract]
+        if award.winner in self.lost:
+            self.holders[contract] = frozenset({award.seller, NOBODY}) - self.lost
+            if award.seller not in self.lost:
+                self.capital[award.seller] = None
+        elif award.seller in self.lost:
+            self.holders[contract] = frozenset(
+                {award.winner} if contract == award.contract else {NOBODY})
 
     def _forget(self, uav: int) -> None:
         for contract, held in self.holders.items():
@@ -175,10 +183,10 @@ class Ledger:
         """An accepted award moves the contract (and the swap's) and the price."""
         self.holders[award.contract] = frozenset({award.winner})
         self.trusted.discard(award.contract)
-        self.sold[award.contract] = (award.seller, award.winner)
+        self.sold[award.contract] = award
         if award.swap is not None:
             self.holders[award.swap] = frozenset({award.seller})
-            self.sold[award.swap] = (award.winner, award.seller)
+            self.sold[award.swap] = award
         if not award.trust:
             self._pay(award.winner, -award.price)
             self._pay(award.seller, award.price)

@@ -5,17 +5,20 @@ from __future__ import annotations
 
 from collections import Counter
 
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Message, auction_id
+from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Message, auction_id
 
-from . import checks, conduct
+from . import conduct
 from .bidder import Bidder
 from .checks import Terms
-from .handshake import Handshake, answers
+from .conduct import Judge
+from .handshake import Handshake
 from .holdings import Holdings
+from .intake import Intake
 from .journal import Journal
-from .ledger import Breach, Ledger
+from .ledger import Ledger
 from .roll import adopt_orphans
-from .rounds import UNMATCHED, Phase, Round, Session, awarding_sellers, implied, match, sales
+from .rounds import (UNMATCHED, Phase, Round, Session, awarded, awarding_sellers, implied,
+                     match, sales, unanswered)
 from .seller import Seller
 
 
@@ -34,6 +37,8 @@ class Rounds:
         self.dropped = dropped
         self.seller = Seller(terms, holdings, events)
         self.bidder = Bidder(terms, holdings)
+        self.intake = Intake(terms, handshake, dropped)
+        self.judge = Judge(terms, ledger, events)
         self.session: Session | None = None
         self.auctions = 0
         self.stale_implied = 0
@@ -41,10 +46,8 @@ class Rounds:
         (invariant I5: never)."""
         self.abandoned = 0
         """Rounds this UAV abandoned at a view change."""
-
-    @property
-    def valuer(self):
-        return self.holdings.valuer
+        self.played = 0
+        """Trading rounds this UAV began, in every session and view."""
 
     @property
     def active(self) -> bool:
@@ -89,47 +92,15 @@ class Rounds:
         s.stage, s.converged = 0, False
         s.moves.clear()
         s.clear_offers(anew=True)
-        self.valuer.settle()
+        self.holdings.valuer.settle()
         self.open(now)
 
     # -- taking in the round's messages (section 4) ----------------------------------------
 
-    def early(self, message: Message) -> bool:
-        """An award of the current round that comes before its awards phase waits: it is
-        checked against the announcement it awards, which is in by then."""
-        return isinstance(message, Award) and \
-            self.session.round.phase in (Phase.ANNOUNCE, Phase.COLLECT)
-
     def take(self, message: Message, now: float) -> None:
         """A message of the current round, from one of its members."""
-        handler = {Announce: self._on_announce, Bids: self._on_bids, Award: self._on_award,
-                   Claim: self._on_claim}
-        handler[type(message)](message, now)
+        self.intake.take(self.session, message, now)
         self.advance(now)
-
-    def _on_announce(self, m: Announce, now: float) -> None:
-        r = self.session.round
-        known = r.announces.get(m.seller)
-        if known is not None and known != m:
-            self.dropped['announcement other than the one implied or heard'] += 1
-        if r.phase is not Phase.ANNOUNCE or known is not None:
-            return
-        _keep(r.announces, m.seller, m, checks.announce_problem(self.terms, m), self.dropped)
-
-    def _on_bids(self, m: Bids, now: float) -> None:
-        r = self.session.round
-        if r.phase not in (Phase.ANNOUNCE, Phase.COLLECT) or m.bidder in r.sheets:
-            return
-        _keep(r.sheets, m.bidder, m, checks.sheet_problem(m), self.dropped)
-
-    def _on_award(self, m: Award, now: float) -> None:
-        r = self.session.round
-        if r.phase in (Phase.SETTLE, Phase.ABANDONED) or m.seller in r.awards:
-            if m.winner == self.uav and (self.handshake.answered(m) or m.seller not in r.awards):
-                self.handshake.answer_late(m, now)   # again, or after it matched the round
-            return
-        _keep(r.awards, m.seller, m, checks.award_contradicts(m, r.announces.get(m.seller)),
-              self.dropped)
 
     def on_ack(self, m: Ack, session: int, index: int, now: float) -> str:
         """A winner's answer, which every member hears: the seller's handshake takes its
@@ -143,24 +114,11 @@ class Rounds:
             if index > s.round.index or s.round.phase in UNMATCHED:
                 return 'wait'
             if s.round.phase is Phase.SETTLE:
-                self._note_ack(m)
+                self.intake.ack(s.round, m)
                 closed = True
         if closed:
             self.advance(now)
         return 'done'
-
-    def _note_ack(self, m: Ack) -> None:
-        r = self.session.round
-        award = r.awards.get(m.auctioneer)
-        if award is None or m.auctioneer in r.acks or not answers(m, award):
-            return
-        r.acks[m.auctioneer] = m
-
-    def _on_claim(self, m: Claim, now: float) -> None:
-        s = self.session
-        if s.round.phase is not Phase.ROLL or m.uav in s.claims:
-            return
-        s.claims[m.uav] = m         # its contracts exist: checked on the way in
 
     # -- the round's phases (section 4) ----------------------------------------------------
 
@@ -180,23 +138,8 @@ class Rounds:
             own = self.handshake.waiting_for(self.auction(r.index))
             if r.purchase is not None:
                 return own      # then this UAV answers its purchase, and hears the rest
-            return own | {a.winner for a in self.unanswered()}
+            return own | {a.winner for a in unanswered(s, self.uav)}
         return self.handshake.waiting_for()         # abandoned
-
-    def unanswered(self) -> list[Award]:
-        """The awards of the round being settled whose answer this UAV has not heard, both
-        parties still members (every member hears every answer before the next round:
-        its ledger, and the checks of section 13, need them all; of a lost party's trade
-        the ledger keeps every outcome possible)."""
-        s, r = self.session, self.session.round
-        return [a for a in self._awarded(r) if a.seller not in r.acks
-                and {a.winner, a.seller} <= s.members and a.winner != self.uav]
-
-    @staticmethod
-    def _awarded(r: Round) -> list[Award]:
-        """The awards of the round's awarding sellers that name another UAV, by seller."""
-        return [a for u, a in sorted(r.awards.items()) if u in r.awarding
-                and a.winner is not None and a.winner != a.seller]
 
     def advance(self, now: float) -> None:
         while self.active and not self.waiting_for():
@@ -222,6 +165,7 @@ class Rounds:
             return
         previous = s.round
         s.round = Round(index, s.view, frozenset(s.members))
+        self.played += 1
         if index - self.terms.first_round(s.view) >= self.config.max_rounds:
             self._end_session(converged=False, now=now)
             return
@@ -259,16 +203,15 @@ class Rounds:
         """Every member announced: a round with no sale ends the stage; otherwise this UAV
         sends its bid sheet."""
         s, r = self.session, self.session.round
-        self._convict(conduct.went_on(s, r))
+        self.judge.announcements(s, r)
         s.refused = {}
         s.note_full(r.announces)
         selling = sales(r)
         if not selling:
             self._end_stage(now)
             return
-        r.record = self.ledger.snapshot()
         sheet = self.bidder.sheet(s, r, selling, self.auction(r.index),
-                                  conduct.record_digest(r.record, s))
+                                  self.judge.record(s, r), self.judge.caught)
         r.sheets[self.uav] = sheet
         self.journal.send(sheet)
         self._set_phase(Phase.COLLECT, now)
@@ -280,7 +223,7 @@ class Rounds:
             s.stage = 1
             s.moves.clear()
             s.clear_offers(anew=True)
-            self.valuer.rebalance()
+            self.holdings.valuer.rebalance()
             self._start_round(s.round.index + 1, now)
         else:
             self._end_session(converged=True, now=now)
@@ -289,12 +232,10 @@ class Rounds:
         """Every member's bid sheet is in: check them and the announcements against the
         ledger (section 13), then award a lot, if this UAV is one of the sellers that do."""
         r = self.session.round
-        self._audit_offers()
+        self.judge.offers(self.session, r)
         r.awarding = awarding_sellers(r, self.config.min_gain)
         if self.uav in sales(r):
-            offers = [(bidder, o) for bidder, sheet in sorted(r.sheets.items())
-                      if bidder in r.members
-                      for o in sheet.offers if o.seller == self.uav and self._fits(o)]
+            offers = self.seller.offers(r, self.session.stage, self.judge.caught, self.dropped)
             award = self.seller.decide(r, offers, self.uav in r.awarding,
                                        self.auction(r.index))
             r.award = r.awards[self.uav] = award
@@ -303,47 +244,6 @@ class Rounds:
             else:
                 del r.awards[self.uav]      # it sends nothing: no offer could clear
         self._set_phase(Phase.AWARDS, now)
-
-    def _audit_offers(self) -> None:
-        """Convict on the round's offers if every member's public record (the digest its
-        sheet names) agrees with this UAV's; the contracts announced by members not
-        convicted are theirs."""
-        s, r = self.session, self.session.round
-        mine = r.sheets[self.uav].ledger
-        r.agreed = all(sheet.ledger == mine for u, sheet in r.sheets.items()
-                       if u in r.members)
-        adopter = min(r.members) if s.roll and \
-            r.index == self.terms.first_round(r.view) + 1 else None
-        if r.agreed:
-            self._convict(conduct.offer_breaches(r.record, s, r, adopter))
-        for uav, a in sorted(r.announces.items()):
-            if uav not in r.members:
-                continue
-            s.offered.setdefault(uav, set()).update(lot.contract for lot in a.lots)
-            adopting = uav == adopter and a.trust
-            for lot in a.lots:
-                if self.ledger.may_hold(uav, lot.contract, adopting):
-                    self.ledger.offered(uav, lot.contract, a.trust, adopting)
-
-    def _convict(self, breaches: list[Breach]) -> None:
-        """Stop trading with each member caught, from now on and for the mission."""
-        s, r = self.session, self.session.round
-        for breach in breaches:
-            if breach.uav == self.uav or breach.uav in self.ledger.breaches:
-                continue
-            self.ledger.breaches[breach.uav] = breach
-            s.members.discard(breach.uav)
-            r.members = r.members - {breach.uav}
-            self.events.append(('warning', f'UAV {breach.uav} {breach.offence} (auction '
-                                           f'{breach.auction}); trading without it'))
-
-    def _fits(self, offer) -> bool:
-        r = self.session.round
-        problem = checks.offer_problem(self.terms, offer, r.lots, r.trust, self.session.stage)
-        if problem:
-            self.dropped[problem] += 1
-            return False
-        return self.seller.held(r, offer.contract)
 
     def _close_awards(self, now: float) -> None:
         """Every awarding seller's award is in: match them and answer the awards to this
@@ -362,20 +262,21 @@ class Rounds:
             self.handshake.placed_value += own.gain
         for award in awards:
             if award.winner == self.uav and award.seller != self.uav:
-                matched = r.matched.get(award.seller) == award
+                matched = r.matched.get(award.seller) == award \
+                    and award.seller not in self.judge.caught
                 if matched and own is not None and own.auction in self.handshake.open:
                     r.purchase = award
                 else:
                     self._answer(award, matched)
         for seller, award in sorted(r.awards.items()):
             if seller not in r.awarding and award.winner == self.uav:
-                self.handshake.refuse(award)    # a seller that was not to award (caught)
+                self.handshake.refuse(award)    # a seller that was not to award
         self._set_phase(Phase.SETTLE, now)
 
     def _answer(self, award: Award, matched: bool) -> None:
         r = self.session.round
         ack = self.handshake.answer(award, r.offers.get((award.seller, award.contract)),
-                                    matched, self.valuer.can_serve, r.matching)
+                                    matched, self.holdings.valuer.can_serve, r.matching)
         r.acks[award.seller] = ack
 
     def _close_round(self, now: float) -> None:
@@ -389,9 +290,8 @@ class Rounds:
             r.purchase = None
             if self.waiting_for():
                 return
-        s.refused = conduct.unmatched_refusals(r, self._awarded(r))
-        if r.agreed:
-            self._convict(conduct.answer_breaches(r, self._awarded(r), r.matching))
+        s.refused = conduct.unmatched_refusals(r, awarded(r))
+        self.judge.answers(r, awarded(r))
         r.traded = {seller: a for seller, a in r.matched.items() if a.winner == a.seller
                     or getattr(r.acks.get(seller), 'accepted', False)}
         for award in r.traded.values():
@@ -410,18 +310,10 @@ class Rounds:
         next began, and an abandoned round's before the new view's first (section 7)."""
         s = self.session
         s.done, s.converged = True, converged
-        self.valuer.settle()
+        self.holdings.valuer.settle()
 
     def auction(self, index: int, owner: int | None = None) -> str:
         return auction_id(self.session.id, self.turn(index, owner))
 
     def turn(self, index: int, owner: int | None = None) -> int:
         return index * self.n_uavs + (self.uav if owner is None else owner)
-
-
-def _keep(gathered: dict, sender: int, message: Message, problem: str, dropped) -> None:
-    """Keep a message of the round, or drop it and count why."""
-    if problem:
-        dropped[problem] += 1
-    else:
-        gathered[sender] = message

@@ -172,6 +172,21 @@ def awarding_sellers(r: Round, min_gain: float) -> set:
     return awarding
 
 
+def awarded(r: Round) -> list[Award]:
+    """The awards of the round's awarding sellers that name another UAV, by seller."""
+    return [a for u, a in sorted(r.awards.items()) if u in r.awarding
+            and a.winner is not None and a.winner != a.seller]
+
+
+def unanswered(s: Session, uav: int) -> list[Award]:
+    """The awards of the round being settled whose answer ``uav`` has not heard, both
+    parties still members (every member hears every answer before the next round: its
+    ledger, and the checks of section 13, need them all; of a lost party's trade the
+    ledger keeps every outcome possible)."""
+    return [a for a in awarded(s.round) if a.seller not in s.round.acks
+            and {a.winner, a.seller} <= s.members and a.winner != uav]
+
+
 def implied(previous: Round | None, r: Round, s: Session, n_uavs: int) -> dict[int, Announce]:
     """The announcements of round ``r`` that every member tells from the last one, sent by
     nobody: a member in no trade of that round's matching, whose lots were its own, offers

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from replanner_msgs_py.messages import Award, Lot
 
+from . import checks
 from .checks import Terms
 from .holdings import Holdings
 from .rounds import Round, Session
@@ -42,6 +43,22 @@ class Seller:
         """The lot is still this UAV's to award (its implied lots could, in principle,
         name one it no longer holds: that lot gets no award)."""
         return contract in self.holdings.held(r.trust)
+
+    def offers(self, r: Round, stage: int, caught, dropped) -> list:
+        """(bidder, offer) for this UAV's lots of the round, from members it has not
+        ``caught`` breaking the rules, that fit the lots (the others dropped and counted in
+        ``dropped``), for lots it still holds."""
+        fitting = []
+        for bidder, sheet in sorted(r.sheets.items()):
+            if bidder not in r.members or bidder in caught:
+                continue
+            for offer in (o for o in sheet.offers if o.seller == self.terms.uav):
+                problem = checks.offer_problem(self.terms, offer, r.lots, r.trust, stage)
+                if problem:
+                    dropped[problem] += 1
+                elif self.held(r, offer.contract):
+                    fitting.append((bidder, offer))
+        return fitting
 
     def decide(self, r: Round, offers, awarding: bool, auction: str) -> Award:
         """This UAV's award of the round (``offers``: (bidder, offer) that fit, for lots it

@@ -1,0 +1,78 @@
+"""Taking in a round's messages (docs/market.md, section 4): each message of the current
+round from one of its members is kept in the round, or dropped and counted with the
+reason. Which messages reach this point (their round, their view) is section 1's
+(:mod:`.agent`); what closes a phase, :mod:`.phases`."""
+from __future__ import annotations
+
+from collections import Counter
+
+from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Message
+
+from . import checks
+from .checks import Terms
+from .handshake import Handshake, answers
+from .rounds import Phase, Round, Session
+
+
+class Intake:
+    def __init__(self, terms: Terms, handshake: Handshake, dropped: Counter):
+        self.terms = terms
+        self.handshake = handshake
+        self.dropped = dropped
+
+    @staticmethod
+    def early(r: Round, message: Message) -> bool:
+        """An award of the current round that comes before its awards phase waits: it is
+        checked against the announcement it awards, which is in by then."""
+        return isinstance(message, Award) and r.phase in (Phase.ANNOUNCE, Phase.COLLECT)
+
+    def take(self, s: Session, message: Message, now: float) -> None:
+        if isinstance(message, Announce):
+            self._announce(s.round, message)
+        elif isinstance(message, Bids):
+            self._bids(s.round, message)
+        elif isinstance(message, Award):
+            self._award(s.round, message, now)
+        elif isinstance(message, Claim):
+            self._claim(s, message)
+
+    def _announce(self, r: Round, m: Announce) -> None:
+        known = r.announces.get(m.seller)
+        if known is not None and known != m:
+            self.dropped['announcement other than the one implied or heard'] += 1
+        if r.phase is not Phase.ANNOUNCE or known is not None:
+            return
+        self._keep(r.announces, m.seller, m, checks.announce_problem(self.terms, m))
+
+    def _bids(self, r: Round, m: Bids) -> None:
+        if r.phase not in (Phase.ANNOUNCE, Phase.COLLECT) or m.bidder in r.sheets:
+            return
+        self._keep(r.sheets, m.bidder, m, checks.sheet_problem(m))
+
+    def _award(self, r: Round, m: Award, now: float) -> None:
+        if r.phase in (Phase.SETTLE, Phase.ABANDONED) or m.seller in r.awards:
+            if m.winner == self.terms.uav and (self.handshake.answered(m)
+                                               or m.seller not in r.awards):
+                self.handshake.answer_late(m, now)   # again, or after it matched the round
+            return
+        self._keep(r.awards, m.seller, m, checks.award_contradicts(m, r.announces.get(m.seller)))
+
+    @staticmethod
+    def _claim(s: Session, m: Claim) -> None:
+        if s.round.phase is Phase.ROLL and m.uav not in s.claims:
+            s.claims[m.uav] = m         # its contracts exist: checked on the way in
+
+    @staticmethod
+    def ack(r: Round, m: Ack) -> None:
+        """The winner's answer to an award of the round being settled, as every member
+        hears it."""
+        award = r.awards.get(m.auctioneer)
+        if award is not None and m.auctioneer not in r.acks and answers(m, award):
+            r.acks[m.auctioneer] = m
+
+    def _keep(self, gathered: dict, sender: int, message: Message, problem: str) -> None:
+        """Keep a message of the round, or drop it and count why."""
+        if problem:
+            self.dropped[problem] += 1
+        else:
+            gathered[sender] = message
