@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 9
+SCHEMA_VERSION = 10
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -104,6 +104,9 @@ class Bids:
     """A digest of the public record the sender convicts on at this round (its ledger, and
     what each member offered since the last trade; docs/market.md, section 13): members
     whose records agree may convict on them."""
+    heard: str = ''
+    """A digest of the round's announcements the sender bids on: where two members' differ,
+    someone signed two versions of one (each member then relays its copies)."""
 
     @property
     def sender(self) -> int:
@@ -143,6 +146,9 @@ class Nudge:
     view: int = 0
     """The membership view the sender computed this in: the number of UAVs the world's
     tick counts as not alive (see docs/market.md, section 1)."""
+    heard: str = ''
+    """Waiting for a seller's award: a digest of the round's bid sheets the sender decided
+    who awards by. A seller whose differ relays its own (docs/market.md, section 13)."""
 
     @property
     def sender(self) -> int:
@@ -199,6 +205,27 @@ class Ack:
     @property
     def sender(self) -> int:
         return self.winner
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """Other members' signed messages of a round that ``uav`` relays, because the members'
+    digests of the round disagree (docs/market.md, section 13): each is the wire text as
+    its sender signed it, so that every member can compare it with the one it holds for
+    the same slot. Two different signed messages for one slot convict their signer."""
+
+    auction: str
+    """``uav``'s own auction of the round."""
+    uav: int
+    messages: tuple[str, ...]
+
+    view: int = 0
+    """The membership view the sender computed this in: the number of UAVs the world's
+    tick counts as not alive (see docs/market.md, section 1)."""
+
+    @property
+    def sender(self) -> int:
+        return self.uav
 
 
 @dataclass(frozen=True)
@@ -299,16 +326,19 @@ WORLD = -1
 OPERATOR = -2
 """The sender id of the operator."""
 
-Message = (Announce | Bids | Claim | Nudge | Award | Ack | Heartbeat | Tick | ActionReport
-           | Control)
-MARKET_TYPES = (Announce, Bids, Claim, Nudge, Award, Ack)
+Message = (Announce | Bids | Claim | Nudge | Award | Ack | Evidence | Heartbeat | Tick
+           | ActionReport | Control)
+MARKET_TYPES = (Announce, Bids, Claim, Nudge, Award, Ack, Evidence)
+SLOTTED = (Announce, Bids, Claim, Award, Ack)
+"""The market messages a member signs once for each slot, (type, auction, sender): two
+different ones for a slot are a breach."""
 ADDRESSED = (Claim, Nudge)
 """Messages to one UAV (field ``auctioneer``): only it, and the world that counts them,
 receive them."""
 
 TYPES: dict[str, type] = {
     'announce': Announce, 'bids': Bids, 'claim': Claim, 'nudge': Nudge, 'award': Award,
-    'ack': Ack, 'heartbeat': Heartbeat, 'tick': Tick, 'action': ActionReport,
+    'ack': Ack, 'evidence': Evidence, 'heartbeat': Heartbeat, 'tick': Tick, 'action': ActionReport,
     'control': Control,
 }
 TYPE_NAMES = {cls: name for name, cls in TYPES.items()}
@@ -317,6 +347,7 @@ TYPE_NAMES = {cls: name for name, cls in TYPES.items()}
 TOPICS: dict[type, str] = {
     Announce: 'market/auction', Bids: 'market/bid', Claim: 'market/claim',
     Nudge: 'market/claim', Award: 'market/award', Ack: 'market/ack',
+    Evidence: 'market/evidence',
     Heartbeat: 'market/heartbeat', Tick: 'world/tick', ActionReport: 'world/action',
     Control: 'world/control',
 }
@@ -335,6 +366,9 @@ class Envelope:
     seq: int
     message: Message
     signed: bool = False
+    text: str = dataclasses.field(default='', compare=False, repr=False)
+    """The wire text it was decoded from ('' for one never on the wire): a member relays
+    another's message as its sender signed it."""
 
 
 def to_dict(envelope: Envelope) -> dict:
@@ -375,6 +409,8 @@ def decode(text: str | bytes, verify=None) -> Envelope:
     data = parse(text)
     signature = data.pop('sig', None)
     envelope = from_dict(data)
+    envelope = dataclasses.replace(
+        envelope, text=text if isinstance(text, str) else text.decode('utf-8', 'replace'))
     if verify is None:
         return envelope
     if not isinstance(signature, str):
@@ -463,6 +499,14 @@ def is_for(message: Message, uav: int) -> bool:
     if isinstance(message, ADDRESSED):
         return message.auctioneer == uav
     return message.sender != uav
+
+
+def slot(message: Message) -> tuple[str, str, int] | None:
+    """The slot a signed market message fills, (type, auction, sender), None for those
+    sent any number of times (nudges, relays)."""
+    if not isinstance(message, SLOTTED):
+        return None
+    return TYPE_NAMES[type(message)], message.auction, message.sender
 
 
 @functools.lru_cache(maxsize=8192)

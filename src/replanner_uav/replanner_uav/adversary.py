@@ -29,6 +29,7 @@ from .config import MarketConfig
 from .invariants import (double_holdings, honest_convicted, money_problems, stale_implied,
                          two_trades_in_a_round)
 from .market import Holdings, LocalBus, MarketAgent, initial_deal
+from .market.conduct import EQUIVOCATED
 from .qtable import Legs
 from .tour import CostModel, Tour, TourValuer
 
@@ -156,8 +157,8 @@ def offers_again_and_again(liar, agents):
 
 def equivocates(liar, agents):
     """It signs two versions of its announcements: the lowest other member gets them
-    without their first lot, the others as they are (section 13: not caught yet; the
-    honest members must lose nothing all the same)."""
+    without their first lot, the others as they are (the members' bid sheets then name
+    different announcements, and each relays its copies: section 13)."""
     first = min(a.uav for a in agents if a is not liar)
 
     def lie(m, receiver):
@@ -167,7 +168,7 @@ def equivocates(liar, agents):
     return lie
 
 
-EQUIVOCATES = 'signed two different messages for one slot'
+EQUIVOCATES = EQUIVOCATED
 LIES = {
     'offered a contract it does not hold': offers_what_it_does_not_hold,
     'offered more money than it has': pays_more_than_it_has,
@@ -186,13 +187,11 @@ NOT_CAUGHT = {
     'offered a contract again before a trade',
     # A refused trade is no trade: it opens no offers, so the stage still ends.
     'refused, naming another matching',
-    EQUIVOCATES,
 }
 """Lies that are harmless rather than caught."""
-MACHINE_LIES = {lie for lie in LIES if lie != EQUIVOCATES}
-"""The lies the state machine draws. Two signed versions of one message can still make
-honest members wait for each other (docs/market.md, section 13), so that one is tested
-for safety alone (test/test_dishonest.py)."""
+MACHINE_LIES = set(LIES)
+"""The lies the state machine draws: every one. (A liar that forges what it sends also
+equivocates whenever the adversary delivers a copy of what it signed first.)"""
 
 
 # -- a bus the adversary drives ---------------------------------------------------------------
@@ -440,6 +439,14 @@ class MarketMachine(RuleBasedStateMachine):
         self.losses += sorted(self.liars - set(self.losses))
         self.stats['liars put out during the session'] += 1
 
+    def _world(self) -> None:
+        """Once the links heal: the world puts out a liar every honest member caught, and
+        its notice reaches everyone."""
+        if self._caught_by_all():
+            self.world_puts_out_the_liar()
+            for agent in self.live():
+                self.told_upto(agent, len(self.losses))
+
     @rule(who=st.integers(0, 3), jump=st.booleans())
     def tell(self, who, jump):
         """The world's next notice (or its latest, ``jump``) reaches one member: each
@@ -505,20 +512,24 @@ class MarketMachine(RuleBasedStateMachine):
         for agent in live:
             self.told_upto(agent, len(self.losses))
         honest = [a for a in live if a.uav not in self.liars]
-        stuck = settle(live, bus, self.market_invariants, until=honest, stuck_on=self.liars)
         liar = self.liars & {a.uav for a in live}
+        stuck = settle(live, bus, self.market_invariants, until=honest, stuck_on=self.liars,
+                       world=self._world)
         caught = bool(liar) and all(liar <= set(a.breaches) for a in honest)
         if liar:
             self.stats['liars caught by every honest member'] += caught
+        live = [a for a in live if a.uav not in self.world_lost]
+        liar &= {a.uav for a in live}
         if liar and (stuck or caught):
             live = self._put_out(liar, live, honest)
         if not live:
             return          # no honest member left to hold anything
         if roll_call(live, self.redundancy, bus, view=len(self.losses),
-                     check=self.market_invariants, stuck_on=self.liars):
+                     check=self.market_invariants, stuck_on=self.liars, world=self._world):
             live = self._put_out(liar, live, honest)
             roll_call(live, self.redundancy, bus, session=2, view=len(self.losses),
                       check=self.market_invariants)
+        live = [a for a in live if a.uav not in self.world_lost]
         owners = defaultdict(list)
         for agent in live:
             for contract in {*agent.wallet.contracts, *agent.trust}:
@@ -528,14 +539,17 @@ class MarketMachine(RuleBasedStateMachine):
         self.market_invariants()
 
 
-def settle(agents, bus: ScriptedBus, check=lambda: None, until=None, stuck_on=()) -> bool:
+def settle(agents, bus: ScriptedBus, check=lambda: None, until=None, stuck_on=(),
+           world=lambda: None) -> bool:
     """Deliver everything to ``agents``, oldest first, their clocks running, until no
     session of ``until`` (by default: of them all) is active (``check()`` after every
-    delivery and clock step), or (True) each one still active waits for members of
-    ``stuck_on`` only, with nothing left in flight; AssertionError if neither comes."""
+    delivery and clock step; ``world()`` before each, for the world's notices), or (True)
+    each one still active waits for members of ``stuck_on`` only, with nothing left in
+    flight; AssertionError if neither comes."""
     receivers = {a.uav for a in agents}
     until = agents if until is None else until
     for _ in range(HEAL_LIMIT):
+        world()
         active = [a for a in until if a.active]
         if not active:
             return False
@@ -555,7 +569,7 @@ def settle(agents, bus: ScriptedBus, check=lambda: None, until=None, stuck_on=()
 
 
 def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int = 0,
-              check=lambda: None, stuck_on=()) -> bool:
+              check=lambda: None, stuck_on=(), world=lambda: None) -> bool:
     """A session with a roll call among ``agents`` on a bus that delivers everything
     (``check()`` after every step); True if it is left waiting for ``stuck_on`` alone."""
     members = [a.uav for a in agents]
@@ -563,7 +577,7 @@ def roll_call(agents, remaining, bus: ScriptedBus, session: int = 1, view: int =
     for agent in sorted(agents, key=lambda a: a.uav):
         agent.begin(session, members, bus.now, remaining, roll=True, view=view)
     honest = [a for a in agents if a.uav not in set(stuck_on)]
-    return settle(agents, bus, check, until=honest, stuck_on=stuck_on)
+    return settle(agents, bus, check, until=honest, stuck_on=stuck_on, world=world)
 
 
 def run(schedules: int, steps: int = 60, liars: bool = False) -> Counter:

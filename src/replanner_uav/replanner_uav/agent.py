@@ -40,7 +40,7 @@ class UavAgent:
 
     def __init__(self, uav: int, scenario: Scenario, values: np.ndarray, planner: str,
                  settings: Settings, deal_seed: int, heartbeat_period: float = 1.0,
-                 learner=None):
+                 learner=None, verify=None):
         self.uav = uav
         self.scenario = scenario
         self.values = values
@@ -49,6 +49,8 @@ class UavAgent:
         self.deal_seed = deal_seed
         self.heartbeat_period = heartbeat_period
         self.learner = learner
+        self.verify = verify
+        """Checks the signature of a message another member relays (None: unsigned)."""
         self.epoch = 0
         """The mission this UAV flies in (0: none yet); set by the world's ticks."""
         self.guard = ReplayGuard()
@@ -102,7 +104,7 @@ class UavAgent:
                 self.dropped['another mission epoch'] += 1
             elif isinstance(message, MARKET_TYPES) and self.market is not None and self.flying:
                 self._check_member(message.sender)
-                self.market.on_message(message, now)
+                self.market.on_message(message, now, envelope.text)
             self._tell_caught(now)
             self._try_report(now)
         except InputError as error:

@@ -49,7 +49,8 @@ class UavBrain:
         self.wallet = Holdings(capital=settings.market.capital, valuer=self.valuer)
         """Everything the UAV holds, kept in step with its tour (the market changes it)."""
         self.market = MarketAgent(uav, scenario.n_uavs, self.wallet, settings.market, bus,
-                                  scenario.contract_pois, scenario.max_steps) \
+                                  scenario.contract_pois, scenario.max_steps,
+                                  getattr(bus, 'verify', None)) \
             if planner == 'economic' else None
 
     # -- what the UAV knows ------------------------------------------------------------------

@@ -50,13 +50,13 @@ class UavNode(Node):
         learner = OnlineLearner(p.uav_id, self.table.values, self.scenario,
                                 self.settings) if p.learning else None
         seed = self.scenario.seed if p.deal_seed < 0 else p.deal_seed
+        keys = load_keys(p.key_file, p.roster_file, 'key_file')
         self.agent = UavAgent(p.uav_id, self.scenario, self.table.values, p.planner,
-                              self.settings, seed, p.heartbeat_period, learner)
+                              self.settings, seed, p.heartbeat_period, learner,
+                              keys[1].verify if keys is not None else None)
         self.link = MessageLink(self, MARKET_TOPICS | {'world/action', 'market/heartbeat'},
                                 MARKET_TOPICS | {'world/tick'}, self._on_envelope,
-                                parse_faults(p.faults), p.fault_seed,
-                                load_keys(p.key_file, p.roster_file, 'key_file'),
-                                address=p.uav_id)
+                                parse_faults(p.faults), p.fault_seed, keys, address=p.uav_id)
         if not self.link.filtered:
             self.get_logger().warning('the middleware cannot filter market/claim and '
                                       'market/ack: this UAV hears (and ignores) what is '

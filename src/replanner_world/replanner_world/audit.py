@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 
-from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, message_dict,
-                                        parse_auction)
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Evidence,
+                                        message_dict, parse_auction)
 
 COUNTED = {Bids: 'bid_sheets', Award: 'awards', Claim: 'claims'}
 KEYS = ('auctions', 'lots', 'bid_sheets', 'offers', 'claims', 'awards', 'acks', 'turn_passes',
@@ -37,6 +37,9 @@ class MarketAudit:
 
     def hear(self, message) -> None:
         kind = type(message)
+        if kind is Evidence:
+            self._keep(message)     # relayed signed messages: kept as evidence, not counted
+            return
         if kind not in COUNTED and kind not in (Announce, Ack):
             return
         key = (kind, message.auction, message.sender)
@@ -78,7 +81,9 @@ class MarketAudit:
     def report_caught(self, reporter: int, caught) -> None:
         """A UAV's heartbeat names members it caught breaking the rules: list each, with
         who reported it and the messages the world heard of that auction's round from the
-        member and of the auction itself (kept from the first report)."""
+        member and of the auction itself, and the relays of that round (the other
+        members' signed messages: two versions of one slot show an equivocation), kept
+        from the first report."""
         for c in caught:
             key = (c.uav, c.offence, c.auction)
             entry = self.caught.get(key)
@@ -89,7 +94,8 @@ class MarketAudit:
                     'uav': c.uav, 'offence': c.offence, 'auction': c.auction,
                     'reported_by': [],
                     'evidence': [message_dict(m) for m in heard
-                                 if m.auction == c.auction or m.sender == c.uav]}
+                                 if m.auction == c.auction or m.sender == c.uav
+                                 or isinstance(m, Evidence)]}
             if reporter not in entry['reported_by']:
                 entry['reported_by'] = sorted(entry['reported_by'] + [reporter])
 

@@ -8,12 +8,14 @@ import math
 from collections import Counter, deque
 from typing import Protocol
 
-from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Message,
-                                        Nudge, is_for, parse_auction)
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Evidence,
+                                        Message, Nudge, decode, is_for, parse_auction)
+from replanner_msgs_py.schema import InputError
 
 from ..config import MarketConfig
 from . import checks
 from .checks import Terms
+from .conduct import heard_digest
 from .handshake import Handshake
 from .holdings import Holdings
 from .journal import Journal
@@ -36,7 +38,7 @@ class MarketAgent:
     """One UAV's side of the market."""
 
     def __init__(self, uav: int, n_uavs: int, holdings: Holdings, config: MarketConfig,
-                 bus: Bus, contract_pois, horizon: int):
+                 bus: Bus, contract_pois, horizon: int, verify=None):
         self.uav = uav
         self.n_uavs = n_uavs
         self.terms = Terms(uav, n_uavs, tuple(contract_pois), horizon, config)
@@ -61,6 +63,9 @@ class MarketAgent:
         self.suspicions = 0
         """Members this UAV waited for ``market.offer_timeout`` in silence (logged)."""
         self.nudges = 0
+        self.verify = verify
+        """Checks a relayed message's signature (``verify(sender, bytes, sig)``; None in a
+        swarm that does not sign)."""
 
     # -- what others read ------------------------------------------------------------------
 
@@ -108,6 +113,7 @@ class MarketAgent:
         self._entrust_unservable()
         self.journal.forget_before(session - 1)
         self.ledger.forget_before(session - 1)
+        self.rounds.judge.forget_before(session - 1)
         self.handshake.outcome.clear()
         self.rounds.open(now)
         self.rounds.advance(now)
@@ -182,19 +188,23 @@ class MarketAgent:
                     self.nudges += 1
                     self._publish(Nudge(award.auction, self.uav, award.winner, r.view))
         else:
+            heard = heard_digest(r.sheets) if r.phase is Phase.AWARDS else ''
             for peer in sorted(self.rounds.waiting_for()):
                 owner = self.uav if r.phase is Phase.ROLL else peer
                 self.nudges += 1
-                self._publish(Nudge(self.rounds.auction(r.index, owner), self.uav, peer, r.view))
+                self._publish(Nudge(self.rounds.auction(r.index, owner), self.uav, peer, r.view,
+                                    heard))
         s.retry_gap = min(2 * s.retry_gap, RETRY_CAP * self.config.retry_interval)
         s.retry_at = now + s.retry_gap
 
     # -- messages --------------------------------------------------------------------------
 
-    def on_message(self, message: Message, now: float) -> None:
-        """Handle one market message. Topics need not keep causal order between them, so a
-        message ahead of this UAV's state (a later round, a newer view, the next session)
-        waits in a buffer until the state it needs."""
+    def on_message(self, message: Message, now: float, wire: str = '') -> None:
+        """Handle one market message (``wire``: its text as signed, '' off the wire).
+        Topics need not keep causal order between them, so a message ahead of this UAV's
+        state (a later round, a newer view, the next session) waits in a buffer until the
+        state it needs. Every signed message is compared with any other for its slot
+        (section 13)."""
         if not is_for(message, self.uav):
             return      # a middleware that cannot filter delivers what is for another UAV
         where = parse_auction(message.auction)
@@ -210,6 +220,11 @@ class MarketAgent:
             return
         if self.session is not None and where[0] == self.session.id:
             self.session.heard[message.sender] = now
+        if isinstance(message, Evidence):
+            self._on_evidence(message)
+            return
+        if not checks.form_problem(self.terms, message):
+            self.rounds.judge.note(message, wire)
         if isinstance(message, (Award, Ack)):
             self.ledger.hear(message)
         before = self._where()
@@ -219,6 +234,17 @@ class MarketAgent:
             self.pending.append(message)
         elif self._where() != before:
             self._drain(now)
+
+    def _on_evidence(self, m: Evidence) -> None:
+        """Another member's messages, relayed as their senders signed them."""
+        for text in m.messages:
+            try:
+                relayed = decode(text, self.verify).message
+            except InputError:
+                self.dropped['relayed message that does not decode or verify'] += 1
+                continue
+            if not checks.form_problem(self.terms, relayed):
+                self.rounds.judge.note(relayed, text)
 
     def _where(self) -> tuple:
         """Where the session stands, its view included: what a waiting message waits for."""
@@ -275,6 +301,8 @@ class MarketAgent:
         for message in sent:
             self.journal.again(message, now)
         s = self.session
+        if m.heard:
+            self._compare_sheets(m, session, index)
         if sent or session != s.id or index <= s.round.index:
             return
         if not s.done:
@@ -293,6 +321,20 @@ class MarketAgent:
         elif slot == m.uav and s.roll and index == self.terms.first_round(view):
             self.journal.send(Claim(m.auction, self.uav, slot, self.holdings.answers_for(),
                                     view))
+
+    def _compare_sheets(self, m: Nudge, session: int, index: int) -> None:
+        """A member waits for this UAV's award, having decided who awards by bid sheets
+        whose digest it names: if this UAV decided otherwise (it closed the round's
+        collection on other sheets), it relays its own (section 13)."""
+        s = self.session
+        if session != s.id or index > s.round.index or \
+                (index == s.round.index and s.round.phase in (Phase.ANNOUNCE, Phase.COLLECT)):
+            return
+        own = self.journal.get((self.rounds.auction(index), Bids))
+        sheets = {u: sheet for u, sheet in
+                  self.rounds.judge.sheets_of(session, index, own).items() if u in s.members}
+        if heard_digest(sheets) != m.heard:
+            self.rounds.judge.relay(list(sheets.values()))
 
     def _publish(self, message: Message) -> None:
         if isinstance(message, (Award, Ack)):

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Message, Offer
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Evidence, Message,
+                                        Offer)
 
 from ..config import MarketConfig
 
@@ -46,7 +47,7 @@ class Terms:
 def address_problem(message: Message, slot: int) -> str:
     """An announcement, bid sheet or award is about its sender's own auction; a claim or
     an ack goes to the UAV whose auction it is."""
-    if isinstance(message, (Announce, Bids, Award)) and slot != message.sender:
+    if isinstance(message, (Announce, Bids, Award, Evidence)) and slot != message.sender:
         return 'auction id of another UAV'
     if isinstance(message, (Claim, Ack)) and message.auctioneer != slot:
         return 'answer addressed to a UAV that is not the seller'
@@ -65,6 +66,8 @@ def shape_problem(terms: Terms, m: Message) -> str:
         return award_problem(terms, m)
     if isinstance(m, Claim):
         return claim_problem(terms, m)
+    if isinstance(m, Evidence) and len(m.messages) > 3 * terms.n_uavs + 2:
+        return 'relay of more messages than a round has'
     return ''
 
 
@@ -84,6 +87,16 @@ def announce_problem(terms: Terms, m: Announce) -> str:
             return 'finish step outside the mission'
         if m.trust != (lot.reserve is None):
             return 'lot without its reserve'
+    return ''
+
+
+def form_problem(terms: Terms, m: Message) -> str:
+    """What is wrong with an announcement or a bid sheet in itself (whatever the state):
+    such a message is dropped, and fills no slot (section 13)."""
+    if isinstance(m, Announce) and not m.roll:
+        return announce_problem(terms, m)
+    if isinstance(m, Bids):
+        return sheet_problem(m)
     return ''
 
 

@@ -7,11 +7,18 @@ from __future__ import annotations
 
 import hashlib
 
-from replanner_msgs_py.messages import Award
+from replanner_msgs_py.messages import (Award, Envelope, Evidence, Message, auction_id,
+                                        encode, parse_auction, slot)
 
 from .checks import Terms
+from .journal import Journal
 from .ledger import Breach, Ledger
 from .rounds import Round, Session
+
+
+EQUIVOCATED = 'signed two different messages for one slot'
+MAX_HEARD = 50_000
+"""Slots whose first signed message a member keeps at most (of the latest sessions)."""
 
 
 class Judge:
@@ -21,10 +28,85 @@ class Judge:
     change never checked it, and every member must go by one membership. This UAV only
     stops trading with it: no bid for its lots, no award to it, a refusal of its awards."""
 
-    def __init__(self, terms: Terms, ledger: Ledger, events: list):
+    def __init__(self, terms: Terms, ledger: Ledger, journal: Journal, events: list):
         self.terms = terms
         self.ledger = ledger
+        self.journal = journal
         self.events = events
+        self.heard: dict[tuple, tuple[Message, str]] = {}
+        """slot -> the first signed message heard for it (directly or relayed), with its
+        wire text ('' off the wire), of the latest sessions."""
+        self.relayed = 0
+        """Relays this UAV sent (none unless someone signed two versions of a message)."""
+
+    # -- two signed messages for one slot ---------------------------------------------------
+
+    def note(self, message: Message, wire: str = '') -> None:
+        """A signed market message of another member, heard directly or relayed: a second,
+        different one for the same slot convicts its signer (both are the evidence, in
+        an order every member gives them), and this UAV relays both, so that every
+        member can tell."""
+        key = slot(message)
+        if key is None or message.sender == self.terms.uav:
+            return
+        if key not in self.heard and len(self.heard) >= MAX_HEARD:
+            return
+        known, known_wire = self.heard.setdefault(key, (message, wire))
+        if known == message:
+            return
+        pair = tuple(sorted((known, message), key=repr))
+        self._convict([Breach(message.sender, EQUIVOCATED, message.auction, pair)])
+        self._relay(message.auction, (self._text(known, known_wire), self._text(message, wire)))
+
+    def relay(self, messages) -> None:
+        """Relay, as signed, those of ``messages`` (of one round) this UAV heard from
+        another member (an implied announcement, never signed, is not relayed)."""
+        texts = [self._text(*known) for known in (self.heard.get(slot(m)) for m in messages)
+                 if known is not None and known[0] in messages]
+        if texts:
+            self._relay(messages[0].auction, texts)
+
+    def sheets_of(self, session: int, index: int, own) -> dict:
+        """The bid sheets this UAV holds of a round (``own``: its own, if it sent one)."""
+        n = self.terms.n_uavs
+        sheets = {u: known[0] for u in range(n)
+                  if (known := self.heard.get(('bids', auction_id(session, index * n + u), u)))}
+        if own is not None:
+            sheets[self.terms.uav] = own
+        return sheets
+
+    def _relay(self, auction: str, texts) -> None:
+        """One relay per round: this UAV's own auction of it, with everything it relayed
+        of the round so far (sent again on nudges, like the rest of the journal)."""
+        session, turn = parse_auction(auction)
+        index, n = turn // self.terms.n_uavs, self.terms.n_uavs
+        own = auction_id(session, index * n + self.terms.uav)
+        known = self.journal.get((own, Evidence))
+        merged = tuple(dict.fromkeys((*(known.messages if known else ()), *texts)))
+        if known is None or merged != known.messages:
+            self.relayed += 1
+            self.journal.send(Evidence(own, self.terms.uav, merged, self.terms.view_of(index)))
+
+    @staticmethod
+    def _text(message: Message, wire: str) -> str:
+        return wire or encode(Envelope(0, 0, message))
+
+    def forget_before(self, session: int) -> None:
+        for key in [k for k in self.heard if parse_auction(k[1])[0] < session]:
+            del self.heard[key]
+
+    def compare(self, r: Round, settled: bool) -> None:
+        """Relay what the members' digests say differs of the round: with every bid sheet
+        in, the announcements, if a sheet names others than this UAV's; with every award
+        answered, the bid sheets and awards, if an answer names another matching."""
+        if not settled:
+            mine = r.sheets[self.terms.uav].heard
+            if any(sheet.heard != mine for u, sheet in r.sheets.items() if u in r.members):
+                self.relay([a for _, a in sorted(r.announces.items())])
+        elif any(ack.matching not in ('', r.matching) for ack in r.acks.values()):
+            self.relay([m for kept in (r.sheets, r.awards) for _, m in sorted(kept.items())])
+
+    # -- the round's public record ----------------------------------------------------------
 
     @property
     def caught(self) -> dict[int, Breach]:
@@ -74,6 +156,11 @@ class Judge:
             self.caught[breach.uav] = breach
             self.events.append(('warning', f'UAV {breach.uav} {breach.offence} (auction '
                                            f'{breach.auction}); trading without it'))
+
+
+def heard_digest(messages: dict) -> str:
+    """What a member names of the messages of a round it decided by (sender -> message)."""
+    return digest(sorted(messages.items()))
 
 
 def digest(items) -> str:

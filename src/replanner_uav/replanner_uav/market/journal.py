@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
-from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Message, parse_auction
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Evidence, Message,
+                                        parse_auction)
 
-JOURNALED = (Announce, Bids, Award, Claim, Ack)
+JOURNALED = (Announce, Bids, Award, Claim, Ack, Evidence)
 """What a UAV sends again, from its journal, to a peer that nudges it about an auction."""
 
 

@@ -38,7 +38,7 @@ class Rounds:
         self.seller = Seller(terms, holdings, events)
         self.bidder = Bidder(terms, holdings)
         self.intake = Intake(terms, handshake, dropped)
-        self.judge = Judge(terms, ledger, events)
+        self.judge = Judge(terms, ledger, journal, events)
         self.session: Session | None = None
         self.auctions = 0
         self.stale_implied = 0
@@ -232,6 +232,7 @@ class Rounds:
         """Every member's bid sheet is in: check them and the announcements against the
         ledger (section 13), then award a lot, if this UAV is one of the sellers that do."""
         r = self.session.round
+        self.judge.compare(r, settled=False)
         self.judge.offers(self.session, r)
         r.awarding = awarding_sellers(r, self.config.min_gain)
         if self.uav in sales(r):
@@ -291,6 +292,7 @@ class Rounds:
             if self.waiting_for():
                 return
         s.refused = conduct.unmatched_refusals(r, awarded(r))
+        self.judge.compare(r, settled=True)
         self.judge.answers(r, awarded(r))
         r.traded = {seller: a for seller, a in r.matched.items() if a.winner == a.seller
                     or getattr(r.acks.get(seller), 'accepted', False)}
