@@ -192,3 +192,34 @@ def test_one_members_word_excludes_nobody(small_scenario, small_tables, monkeypa
     assert [(e['uav'], e['reported_by']) for e in result['market_excluded']] == [(1, [0])]
     assert {k: v for k, v in result.items() if k != 'market_excluded'} == \
         {k: v for k, v in honest.items() if k != 'market_excluded'}
+
+
+def test_a_relayed_pair_signed_by_the_liar_convicts_it_and_a_forged_one_nobody(tmp_path):
+    """Over a signed swarm a relay carries the wire texts as their senders signed them:
+    UAV 0 holds UAV 2's announcement as it heard it; a relay by UAV 1 of another version
+    signed by UAV 2 convicts UAV 2 of signing two, with both as the evidence. A version
+    that UAV 1 signed itself in UAV 2's name is dropped and counted, and convicts
+    nobody: no member can frame another."""
+    from replanner_msgs_py.auth import Roster, Signer, make_keys
+    from replanner_msgs_py.messages import Announce, Envelope, Evidence, Lot, decode, encode
+    roster = Roster.load(make_keys(tmp_path, 3, 'relay'))
+    sign = {u: Signer.load(tmp_path / f'uav_{u}.key').sign for u in range(3)}
+    agents = make_market(3, 2, [1, 1], 60, 0)
+    member = agents[0]
+    member.verify = roster.verify
+    member.begin(0, range(3), 0.0, [1, 1])
+    heard = Announce('0:2', 0, 2, 2, (Lot(1, 1, 10.0, 5.0, 1.0),))
+    other = replace(heard, lots=())
+    text = encode(Envelope(1, 1, heard), sign[2])
+    member.on_message(decode(text, roster.verify).message, 0.0, text)
+    framed = encode(Envelope(1, 2, other), sign[1])
+    member.on_message(Evidence('0:1', 1, (framed,)), 0.0)
+    assert member.dropped['relayed message that does not decode or verify'] == 1
+    assert member.breaches == {}
+    signed = encode(Envelope(1, 2, other), sign[2])
+    member.on_message(Evidence('0:1', 1, (signed,)), 0.0)
+    breach = member.breaches[2]
+    assert breach.offence == EQUIVOCATES and set(breach.evidence) == {heard, other}
+    # It relays both, as UAV 2 signed them, so that every member can tell.
+    relays = [m for m in member.bus.queue if isinstance(m, Evidence)]
+    assert relays and {text, signed} <= set(relays[-1].messages)

@@ -53,7 +53,8 @@ class Bidder:
         if trust:       # paid nothing: the price only ranks the offers
             return round(float(max(min(price, self.holdings.capital),
                                    -self.terms.max_price)), 6)
-        return self._affordable(price) if price > 0 else None
+        price = self._affordable(price)
+        return price if price > 0 else None     # capped by a capital spent, no offer
 
     def _affordable(self, price: float) -> float:
         """The price as a message carries it (6 decimals), capped by the capital: rounding
