@@ -6,7 +6,7 @@ from dataclasses import replace
 import pytest
 
 from replanner_uav.adversary import (EQUIVOCATES, LIES, NOT_CAUGHT, TOUR_ONLY, ScriptedBus,
-                                     make_market)
+                                     make_market, offence)
 from replanner_uav.invariants import honest_convicted, money_problems
 from replanner_uav.config import MarketConfig
 from replanner_uav.invariants import double_holdings, two_trades_in_a_round
@@ -94,7 +94,7 @@ def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
         if found:
             caught += 1
             assert all(b is not None for b in verdicts.values()), verdicts
-            assert found == {behaviour}
+            assert found == {offence(behaviour)}
             evidence = {b.evidence for b in verdicts.values()}
             assert len(evidence) == 1 and all(m.sender == liar.uav or m.sender in verdicts
                                               for m in next(iter(evidence)))

@@ -155,20 +155,34 @@ def offers_again_and_again(liar, agents):
     return None
 
 
+def _to_the_first(liar, agents, kind, change):
+    """A lie that signs two versions of each message of ``kind``: the lowest other member
+    gets ``change(message)``, the others the message as it is."""
+    first = min(a.uav for a in agents if a is not liar)
+
+    def lie(m, receiver):
+        return change(m) if isinstance(m, kind) and receiver == first else m
+    return lie
+
+
 def equivocates(liar, agents):
     """It signs two versions of its announcements: the lowest other member gets them
     without their first lot, the others as they are (the members' bid sheets then name
     different announcements, and each relays its copies: section 13)."""
-    first = min(a.uav for a in agents if a is not liar)
+    return _to_the_first(liar, agents, Announce,
+                         lambda m: replace(m, lots=m.lots[1:]) if m.lots else m)
 
-    def lie(m, receiver):
-        if isinstance(m, Announce) and m.lots and receiver == first:
-            return replace(m, lots=m.lots[1:])
-        return m
-    return lie
+
+def equivocates_sheets(liar, agents):
+    """It signs two versions of its bid sheets: the lowest other member gets them without
+    their offers (members then differ on which sellers award: one waits for an award its
+    seller never sends, and its nudge names the sheets it decided by)."""
+    return _to_the_first(liar, agents, Bids,
+                         lambda m: replace(m, offers=()) if m.offers else m)
 
 
 EQUIVOCATES = EQUIVOCATED
+EQUIVOCATES_SHEETS = 'signed two different bid sheets for one slot'
 LIES = {
     'offered a contract it does not hold': offers_what_it_does_not_hold,
     'offered more money than it has': pays_more_than_it_has,
@@ -177,9 +191,18 @@ LIES = {
     'offered a contract again before a trade': offers_again_and_again,
     'refused, naming another matching': refuses_naming_another_matching,
     EQUIVOCATES: equivocates,
+    EQUIVOCATES_SHEETS: equivocates_sheets,
 }
-"""What a lying member does, by the offence it is caught for: each returns how it alters
-what it sends (``forge(message, receiver)``), or None if it changes its own conduct."""
+"""What a lying member does, by name: each returns how it alters what it sends
+(``forge(message, receiver)``), or None if it changes its own conduct."""
+OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES}
+
+
+def offence(lie: str) -> str:
+    """What a member that lies so is caught for (the lie's own name, unless it says)."""
+    return OFFENCES.get(lie, lie)
+
+
 NOT_CAUGHT = {
     # Own lots offered again are neutralised before any check: after a round without a
     # trade the others imply an empty announcement for it, and what it sends instead is

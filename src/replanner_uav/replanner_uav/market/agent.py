@@ -225,6 +225,8 @@ class MarketAgent:
             return
         if not checks.form_problem(self.terms, message):
             self.rounds.judge.note(message, wire)
+        if isinstance(message, Ack):
+            self.rounds.judge.answer_heard(message)
         if isinstance(message, (Award, Ack)):
             self.ledger.hear(message)
         before = self._where()
@@ -331,10 +333,9 @@ class MarketAgent:
                 (index == s.round.index and s.round.phase in (Phase.ANNOUNCE, Phase.COLLECT)):
             return
         own = self.journal.get((self.rounds.auction(index), Bids))
-        sheets = {u: sheet for u, sheet in
-                  self.rounds.judge.sheets_of(session, index, own).items() if u in s.members}
+        sheets = self.rounds.judge.sheets_of(session, index, s.members, own)
         if heard_digest(sheets) != m.heard:
-            self.rounds.judge.relay(list(sheets.values()))
+            self.rounds.judge.relay_round(session, index, (Bids,))
 
     def _publish(self, message: Message) -> None:
         if isinstance(message, (Award, Ack)):

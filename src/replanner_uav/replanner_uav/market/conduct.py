@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import hashlib
 
-from replanner_msgs_py.messages import (Award, Envelope, Evidence, Message, auction_id,
-                                        encode, parse_auction, slot)
+from replanner_msgs_py.messages import (TYPE_NAMES, Ack, Announce, Award, Bids, Envelope,
+                                        Evidence, Message, auction_id, encode,
+                                        parse_auction, slot)
 
 from .checks import Terms
 from .journal import Journal
@@ -38,6 +39,8 @@ class Judge:
         wire text ('' off the wire), of the latest sessions."""
         self.relayed = 0
         """Relays this UAV sent (none unless someone signed two versions of a message)."""
+        self.matchings: dict[tuple[int, int], str] = {}
+        """(session, round) -> the digest of this UAV's matching of it."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -56,31 +59,33 @@ class Judge:
             return
         pair = tuple(sorted((known, message), key=repr))
         self._convict([Breach(message.sender, EQUIVOCATED, message.auction, pair)])
-        self._relay(message.auction, (self._text(known, known_wire), self._text(message, wire)))
+        session, turn = parse_auction(message.auction)
+        self._relay(session, turn // self.terms.n_uavs,
+                    (self._text(known, known_wire), self._text(message, wire)))
 
-    def relay(self, messages) -> None:
-        """Relay, as signed, those of ``messages`` (of one round) this UAV heard from
-        another member (an implied announcement, never signed, is not relayed)."""
-        texts = [self._text(*known) for known in (self.heard.get(slot(m)) for m in messages)
-                 if known is not None and known[0] in messages]
-        if texts:
-            self._relay(messages[0].auction, texts)
-
-    def sheets_of(self, session: int, index: int, own) -> dict:
-        """The bid sheets this UAV holds of a round (``own``: its own, if it sent one)."""
+    def relay_round(self, session: int, index: int, kinds) -> None:
+        """Relay, as signed, the messages of ``kinds`` of round ``index`` this UAV heard
+        from the other members (an implied announcement, never signed, is not)."""
         n = self.terms.n_uavs
-        sheets = {u: known[0] for u in range(n)
+        names = [TYPE_NAMES[kind] for kind in kinds]
+        found = [self.heard[key] for u in range(n) for name in names
+                 if (key := (name, auction_id(session, index * n + u), u)) in self.heard]
+        if found:
+            self._relay(session, index, [self._text(m, wire) for m, wire in found])
+
+    def sheets_of(self, session: int, index: int, members, own) -> dict:
+        """The bid sheets of ``members`` this UAV holds of a round (``own``: its own)."""
+        n = self.terms.n_uavs
+        sheets = {u: known[0] for u in members
                   if (known := self.heard.get(('bids', auction_id(session, index * n + u), u)))}
         if own is not None:
             sheets[self.terms.uav] = own
         return sheets
 
-    def _relay(self, auction: str, texts) -> None:
+    def _relay(self, session: int, index: int, texts) -> None:
         """One relay per round: this UAV's own auction of it, with everything it relayed
         of the round so far (sent again on nudges, like the rest of the journal)."""
-        session, turn = parse_auction(auction)
-        index, n = turn // self.terms.n_uavs, self.terms.n_uavs
-        own = auction_id(session, index * n + self.terms.uav)
+        own = auction_id(session, index * self.terms.n_uavs + self.terms.uav)
         known = self.journal.get((own, Evidence))
         merged = tuple(dict.fromkeys((*(known.messages if known else ()), *texts)))
         if known is None or merged != known.messages:
@@ -94,17 +99,36 @@ class Judge:
     def forget_before(self, session: int) -> None:
         for key in [k for k in self.heard if parse_auction(k[1])[0] < session]:
             del self.heard[key]
+        for key in [k for k in self.matchings if k[0] < session]:
+            del self.matchings[key]
 
-    def compare(self, r: Round, settled: bool) -> None:
-        """Relay what the members' digests say differs of the round: with every bid sheet
-        in, the announcements, if a sheet names others than this UAV's; with every award
-        answered, the bid sheets and awards, if an answer names another matching."""
-        if not settled:
-            mine = r.sheets[self.terms.uav].heard
-            if any(sheet.heard != mine for u, sheet in r.sheets.items() if u in r.members):
-                self.relay([a for _, a in sorted(r.announces.items())])
-        elif any(ack.matching not in ('', r.matching) for ack in r.acks.values()):
-            self.relay([m for kept in (r.sheets, r.awards) for _, m in sorted(kept.items())])
+    # -- digests that tell two members decided a round on different messages ---------------
+
+    def sheets_in(self, s: Session, r: Round) -> None:
+        """Every bid sheet of the round is in: if one names other announcements than this
+        UAV bid on, relay the round's announcements."""
+        mine = r.sheets[self.terms.uav].heard
+        if any(sheet.heard != mine for u, sheet in r.sheets.items() if u in r.members):
+            self.relay_round(s.id, r.index, (Announce,))
+
+    def matched(self, s: Session, r: Round) -> None:
+        """This UAV matched the round: the digest its answers name, kept to compare with
+        every answer heard of the round, however late (:meth:`answer_heard`)."""
+        r.matching = self.matchings[(s.id, r.index)] = matching_digest(r.matched)
+
+    def answer_heard(self, ack: Ack) -> None:
+        """An answer that names another matching of a round this UAV matched: relay the
+        round's bid sheets and awards."""
+        session, turn = parse_auction(ack.auction)
+        index = turn // self.terms.n_uavs
+        mine = self.matchings.get((session, index))
+        if mine is not None and ack.matching not in ('', mine):
+            self.relay_round(session, index, (Bids, Award))
+
+    def implied_contradicted(self, s: Session, r: Round) -> None:
+        """A member's signed announcement contradicts the one this UAV implied for it from
+        the last round: they decided that round on different messages; relay them."""
+        self.relay_round(s.id, r.index - 1, (Announce, Bids, Award))
 
     # -- the round's public record ----------------------------------------------------------
 
@@ -144,8 +168,10 @@ class Judge:
                 if self.ledger.may_hold(uav, lot.contract, adopting):
                     self.ledger.offered(uav, lot.contract, a.trust, adopting)
 
-    def answers(self, r: Round, awarded: list[Award]) -> None:
-        """Every award of the round is answered."""
+    def answers(self, s: Session, r: Round, awarded: list[Award]) -> None:
+        """Every award of the round is answered (the refusals that say their winner never
+        matched it are checked in the next round: :func:`went_on`)."""
+        s.refused = unmatched_refusals(r, awarded)
         if r.agreed:
             self._convict(answer_breaches(r, awarded, r.matching, set(self.caught)))
 

@@ -10,14 +10,16 @@ from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Messag
 
 from . import checks
 from .checks import Terms
+from .conduct import Judge
 from .handshake import Handshake, answers
 from .rounds import Phase, Round, Session
 
 
 class Intake:
-    def __init__(self, terms: Terms, handshake: Handshake, dropped: Counter):
+    def __init__(self, terms: Terms, handshake: Handshake, judge: Judge, dropped: Counter):
         self.terms = terms
         self.handshake = handshake
+        self.judge = judge
         self.dropped = dropped
 
     @staticmethod
@@ -28,7 +30,7 @@ class Intake:
 
     def take(self, s: Session, message: Message, now: float) -> None:
         if isinstance(message, Announce):
-            self._announce(s.round, message)
+            self._announce(s, message)
         elif isinstance(message, Bids):
             self._bids(s.round, message)
         elif isinstance(message, Award):
@@ -36,10 +38,13 @@ class Intake:
         elif isinstance(message, Claim):
             self._claim(s, message)
 
-    def _announce(self, r: Round, m: Announce) -> None:
+    def _announce(self, s: Session, m: Announce) -> None:
+        r = s.round
         known = r.announces.get(m.seller)
         if known is not None and known != m:
             self.dropped['announcement other than the one implied or heard'] += 1
+            if m.seller in r.implied:
+                self.judge.implied_contradicted(s, r)
         if r.phase is not Phase.ANNOUNCE or known is not None:
             return
         self._keep(r.announces, m.seller, m, checks.announce_problem(self.terms, m))

@@ -7,7 +7,6 @@ from collections import Counter
 
 from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Message, auction_id
 
-from . import conduct
 from .bidder import Bidder
 from .checks import Terms
 from .conduct import Judge
@@ -37,8 +36,8 @@ class Rounds:
         self.dropped = dropped
         self.seller = Seller(terms, holdings, events)
         self.bidder = Bidder(terms, holdings)
-        self.intake = Intake(terms, handshake, dropped)
         self.judge = Judge(terms, ledger, journal, events)
+        self.intake = Intake(terms, handshake, self.judge, dropped)
         self.session: Session | None = None
         self.auctions = 0
         self.stale_implied = 0
@@ -169,7 +168,8 @@ class Rounds:
         if index - self.terms.first_round(s.view) >= self.config.max_rounds:
             self._end_session(converged=False, now=now)
             return
-        s.round.announces.update(implied(previous, s.round, s, self.n_uavs))
+        s.round.implied = implied(previous, s.round, s, self.n_uavs)
+        s.round.announces.update(s.round.implied)
         self._set_phase(Phase.ANNOUNCE, now)
         self._announce()
 
@@ -232,7 +232,7 @@ class Rounds:
         """Every member's bid sheet is in: check them and the announcements against the
         ledger (section 13), then award a lot, if this UAV is one of the sellers that do."""
         r = self.session.round
-        self.judge.compare(r, settled=False)
+        self.judge.sheets_in(self.session, r)
         self.judge.offers(self.session, r)
         r.awarding = awarding_sellers(r, self.config.min_gain)
         if self.uav in sales(r):
@@ -255,7 +255,7 @@ class Rounds:
         r = self.session.round
         awards = [a for u, a in sorted(r.awards.items()) if u in r.awarding]
         r.matched = match(awards)
-        r.matching = conduct.matching_digest(r.matched)
+        self.judge.matched(self.session, r)
         own = r.award
         if own is not None and own.winner == self.uav and r.matched.get(self.uav) == own:
             self.holdings.keep_placed(own.contract)
@@ -291,9 +291,7 @@ class Rounds:
             r.purchase = None
             if self.waiting_for():
                 return
-        s.refused = conduct.unmatched_refusals(r, awarded(r))
-        self.judge.compare(r, settled=True)
-        self.judge.answers(r, awarded(r))
+        self.judge.answers(s, r, awarded(r))
         r.traded = {seller: a for seller, a in r.matched.items() if a.winner == a.seller
                     or getattr(r.acks.get(seller), 'accepted', False)}
         for award in r.traded.values():
