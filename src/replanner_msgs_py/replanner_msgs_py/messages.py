@@ -146,9 +146,13 @@ class Nudge:
     view: int = 0
     """The membership view the sender computed this in: the number of UAVs the world's
     tick counts as not alive (see docs/market.md, section 1)."""
+    waiting: str = ''
+    """What the sender waits for, when it is another member's part of a round decided on
+    messages every member heard: 'bids' (a bid sheet) or 'award' ('' otherwise)."""
     heard: str = ''
-    """Waiting for a seller's award: a digest of the round's bid sheets the sender decided
-    who awards by. A seller whose differ relays its own (docs/market.md, section 13)."""
+    """With ``waiting``: a digest of the messages the sender decided that round by (the
+    announcements, or the bid sheets). A member that decided otherwise relays its copies
+    (docs/market.md, section 13)."""
 
     @property
     def sender(self) -> int:

@@ -188,12 +188,12 @@ class MarketAgent:
                     self.nudges += 1
                     self._publish(Nudge(award.auction, self.uav, award.winner, r.view))
         else:
-            heard = heard_digest(r.sheets) if r.phase is Phase.AWARDS else ''
+            waiting, heard = _decided_by(r)
             for peer in sorted(self.rounds.waiting_for()):
                 owner = self.uav if r.phase is Phase.ROLL else peer
                 self.nudges += 1
                 self._publish(Nudge(self.rounds.auction(r.index, owner), self.uav, peer, r.view,
-                                    heard))
+                                    waiting, heard))
         s.retry_gap = min(2 * s.retry_gap, RETRY_CAP * self.config.retry_interval)
         s.retry_at = now + s.retry_gap
 
@@ -207,17 +207,11 @@ class MarketAgent:
         (section 13)."""
         if not is_for(message, self.uav):
             return      # a middleware that cannot filter delivers what is for another UAV
-        where = parse_auction(message.auction)
-        if where is None:
-            self.dropped['malformed auction id'] += 1
-            return
-        index = where[1] // self.n_uavs
-        problem = checks.address_problem(message, where[1] % self.n_uavs) \
-            or checks.view_problem(self.terms, message, index) \
-            or checks.shape_problem(self.terms, message)
+        problem = self._problem(message)
         if problem:
             self.dropped[problem] += 1
             return
+        where = parse_auction(message.auction)
         if self.session is not None and where[0] == self.session.id:
             self.session.heard[message.sender] = now
         if isinstance(message, Evidence):
@@ -237,16 +231,35 @@ class MarketAgent:
         elif self._where() != before:
             self._drain(now)
 
+    def _problem(self, message: Message) -> str:
+        """What is wrong with a market message whatever the state ('' if nothing)."""
+        if not 0 <= message.sender < self.n_uavs:
+            return 'sender that is not a UAV'
+        where = parse_auction(message.auction)
+        if where is None:
+            return 'malformed auction id'
+        return checks.address_problem(message, where[1] % self.n_uavs) \
+            or checks.view_problem(self.terms, message, where[1] // self.n_uavs) \
+            or checks.shape_problem(self.terms, message)
+
     def _on_evidence(self, m: Evidence) -> None:
-        """Another member's messages, relayed as their senders signed them."""
+        """Another member's messages, relayed as their senders signed them: each is
+        compared with the one this UAV holds for its slot, and its awards and answers are
+        public facts for the ledger."""
         for text in m.messages:
             try:
                 relayed = decode(text, self.verify).message
             except InputError:
                 self.dropped['relayed message that does not decode or verify'] += 1
                 continue
-            if not checks.form_problem(self.terms, relayed):
-                self.rounds.judge.note(relayed, text)
+            problem = '' if isinstance(relayed, Evidence) else \
+                self._problem(relayed) or checks.form_problem(self.terms, relayed)
+            if problem:
+                self.dropped[f'relayed {problem}'] += 1
+                continue
+            self.rounds.judge.note(relayed, text)
+            if isinstance(relayed, (Award, Ack)):
+                self.ledger.hear(relayed)
 
     def _where(self) -> tuple:
         """Where the session stands, its view included: what a waiting message waits for."""
@@ -303,8 +316,8 @@ class MarketAgent:
         for message in sent:
             self.journal.again(message, now)
         s = self.session
-        if m.heard:
-            self._compare_sheets(m, session, index)
+        if m.waiting:
+            self.rounds.judge.nudged(m, session, index)
         if sent or session != s.id or index <= s.round.index:
             return
         if not s.done:
@@ -324,21 +337,19 @@ class MarketAgent:
             self.journal.send(Claim(m.auction, self.uav, slot, self.holdings.answers_for(),
                                     view))
 
-    def _compare_sheets(self, m: Nudge, session: int, index: int) -> None:
-        """A member waits for this UAV's award, having decided who awards by bid sheets
-        whose digest it names: if this UAV decided otherwise (it closed the round's
-        collection on other sheets), it relays its own (section 13)."""
-        s = self.session
-        if session != s.id or index > s.round.index or \
-                (index == s.round.index and s.round.phase in (Phase.ANNOUNCE, Phase.COLLECT)):
-            return
-        own = self.journal.get((self.rounds.auction(index), Bids))
-        sheets = self.rounds.judge.sheets_of(session, index, s.members, own)
-        if heard_digest(sheets) != m.heard:
-            self.rounds.judge.relay_round(session, index, (Bids,))
-
     def _publish(self, message: Message) -> None:
         if isinstance(message, (Award, Ack)):
             self.ledger.hear(message)
         self.sent[type(message).__name__.lower()] += 1
         self.bus.publish(message)
+
+
+def _decided_by(r) -> tuple[str, str]:
+    """What a member waiting in the round's phase waits for, and the digest of what it
+    decided that by (section 13): a sheet, on the announcements; an award, on the
+    sheets."""
+    if r.phase is Phase.COLLECT:
+        return 'bids', heard_digest(r.announces)
+    if r.phase is Phase.AWARDS:
+        return 'award', heard_digest({u: b for u, b in r.sheets.items() if u in r.members})
+    return '', ''

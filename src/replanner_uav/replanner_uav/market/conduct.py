@@ -41,6 +41,9 @@ class Judge:
         """Relays this UAV sent (none unless someone signed two versions of a message)."""
         self.matchings: dict[tuple[int, int], str] = {}
         """(session, round) -> the digest of this UAV's matching of it."""
+        self.decided: dict[tuple[int, int, str], str] = {}
+        """(session, round, 'bids' or 'award') -> the digest of the messages this UAV
+        decided its bid sheet (the announcements) or who awards (the sheets) by."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -73,15 +76,6 @@ class Judge:
         if found:
             self._relay(session, index, [self._text(m, wire) for m, wire in found])
 
-    def sheets_of(self, session: int, index: int, members, own) -> dict:
-        """The bid sheets of ``members`` this UAV holds of a round (``own``: its own)."""
-        n = self.terms.n_uavs
-        sheets = {u: known[0] for u in members
-                  if (known := self.heard.get(('bids', auction_id(session, index * n + u), u)))}
-        if own is not None:
-            sheets[self.terms.uav] = own
-        return sheets
-
     def _relay(self, session: int, index: int, texts) -> None:
         """One relay per round: this UAV's own auction of it, with everything it relayed
         of the round so far (sent again on nudges, like the rest of the journal)."""
@@ -99,17 +93,29 @@ class Judge:
     def forget_before(self, session: int) -> None:
         for key in [k for k in self.heard if parse_auction(k[1])[0] < session]:
             del self.heard[key]
-        for key in [k for k in self.matchings if k[0] < session]:
-            del self.matchings[key]
+        for kept in (self.matchings, self.decided):
+            for key in [k for k in kept if k[0] < session]:
+                del kept[key]
 
     # -- digests that tell two members decided a round on different messages ---------------
 
     def sheets_in(self, s: Session, r: Round) -> None:
         """Every bid sheet of the round is in: if one names other announcements than this
-        UAV bid on, relay the round's announcements."""
+        UAV's, relay the round's announcements; keep the sheets' digest, for a member that
+        nudges it for an award."""
         mine = r.sheets[self.terms.uav].heard
         if any(sheet.heard != mine for u, sheet in r.sheets.items() if u in r.members):
             self.relay_round(s.id, r.index, (Announce,))
+        self.decided[(s.id, r.index, 'award')] = heard_digest(
+            {u: sheet for u, sheet in r.sheets.items() if u in r.members})
+
+    def nudged(self, m, session: int, index: int) -> None:
+        """A member waits for this UAV's sheet or award of a round, having decided it on
+        messages whose digest it names: if this UAV decided that part otherwise, relay
+        what it decided by (it waits for what this UAV will never send)."""
+        mine = self.decided.get((session, index, m.waiting))
+        if mine is not None and mine != m.heard:
+            self.relay_round(session, index, (Announce,) if m.waiting == 'bids' else (Bids,))
 
     def matched(self, s: Session, r: Round) -> None:
         """This UAV matched the round: the digest its answers name, kept to compare with
@@ -144,9 +150,15 @@ class Judge:
         r.record = self.ledger.snapshot()
         return record_digest(r.record, s)
 
-    def announcements(self, s: Session, r: Round) -> None:
-        """Every announcement of the round is in."""
+    def announcements(self, s: Session, r: Round) -> str:
+        """Every announcement of the round is in: a refusal of the last round said its
+        winner had left the view, and here it is (:func:`went_on`). Returns the digest of
+        the announcements, which this UAV's bid sheet names (kept for a member that
+        nudges it for a sheet: :meth:`nudged`)."""
         self._convict(went_on(s, r))
+        s.refused = {}
+        self.decided[(s.id, r.index, 'bids')] = heard = heard_digest(r.announces)
+        return heard
 
     def offers(self, s: Session, r: Round) -> None:
         """Every bid sheet of the round is in: convict on its offers if every member's

@@ -54,10 +54,14 @@ class Ledger:
         party may leave the contract with nobody (see :meth:`_unsure`)."""
         self.lost: set[int] = set()
         """UAVs the world counted lost during the current session."""
-        self.awards: dict[str, Award] = {}
-        self.acks: dict[str, Ack] = {}
-        """The awards and answers heard in the latest sessions, by auction: a trade is
-        entered once both are heard, in whatever order, however late."""
+        self.awards: dict[str, list[Award]] = {}
+        self.acks: dict[str, list[Ack]] = {}
+        """The awards and answers heard in the latest sessions, by auction (every version
+        a seller signed): a trade is entered once both are heard, in whatever order,
+        however late."""
+        self.traded: dict[str, list[Award]] = {}
+        """The trades entered for each auction of the latest sessions (two: a seller
+        signed two awards of one lot, and both winners accepted)."""
         self.breaches: dict[int, Breach] = {}
         """The members caught, with the first breach found (they are out for the mission)."""
 
@@ -165,17 +169,37 @@ class Ledger:
             self.trusted.add(contract)
 
     def hear(self, message: Award | Ack) -> None:
-        """An award or an answer (heard, or sent): the trade is entered once both are in."""
-        kept = self.awards if isinstance(message, Award) else self.acks
-        if message.auction in kept:
+        """An award or an answer (heard, sent, or relayed): the trade is entered once both
+        are in. A seller that signed two awards of one lot may have sold it twice."""
+        kept = (self.awards if isinstance(message, Award) else self.acks).setdefault(
+            message.auction, [])
+        if message in kept:
             return
-        kept[message.auction] = message
-        award, ack = self.awards.get(message.auction), self.acks.get(message.auction)
-        if award is not None and ack is not None and ack.accepted and answers(ack, award):
+        kept.append(message)
+        for award in self.awards.get(message.auction, ()):
+            for ack in self.acks.get(message.auction, ()):
+                if ack.accepted and answers(ack, award):
+                    self._enter(award)
+
+    def _enter(self, award: Award) -> None:
+        entered = self.traded.setdefault(award.auction, [])
+        if award in entered:
+            return
+        entered.append(award)
+        if len(entered) == 1:
             self._trade(award)
+            return
+        # A second accepted version: each winner took the contract and paid; what the
+        # seller took back, kept or was paid, it alone knows.
+        for contract in {c for a in entered for c in (a.contract, a.swap) if c is not None}:
+            self.holders[contract] = self.holders[contract] | {
+                u for a in entered for u in (a.winner, a.seller)}
+        if not award.trust:
+            self._pay(award.winner, -award.price)
+        self.capital[award.seller] = None
 
     def forget_before(self, session: int) -> None:
-        for kept in (self.awards, self.acks):
+        for kept in (self.awards, self.acks, self.traded):
             for auction in [a for a in kept if parse_auction(a)[0] < session]:
                 del kept[auction]
 

@@ -203,15 +203,14 @@ class Rounds:
         """Every member announced: a round with no sale ends the stage; otherwise this UAV
         sends its bid sheet."""
         s, r = self.session, self.session.round
-        self.judge.announcements(s, r)
-        s.refused = {}
+        heard = self.judge.announcements(s, r)
         s.note_full(r.announces)
         selling = sales(r)
         if not selling:
             self._end_stage(now)
             return
         sheet = self.bidder.sheet(s, r, selling, self.auction(r.index),
-                                  self.judge.record(s, r), self.judge.caught)
+                                  self.judge.record(s, r), heard, self.judge.caught)
         r.sheets[self.uav] = sheet
         self.journal.send(sheet)
         self._set_phase(Phase.COLLECT, now)
