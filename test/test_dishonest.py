@@ -79,6 +79,26 @@ def test_two_versions_of_a_liars_announcements_are_caught_with_both_signed():
             assert first.auction == second.auction and type(first) is type(second)
 
 
+@pytest.mark.xfail(strict=True, reason='issue 21: a seller that signs two awards of one lot '
+                                       'to two winners that both bid for it sells it twice '
+                                       '(caught, but both winners took it and paid)')
+def test_a_lot_awarded_twice_is_not_sold_twice():
+    """A seller signs two awards of one lot: the lowest other member's names it the winner
+    at the price it offered. Each winner accepts what its own matching gives it."""
+    from replanner_uav.adversary import sells_twice
+    for n, pois, seed in CASES:
+        bus = ScriptedBus()
+        agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+        liar = agents[seed % n]
+        bus.forger = (liar.uav, sells_twice(liar, agents))
+        for agent in agents:
+            agent.begin(0, range(n), 0.0, [1] * pois)
+        honest = [a for a in agents if a is not liar]
+        while bus.inflight:
+            bus.deliver(0)
+            assert double_holdings(honest) == [], (n, pois, seed)
+
+
 @pytest.mark.parametrize('behaviour', sorted(BEHAVIOURS))
 def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
     caught = 0

@@ -22,7 +22,8 @@ from hypothesis import strategies as st
 from hypothesis.stateful import (RuleBasedStateMachine, initialize, invariant, precondition,
                                  rule)
 
-from replanner_msgs_py.messages import Announce, Bids, Lot, Message, Nudge, auction_id, is_for
+from replanner_msgs_py.messages import (Announce, Award, Bids, Lot, Message, Nudge, auction_id,
+                                        is_for)
 from replanner_world.reward import RewardConfig
 
 from .config import MarketConfig
@@ -105,6 +106,21 @@ def offers_what_it_does_not_hold(liar, agents):
     return lie
 
 
+def swaps_what_it_does_not_hold(liar, agents):
+    """Every offer of its sheets becomes a swap of a contract another member holds."""
+    theirs = next((c for a in agents if a.uav != liar.uav for c in sorted(a.wallet.contracts)),
+                  None)
+    if theirs is None:
+        return None
+
+    def lie(m, receiver):
+        if isinstance(m, Bids):
+            return replace(m, offers=tuple(replace(o, swap=theirs, price=0.0, finish=1.0,
+                                                   finish_after=1.0) for o in m.offers))
+        return m
+    return lie
+
+
 def pays_more_than_it_has(liar, agents):
     """Every offer of its sheets is twice its capital."""
     def lie(m, receiver):
@@ -181,11 +197,28 @@ def equivocates_sheets(liar, agents):
                          lambda m: replace(m, offers=()) if m.offers else m)
 
 
+def sells_twice(liar, agents):
+    """It signs two versions of each award it makes: the lowest other member gets one
+    naming it the winner at the price it offered, if it offered (section 13: caught, but
+    not yet made harmless; only test/test_dishonest.py draws it)."""
+    first = min(a.uav for a in agents if a is not liar)
+
+    def change(m):
+        sheet = liar.session.round.sheets.get(first) if liar.session else None
+        offer = next((o for o in getattr(sheet, 'offers', ()) if o.seller == liar.uav
+                      and o.contract == m.contract and o.swap is None), None)
+        if m.trust or m.winner in (None, first) or offer is None:
+            return m
+        return replace(m, winner=first, price=offer.price)
+    return _to_the_first(liar, agents, Award, change)
+
+
 EQUIVOCATES = EQUIVOCATED
 EQUIVOCATES_SHEETS = 'signed two different bid sheets for one slot'
 LIES = {
     'offered a contract it does not hold': offers_what_it_does_not_hold,
     'offered more money than it has': pays_more_than_it_has,
+    'offered a swap of a contract it does not hold': swaps_what_it_does_not_hold,
     'refused an award it won': refuses_what_it_wins,
     'refused an award it won, as if it had left the view': refuses_as_if_it_had_left_the_view,
     'offered a contract again before a trade': offers_again_and_again,
