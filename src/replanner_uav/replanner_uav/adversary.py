@@ -580,12 +580,14 @@ class MarketMachine(RuleBasedStateMachine):
             live = self._put_out(liar, live, honest)
         if not live:
             return          # no honest member left to hold anything
-        if roll_call(live, self.redundancy, bus, view=len(self.losses),
-                     check=self.market_invariants, stuck_on=self.liars, world=self._world):
+        lost = len(self.losses)
+        if roll_call(live, self.redundancy, bus, view=lost, check=self.market_invariants,
+                     stuck_on=self.liars, world=self._world):
             live = self._put_out(liar, live, honest)
+        if len(self.losses) > lost:     # the liar went out during it: its contracts too
+            live = [a for a in live if a.uav not in self.world_lost]
             roll_call(live, self.redundancy, bus, session=2, view=len(self.losses),
                       check=self.market_invariants)
-        live = [a for a in live if a.uav not in self.world_lost]
         owners = defaultdict(list)
         for agent in live:
             for contract in {*agent.wallet.contracts, *agent.trust}:
