@@ -541,6 +541,9 @@ class MarketMachine(RuleBasedStateMachine):
         found = double_holdings(honest) + money_problems(self.agents, self.capital) \
             + two_trades_in_a_round(self.agents) + stale_implied(self.honest()) \
             + honest_convicted(self.honest(), self.liars)
+        if not self.liars:      # honest members never disagree on what was signed
+            found += [f'UAV {a.uav} relayed with no liar' for a in self.agents
+                      if a.rounds.judge.relayed]
         assert not found, found
 
     def teardown(self):

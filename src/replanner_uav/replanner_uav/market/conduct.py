@@ -101,10 +101,12 @@ class Judge:
 
     def sheets_in(self, s: Session, r: Round) -> None:
         """Every bid sheet of the round is in: if one names other announcements than this
-        UAV's, relay the round's announcements; keep the sheets' digest, for a member that
+        UAV's, relay the round's announcements (a member whose session is over passes a
+        round with a sheet that names none); keep the sheets' digest, for a member that
         nudges it for an award."""
         mine = r.sheets[self.terms.uav].heard
-        if any(sheet.heard != mine for u, sheet in r.sheets.items() if u in r.members):
+        if any(sheet.heard not in ('', mine) for u, sheet in r.sheets.items()
+               if u in r.members):
             self.relay_round(s.id, r.index, (Announce,))
         self.decided[(s.id, r.index, 'award')] = heard_digest(
             {u: sheet for u, sheet in r.sheets.items() if u in r.members})
