@@ -1,6 +1,7 @@
 """A member with valid keys that breaks the rules (docs/market.md, section 13): every honest
-member catches it on the public record, stops trading with it from the same round on, and
-loses nothing; the session ends within a bound no member's behaviour can raise."""
+member catches it on the public record (or on two versions of one message it signed),
+stops trading with it, and loses nothing; once all caught it the world leaves it out, and
+the session ends within a bound no member's behaviour can raise."""
 from dataclasses import replace
 
 import pytest
