@@ -207,7 +207,7 @@ class MarketAgent:
         (section 13)."""
         if not is_for(message, self.uav):
             return      # a middleware that cannot filter delivers what is for another UAV
-        problem = self._problem(message)
+        problem = checks.message_problem(self.terms, message)
         if problem:
             self.dropped[problem] += 1
             return
@@ -231,17 +231,6 @@ class MarketAgent:
         elif self._where() != before:
             self._drain(now)
 
-    def _problem(self, message: Message) -> str:
-        """What is wrong with a market message whatever the state ('' if nothing)."""
-        if not 0 <= message.sender < self.n_uavs:
-            return 'sender that is not a UAV'
-        where = parse_auction(message.auction)
-        if where is None:
-            return 'malformed auction id'
-        return checks.address_problem(message, where[1] % self.n_uavs) \
-            or checks.view_problem(self.terms, message, where[1] // self.n_uavs) \
-            or checks.shape_problem(self.terms, message)
-
     def _on_evidence(self, m: Evidence) -> None:
         """Another member's messages, relayed as their senders signed them: each is
         compared with the one this UAV holds for its slot, and its awards and answers are
@@ -253,7 +242,8 @@ class MarketAgent:
                 self.dropped['relayed message that does not decode or verify'] += 1
                 continue
             problem = '' if isinstance(relayed, Evidence) else \
-                self._problem(relayed) or checks.form_problem(self.terms, relayed)
+                checks.message_problem(self.terms, relayed) \
+                or checks.form_problem(self.terms, relayed)
             if problem:
                 self.dropped[f'relayed {problem}'] += 1
                 continue

@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Evidence, Message,
-                                        Offer)
+                                        Offer, parse_auction)
 
 from ..config import MarketConfig
 
@@ -42,6 +42,18 @@ class Terms:
 
     def is_contract(self, contract: int | None) -> bool:
         return contract is not None and 0 <= contract < len(self.contract_pois)
+
+
+def message_problem(terms: Terms, message: Message) -> str:
+    """What is wrong with a market message whatever the state ('' if nothing)."""
+    if not 0 <= message.sender < terms.n_uavs:
+        return 'sender that is not a UAV'
+    where = parse_auction(message.auction)
+    if where is None:
+        return 'malformed auction id'
+    return address_problem(message, where[1] % terms.n_uavs) \
+        or view_problem(terms, message, where[1] // terms.n_uavs) \
+        or shape_problem(terms, message)
 
 
 def address_problem(message: Message, slot: int) -> str:
