@@ -244,3 +244,77 @@ def test_a_relayed_pair_signed_by_the_liar_convicts_it_and_a_forged_one_nobody(t
     # It relays both, as UAV 2 signed them, so that every member can tell.
     relays = [m for m in member.bus.queue if isinstance(m, Evidence)]
     assert relays and {text, signed} <= set(relays[-1].messages)
+
+
+def test_a_trade_nobody_could_make_moves_nothing_in_the_ledger():
+    """Found by an independent tester: a liar that signed an award of another member's
+    contract to itself, and its own acceptance, made every ledger give it the contract
+    (and then convict the true holder for offering it); one that signed one award again
+    with another gain made the ledger charge the winner once per version."""
+    from replanner_msgs_py.messages import Ack, Award
+    from replanner_uav.market.ledger import Ledger
+    ledger = Ledger(3, [0, 1, 2], 1000.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    ledger.hear(Award('9:0', 0, 2, 0, 0.0))
+    ledger.hear(Ack('9:0', 0, 0, 2, 0.0, True))
+    assert ledger.holders[2] == {2} and ledger.may_hold(2, 2)
+    ledger.hear(Award('0:0', 0, 0, 1, 100.0, gain=1.0))
+    ledger.hear(Ack('0:0', 1, 0, 0, 100.0, True))
+    for gain in range(2, 12):
+        ledger.hear(Award('0:0', 0, 0, 1, 100.0, gain=float(gain)))
+    assert ledger.capital[1] == 900.0 and ledger.holders[0] == {1}
+    # A trade heard before the one that gave its seller the contract waits for it.
+    ledger.hear(Award('0:3', 1, 0, 2, 50.0))
+    ledger.hear(Ack('0:3', 2, 1, 0, 50.0, True))
+    assert ledger.holders[0] == {2} and ledger.capital[2] == 950.0
+    late = Ledger(3, [0, 1, 2], 1000.0)
+    late.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    for message in (Award('0:3', 1, 0, 2, 50.0), Ack('0:3', 2, 1, 0, 50.0, True),
+                    Award('0:0', 0, 0, 1, 100.0), Ack('0:0', 1, 0, 0, 100.0, True)):
+        late.hear(message)
+    assert late.holders == ledger.holders and late.capital == ledger.capital
+
+
+def test_a_flood_of_auctions_to_come_does_not_hide_two_versions():
+    """Found by an independent tester: a liar that first sent each member a flood of bid
+    sheets for sessions to come filled the slots a member keeps, and then signed two
+    versions of its announcements unseen. Each member's slots are its own share, and a
+    flood's farthest give way to nearer ones."""
+    from replanner_msgs_py.messages import Bids, auction_id
+    from replanner_uav.market.conduct import MAX_HEARD
+    n, pois, seed = 3, 4, 1
+    bus = ScriptedBus()
+    agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+    liar = agents[seed % n]
+    bus.forger = (liar.uav, LIES[EQUIVOCATES](liar, agents))
+    for agent in agents:
+        agent.begin(0, range(n), 0.0, [1] * pois)
+    honest = [a for a in agents if a is not liar]
+    for agent in honest:
+        for k in range(MAX_HEARD // n + 100):
+            agent.on_message(Bids(auction_id(10**6 + k, liar.uav), liar.uav, (), 0), 0.0)
+    while bus.inflight and not all(liar.uav in a.breaches for a in honest):
+        bus.deliver(0)
+    assert all(a.breaches[liar.uav].offence == EQUIVOCATES for a in honest)
+    assert all(len(a.rounds.judge.heard) <= MAX_HEARD for a in honest)
+
+
+def test_a_signed_message_of_another_mission_relayed_convicts_nobody(tmp_path):
+    """Found by an independent tester: a liar that relayed an honest member's signed
+    announcement of an earlier mission (the same keys, the same auction id, other lots)
+    had it convicted of signing two versions. A relayed text of another mission's epoch is
+    dropped and counted."""
+    from replanner_msgs_py.auth import Roster, Signer, make_keys
+    from replanner_msgs_py.messages import Announce, Envelope, Evidence, Lot, decode, encode
+    roster = Roster.load(make_keys(tmp_path, 3, 'epochs'))
+    sign = {u: Signer.load(tmp_path / f'uav_{u}.key').sign for u in range(3)}
+    member = make_market(3, 2, [1, 1], 60, 0)[0]
+    member.verify, member.epoch = roster.verify, 1
+    member.begin(0, range(3), 0.0, [1, 1])
+    now = Announce('0:2', 0, 2, 2, (Lot(1, 1, 10.0, 5.0, 1.0),))
+    text = encode(Envelope(1, 5, now), sign[2])
+    member.on_message(decode(text, roster.verify).message, 0.0, text)
+    old = encode(Envelope(0, 5, replace(now, lots=())), sign[2])
+    member.on_message(Evidence('0:1', 1, (old,)), 0.0)
+    assert member.breaches == {}
+    assert member.dropped['relayed message of another mission'] == 1

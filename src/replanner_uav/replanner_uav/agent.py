@@ -104,6 +104,7 @@ class UavAgent:
                 self.dropped['another mission epoch'] += 1
             elif isinstance(message, MARKET_TYPES) and self.market is not None and self.flying:
                 self._check_member(message.sender)
+                self.market.epoch = self.epoch      # a relay of an older mission's is stale
                 self.market.on_message(message, now, envelope.text)
             self._tell_caught(now)
             self._try_report(now)

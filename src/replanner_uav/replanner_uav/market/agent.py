@@ -9,8 +9,7 @@ from collections import Counter, deque
 from typing import Protocol
 
 from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Evidence,
-                                        Message, Nudge, decode, is_for, parse_auction)
-from replanner_msgs_py.schema import InputError
+                                        Message, Nudge, is_for, parse_auction)
 
 from ..config import MarketConfig
 from . import checks
@@ -66,6 +65,8 @@ class MarketAgent:
         self.verify = verify
         """Checks a relayed message's signature (``verify(sender, bytes, sig)``; None in a
         swarm that does not sign)."""
+        self.epoch: int | None = None
+        """The mission a signed relayed message must belong to (None: any)."""
 
     # -- what others read ------------------------------------------------------------------
 
@@ -215,7 +216,7 @@ class MarketAgent:
         if self.session is not None and where[0] == self.session.id:
             self.session.heard[message.sender] = now
         if isinstance(message, Evidence):
-            self._on_evidence(message)
+            self.rounds.judge.relayed_to_me(message, self.verify, self.epoch, self.dropped)
             return
         if not checks.form_problem(self.terms, message):
             self.rounds.judge.note(message, wire)
@@ -230,26 +231,6 @@ class MarketAgent:
             self.pending.append(message)
         elif self._where() != before:
             self._drain(now)
-
-    def _on_evidence(self, m: Evidence) -> None:
-        """Another member's messages, relayed as their senders signed them: each is
-        compared with the one this UAV holds for its slot, and its awards and answers are
-        public facts for the ledger."""
-        for text in m.messages:
-            try:
-                relayed = decode(text, self.verify).message
-            except InputError:
-                self.dropped['relayed message that does not decode or verify'] += 1
-                continue
-            problem = '' if isinstance(relayed, Evidence) else \
-                checks.message_problem(self.terms, relayed) \
-                or checks.form_problem(self.terms, relayed)
-            if problem:
-                self.dropped[f'relayed {problem}'] += 1
-                continue
-            self.rounds.judge.note(relayed, text)
-            if isinstance(relayed, (Award, Ack)):
-                self.ledger.hear(relayed)
 
     def _where(self) -> tuple:
         """Where the session stands, its view included: what a waiting message waits for."""

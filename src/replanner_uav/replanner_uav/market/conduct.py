@@ -6,12 +6,14 @@ them for one member, and keeps whom it caught."""
 from __future__ import annotations
 
 import hashlib
+import heapq
 
 from replanner_msgs_py.messages import (TYPE_NAMES, Ack, Announce, Award, Bids, Envelope,
-                                        Evidence, Message, auction_id, encode,
+                                        Evidence, Message, auction_id, decode, encode,
                                         parse_auction, slot)
+from replanner_msgs_py.schema import InputError
 
-from .checks import Terms
+from .checks import Terms, form_problem, message_problem
 from .journal import Journal
 from .ledger import Breach, Ledger
 from .rounds import Round, Session
@@ -19,7 +21,8 @@ from .rounds import Round, Session
 
 EQUIVOCATED = 'signed two different messages for one slot'
 MAX_HEARD = 50_000
-"""Slots whose first signed message a member keeps at most (of the latest sessions)."""
+"""Slots whose first signed message a member keeps at most (of the latest sessions), an
+equal share for each member."""
 
 
 class Judge:
@@ -37,6 +40,8 @@ class Judge:
         self.heard: dict[tuple, tuple[Message, str]] = {}
         """slot -> the first signed message heard for it (directly or relayed), with its
         wire text ('' off the wire), of the latest sessions."""
+        self.slots: dict[int, list] = {}
+        """sender -> a heap of its slots in ``heard``, farthest ahead first."""
         self.relayed = 0
         """Relays this UAV sent (none unless someone signed two versions of a message)."""
         self.matchings: dict[tuple[int, int], str] = {}
@@ -55,7 +60,7 @@ class Judge:
         key = slot(message)
         if key is None or message.sender == self.terms.uav:
             return
-        if key not in self.heard and len(self.heard) >= MAX_HEARD:
+        if key not in self.heard and not self._room(message.sender, key):
             return
         known, known_wire = self.heard.setdefault(key, (message, wire))
         if known == message:
@@ -65,6 +70,45 @@ class Judge:
         session, turn = parse_auction(message.auction)
         self._relay(session, turn // self.terms.n_uavs,
                     (self._text(known, known_wire), self._text(message, wire)))
+
+    def _room(self, sender: int, key: tuple) -> bool:
+        """Room for a new slot of ``sender``'s: each member's slots are bounded; when its
+        are full, its slot farthest ahead (a flood of auctions to come) gives way to a
+        nearer one, so no flood can keep a member's real messages out."""
+        kept = self.slots.setdefault(sender, [])
+        where = parse_auction(key[1])
+        if len(kept) >= MAX_HEARD // self.terms.n_uavs:
+            farthest = kept[0]
+            if (-farthest[0], -farthest[1]) <= where:
+                return False
+            heapq.heappop(kept)
+            del self.heard[farthest[2]]
+        heapq.heappush(kept, (-where[0], -where[1], key))
+        return True
+
+    def relayed_to_me(self, m: Evidence, verify, epoch: int | None, dropped) -> None:
+        """Another member's relay: each message, as its sender signed it (``verify``: the
+        roster's check, None unsigned), of this mission (``epoch``), goes through the
+        checks any message gets and is compared with the one this UAV holds for its
+        slot; its awards and answers are public facts for the ledger."""
+        for text in m.messages:
+            try:
+                envelope = decode(text, verify)
+            except InputError:
+                dropped['relayed message that does not decode or verify'] += 1
+                continue
+            relayed = envelope.message
+            if envelope.signed and epoch is not None and envelope.epoch != epoch:
+                dropped['relayed message of another mission'] += 1
+                continue
+            problem = '' if isinstance(relayed, Evidence) else \
+                message_problem(self.terms, relayed) or form_problem(self.terms, relayed)
+            if problem:
+                dropped[f'relayed {problem}'] += 1
+                continue
+            self.note(relayed, text)
+            if isinstance(relayed, (Award, Ack)):
+                self.ledger.hear(relayed)
 
     def relay_round(self, session: int, index: int, kinds) -> None:
         """Relay, as signed, the messages of ``kinds`` of round ``index`` this UAV heard
@@ -93,6 +137,9 @@ class Judge:
     def forget_before(self, session: int) -> None:
         for key in [k for k in self.heard if parse_auction(k[1])[0] < session]:
             del self.heard[key]
+        for sender, kept in self.slots.items():
+            self.slots[sender] = [k for k in kept if -k[0] >= session]
+            heapq.heapify(self.slots[sender])
         for kept in (self.matchings, self.decided):
             for key in [k for k in kept if k[0] < session]:
                 del kept[key]
