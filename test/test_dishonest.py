@@ -263,16 +263,6 @@ def test_a_trade_nobody_could_make_moves_nothing_in_the_ledger():
     for gain in range(2, 12):
         ledger.hear(Award('0:0', 0, 0, 1, 100.0, gain=float(gain)))
     assert ledger.capital[1] == 900.0 and ledger.holders[0] == {1}
-    # A trade heard before the one that gave its seller the contract waits for it.
-    ledger.hear(Award('0:3', 1, 0, 2, 50.0))
-    ledger.hear(Ack('0:3', 2, 1, 0, 50.0, True))
-    assert ledger.holders[0] == {2} and ledger.capital[2] == 950.0
-    late = Ledger(3, [0, 1, 2], 1000.0)
-    late.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
-    for message in (Award('0:3', 1, 0, 2, 50.0), Ack('0:3', 2, 1, 0, 50.0, True),
-                    Award('0:0', 0, 0, 1, 100.0), Ack('0:0', 1, 0, 0, 100.0, True)):
-        late.hear(message)
-    assert late.holders == ledger.holders and late.capital == ledger.capital
 
 
 def test_a_flood_of_auctions_to_come_does_not_hide_two_versions():

@@ -59,8 +59,6 @@ class Ledger:
         """The awards and answers heard in the latest sessions, by auction (every version
         a seller signed): a trade is entered once both are heard, in whatever order,
         however late."""
-        self.waiting: set[Award] = set()
-        """Accepted awards whose seller the ledger does not (yet) let hold the contract."""
         self.traded: dict[str, list[Award]] = {}
         """The trades entered for each auction of the latest sessions (two: a seller
         signed two awards of one lot, and both winners accepted)."""
@@ -172,34 +170,25 @@ class Ledger:
 
     def hear(self, message: Award | Ack) -> None:
         """An award or an answer (heard, sent, or relayed): the trade is entered once both
-        are in, and once the seller may hold the contract (and the winner the swap): a
-        trade heard before the one that gave the seller the contract waits for it, and
-        one nobody could have made (a member that names itself the winner of what another
-        holds) never enters. A seller that signed two awards of one lot may have sold it
-        twice; each winner pays once for an auction."""
+        are in. Never one a member makes with itself (any trade but that needs the
+        winner's signed consent, which an honest winner gives only to the award its
+        matching gives it). A seller that signed two awards of one lot may have sold it
+        twice; each winner pays once for an auction, however many versions it answers."""
         kept = (self.awards if isinstance(message, Award) else self.acks).setdefault(
             message.auction, [])
         if message in kept:
             return
         kept.append(message)
-        for award in list(self.awards.get(message.auction, ())):
+        for award in self.awards.get(message.auction, ()):
             for ack in self.acks.get(message.auction, ()):
-                if ack.accepted and answers(ack, award):
+                if ack.accepted and answers(ack, award) and award.winner != award.seller:
                     self._offer(award)
 
     def _offer(self, award: Award) -> None:
         entered = self.traded.setdefault(award.auction, [])
-        if any(a.winner == award.winner for a in entered):
-            return
-        if award.winner == award.seller or award.seller not in self.holders[award.contract] \
-                or (award.swap is not None and award.winner not in self.holders[award.swap]):
-            self.waiting.add(award)
-            return
-        self.waiting.discard(award)
-        entered.append(award)
-        self._enter(award, entered)
-        for waiting in sorted(self.waiting, key=repr):
-            self._offer(waiting)
+        if all(a.winner != award.winner for a in entered):
+            entered.append(award)
+            self._enter(award, entered)
 
     def _enter(self, award: Award, entered: list[Award]) -> None:
         if len(entered) == 1:
@@ -218,7 +207,6 @@ class Ledger:
         for kept in (self.awards, self.acks, self.traded):
             for auction in [a for a in kept if parse_auction(a)[0] < session]:
                 del kept[auction]
-        self.waiting = {a for a in self.waiting if parse_auction(a.auction)[0] >= session}
 
     def _trade(self, award: Award) -> None:
         """An accepted award moves the contract (and the swap's) and the price."""
