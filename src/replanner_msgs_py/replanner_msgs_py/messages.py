@@ -107,6 +107,9 @@ class Bids:
     heard: str = ''
     """A digest of the round's announcements the sender bids on: where two members' differ,
     someone signed two versions of one (each member then relays its copies)."""
+    answered: str = ''
+    """A digest of the answers to the last round's awards the sender heard ('' in a view's
+    first round): where two members' differ, a winner signed two answers to one award."""
 
     @property
     def sender(self) -> int:

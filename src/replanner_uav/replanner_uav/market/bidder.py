@@ -26,7 +26,7 @@ class Bidder:
         offers = [self._offer(s, r, a, lot) for u, a in sorted(selling.items())
                   if u != self.terms.uav and u not in caught for lot in a.lots]
         return Bids(auction, self.terms.uav, tuple(o for o in offers if o is not None), r.view,
-                    ledger, heard)
+                    ledger, heard, r.answered)
 
     def _offer(self, s: Session, r: Round, a: Announce, lot: Lot) -> Offer | None:
         """This UAV's offer for an announced lot; None if it cannot or would not buy it."""

@@ -112,11 +112,13 @@ class Judge:
 
     def relay_round(self, session: int, index: int, kinds) -> None:
         """Relay, as signed, the messages of ``kinds`` of round ``index`` this UAV heard
-        from the other members (an implied announcement, never signed, is not)."""
+        from the other members (an implied announcement, never signed, is not; an answer
+        is filed under its seller's auction)."""
         n = self.terms.n_uavs
-        names = [TYPE_NAMES[kind] for kind in kinds]
-        found = [self.heard[key] for u in range(n) for name in names
-                 if (key := (name, auction_id(session, index * n + u), u)) in self.heard]
+        names = {TYPE_NAMES[kind] for kind in kinds}
+        auctions = {auction_id(session, index * n + u) for u in range(n)}
+        found = [known for key, known in sorted(self.heard.items(), key=lambda i: repr(i[0]))
+                 if key[0] in names and key[1] in auctions]
         if found:
             self._relay(session, index, [self._text(m, wire) for m, wire in found])
 
@@ -155,8 +157,20 @@ class Judge:
         if any(sheet.heard not in ('', mine) for u, sheet in r.sheets.items()
                if u in r.members):
             self.relay_round(s.id, r.index, (Announce,))
+        mine = r.sheets[self.terms.uav].answered
+        if mine and any(sheet.answered not in ('', mine) for u, sheet in r.sheets.items()
+                        if u in r.members):
+            self.relay_round(s.id, r.index - 1, (Award, Ack))
         self.decided[(s.id, r.index, 'award')] = heard_digest(
             {u: sheet for u, sheet in r.sheets.items() if u in r.members})
+
+    @staticmethod
+    def answered(previous: Round | None, r: Round) -> str:
+        """The digest of the answers to the last round's awards, which this UAV's sheet
+        names ('' in a view's first round)."""
+        if previous is None or previous.view != r.view or previous.matched is None:
+            return ''
+        return heard_digest({u: a for u, a in previous.acks.items() if u in previous.awarding})
 
     def nudged(self, m, session: int, index: int) -> None:
         """A member waits for this UAV's sheet or award of a round, having decided it on

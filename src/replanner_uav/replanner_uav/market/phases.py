@@ -168,6 +168,7 @@ class Rounds:
         if index - self.terms.first_round(s.view) >= self.config.max_rounds:
             self._end_session(converged=False, now=now)
             return
+        s.round.answered = self.judge.answered(previous, s.round)
         s.round.implied = implied(previous, s.round, s, self.n_uavs)
         s.round.announces.update(s.round.implied)
         self._set_phase(Phase.ANNOUNCE, now)

@@ -38,6 +38,8 @@ class Round:
     """The members of the view the round is decided in."""
     phase: Phase = Phase.ANNOUNCE
     announces: dict = field(default_factory=dict)
+    answered: str = ''
+    """The digest of the answers to the last round's awards, as this UAV heard them."""
     implied: dict = field(default_factory=dict)
     """The announcements of the round every member told from the last, sent by nobody."""
     sheets: dict = field(default_factory=dict)
