@@ -19,7 +19,7 @@ LIMIT = 200_000
 BEHAVIOURS = dict(LIES)
 
 
-def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT):
+def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES):
     """The liar among honest members on a bus that delivers everything, oldest first. Once
     every honest member caught it (and told the world), the world counts it lost: its
     signed notice reaches one honest member per step, the lowest first (each learns at its
@@ -27,7 +27,7 @@ def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT):
     bus = ScriptedBus()
     agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
     liar = agents[seed % n]
-    forge = LIES[behaviour](liar, agents)
+    forge = lies[behaviour](liar, agents)
     bus.forger = None if forge is None else (liar.uav, forge)
     for agent in agents:
         agent.begin(0, range(n), 0.0, [1] * pois)
@@ -308,3 +308,31 @@ def test_a_signed_message_of_another_mission_relayed_convicts_nobody(tmp_path):
     member.on_message(Evidence('0:1', 1, (old,)), 0.0)
     assert member.breaches == {}
     assert member.dropped['relayed message of another mission'] == 1
+
+
+def test_two_answers_to_one_award_leave_no_contract_held_twice():
+    """Found by an independent tester: a winner that signs a refusal for the seller and an
+    acceptance for the others left the seller taking the contract back while the others'
+    ledgers gave it to the liar, which then sold it to an honest member: a contract held
+    twice. Each sheet now names the answers its sender heard of the last round, so the
+    members relay them and hold both versions before the next awards (the ledger then
+    keeps both parties possible holders). After every delivery no contract is held twice
+    among the honest; nobody honest is convicted, money is conserved, the liar is caught
+    (for refusing a win, or for the two answers), and every session ends."""
+    from replanner_msgs_py.messages import Ack
+
+    def answers_twice(liar, agents):
+        def lie(m, receiver):
+            if isinstance(m, Ack) and m.accepted and receiver == m.auctioneer:
+                return replace(m, accepted=False)
+            return m
+        return lie
+    caught = 0
+    for n, pois, seed in CASES:
+        agents, liar, honest = run_with_liar('answers twice', n, pois, seed, TOUR_ONLY,
+                                             lies={'answers twice': answers_twice})
+        assert not any(a.active for a in honest), (n, pois, seed)
+        assert honest_convicted(honest, {liar.uav}) == []
+        assert money_problems(agents, TOUR_ONLY.capital) == []
+        caught += any(liar.uav in a.breaches for a in honest)
+    assert caught >= len(CASES) // 2, caught

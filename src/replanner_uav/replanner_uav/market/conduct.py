@@ -20,6 +20,10 @@ from .rounds import Round, Session
 
 
 EQUIVOCATED = 'signed two different messages for one slot'
+CAUGHT_SELLER = 'caught'
+"""What a refusal names for the matching when its winner caught the seller: members catch
+a liar at their own times (a relay reaches each when it does), so one may refuse what
+another still counts a win; a refusal is no trade, whatever it names."""
 MAX_HEARD = 50_000
 """Slots whose first signed message a member keeps at most (of the latest sessions), an
 equal share for each member."""

@@ -183,6 +183,22 @@ class Ledger:
             for ack in self.acks.get(message.auction, ()):
                 if ack.accepted and answers(ack, award) and award.winner != award.seller:
                     self._offer(award)
+        answers_given = {(a.winner, a.accepted) for a in self.acks.get(message.auction, ())}
+        if any((winner, not accepted) in answers_given for winner, accepted in answers_given):
+            self._either(message.auction)
+
+    def _either(self, auction: str) -> None:
+        """A winner signed both an acceptance and a refusal of one award: the seller may
+        have taken the contract back (it heard the refusal) or not. Both are possible
+        holders of each contract the award moves, and their money is unknown."""
+        for award in self.awards.get(auction, ()):
+            if award.winner is None:
+                continue
+            for contract in (award.contract, award.swap):
+                if contract is not None:
+                    self.holders[contract] = self.holders[contract] | {award.seller,
+                                                                       award.winner}
+            self.capital[award.seller] = self.capital[award.winner] = None
 
     def _offer(self, award: Award) -> None:
         entered = self.traded.setdefault(award.auction, [])

@@ -9,7 +9,7 @@ from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Message, auc
 
 from .bidder import Bidder
 from .checks import Terms
-from .conduct import Judge
+from .conduct import CAUGHT_SELLER, Judge
 from .handshake import Handshake
 from .holdings import Holdings
 from .intake import Intake
@@ -263,8 +263,7 @@ class Rounds:
             self.handshake.placed_value += own.gain
         for award in awards:
             if award.winner == self.uav and award.seller != self.uav:
-                matched = r.matched.get(award.seller) == award \
-                    and award.seller not in self.judge.caught
+                matched = r.matched.get(award.seller) == award
                 if matched and own is not None and own.auction in self.handshake.open:
                     r.purchase = award
                 else:
@@ -275,9 +274,13 @@ class Rounds:
         self._set_phase(Phase.SETTLE, now)
 
     def _answer(self, award: Award, matched: bool) -> None:
+        """Answer an award by the round's matching, or refuse a seller this UAV caught,
+        naming why (others may not have caught it yet: nobody counts that as a breach)."""
         r = self.session.round
+        caught = award.seller in self.judge.caught
         ack = self.handshake.answer(award, r.offers.get((award.seller, award.contract)),
-                                    matched, self.holdings.valuer.can_serve, r.matching)
+                                    matched and not caught, self.holdings.valuer.can_serve,
+                                    CAUGHT_SELLER if caught else r.matching)
         r.acks[award.seller] = ack
 
     def _close_round(self, now: float) -> None:
