@@ -285,7 +285,8 @@ def test_a_flood_of_auctions_to_come_does_not_hide_two_versions():
             agent.on_message(Bids(auction_id(10**6 + k, liar.uav), liar.uav, (), 0), 0.0)
     while bus.inflight and not all(liar.uav in a.breaches for a in honest):
         bus.deliver(0)
-    assert all(a.breaches[liar.uav].offence == EQUIVOCATES for a in honest)
+    assert all(getattr(a.breaches.get(liar.uav), 'offence', None) == EQUIVOCATES
+               for a in honest), [a.breaches for a in honest]
     assert all(len(a.rounds.judge.heard) <= MAX_HEARD for a in honest)
 
 
@@ -336,3 +337,93 @@ def test_two_answers_to_one_award_leave_no_contract_held_twice():
         assert money_problems(agents, TOUR_ONLY.capital) == []
         caught += any(liar.uav in a.breaches for a in honest)
     assert caught >= len(CASES) // 2, caught
+
+
+def test_a_relayed_message_gets_the_checks_any_message_gets():
+    """A relay is no way round the checks on the way in: a relayed award of a contract
+    that does not exist, or from a sender that is not a UAV, is dropped and counted, and
+    changes neither the ledger nor anyone's record (without the checks the ledger raised
+    on it)."""
+    from replanner_msgs_py.messages import Ack, Award, Envelope, Evidence, encode
+    member = make_market(3, 2, [1, 1], 60, 0)[0]
+    member.begin(0, range(3), 0.0, [1, 1])
+    before = member.ledger.digest()
+    texts = tuple(encode(Envelope(0, 1, m)) for m in (
+        Award('0:2', 2, 99, 1, 1.0), Ack('0:2', 1, 2, 99, 1.0, True),
+        Award('0:7', 7, 0, 1, 1.0)))
+    member.on_message(Evidence('0:1', 1, texts), 0.0)
+    assert member.dropped['relayed award that contradicts the auction'] == 1
+    assert member.dropped['relayed sender that is not a UAV'] == 1
+    assert member.ledger.digest() == before and member.breaches == {}
+
+
+def test_an_award_its_winner_both_accepted_and_refused_leaves_both_parties_possible():
+    """A winner's two answers to one award (a refusal for the seller, an acceptance for
+    the others): the seller may have taken the contract back or not, so the ledger keeps
+    both as possible holders and forgets both capitals (it never accuses on what it
+    cannot tell)."""
+    from replanner_msgs_py.messages import Ack, Award
+    from replanner_uav.market.ledger import Ledger
+    ledger = Ledger(3, [0, 1, 2], 1000.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    ledger.hear(Award('0:0', 0, 0, 1, 100.0))
+    ledger.hear(Ack('0:0', 1, 0, 0, 100.0, True))
+    assert ledger.holders[0] == {1}
+    ledger.hear(Ack('0:0', 1, 0, 0, 100.0, False))
+    assert ledger.holders[0] == {0, 1} and ledger.may_hold(0, 0)
+    assert ledger.capital[0] is None and ledger.capital[1] is None
+
+
+def test_a_winner_that_caught_the_seller_since_it_bid_refuses_it_and_nobody_convicts_it():
+    """Members catch a liar at their own times (a relay reaches each when it does). A
+    winner that caught the seller after it bid refuses its award, naming why; a member
+    that has not caught the seller does not count that as refusing a win."""
+    from replanner_uav.market.conduct import CAUGHT_SELLER
+    from replanner_uav.market.ledger import Breach
+    checked = 0
+    for n, pois, seed in CASES:
+        bus = ScriptedBus()
+        agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+        winner = agents[1]
+        sheets_in = winner.rounds.judge.sheets_in
+
+        def catch_every_seller(s, r, sheets_in=sheets_in, judge=winner.rounds.judge):
+            sheets_in(s, r)         # as if relays showed every other seller lying
+            for u in r.announces:
+                if u != judge.terms.uav:
+                    judge.caught.setdefault(u, Breach(u, 'test', r.announces[u].auction, ()))
+        winner.rounds.judge.sheets_in = catch_every_seller
+        for agent in agents:
+            agent.begin(0, range(n), 0.0, [1] * pois)
+        while bus.inflight:
+            bus.deliver(0)
+        refusals = [m for m in bus.history if getattr(m, 'winner', None) == 1
+                    and getattr(m, 'matching', None) == CAUGHT_SELLER]
+        checked += bool(refusals)
+        assert all(not a.breaches for a in agents if a is not winner), (n, pois, seed)
+        assert all(not m.accepted for m in refusals)
+    assert checked >= 3, checked
+
+
+def test_the_world_leaves_out_a_member_every_other_caught_for_whatever_breach(
+        small_scenario):
+    """Members may catch one liar for different breaches in different rounds: the world
+    counts the reporters of the member, not of one breach. Two UAVs' words against the
+    third put it out; one UAV's word puts out nobody."""
+    from replanner_msgs_py.messages import Caught, Envelope, Heartbeat
+    from replanner_world.controller import WorldController, WorldParams
+    from conftest import small_settings
+    settings = small_settings()
+    world = WorldController(small_scenario, settings.reward, settings.learning.gamma,
+                            WorldParams(planner='economic'))
+    for uav in range(small_scenario.n_uavs):       # every UAV there before the start
+        world.receive(Envelope(world.epoch, 0, Heartbeat(uav, -1, (), 1000.0, False)), 0.0)
+    world.start(0.0)
+
+    def beat(uav, seq, offence, auction):
+        return Envelope(world.epoch, seq, Heartbeat(uav, 0, (), 1000.0, True,
+                                                    (Caught(0, offence, auction),)))
+    world.receive(beat(1, 1, 'offered more money than it has', '0:3'), 0.1)
+    assert world.alive[0] and not world.banned
+    world.receive(beat(2, 1, 'refused an award it won', '0:6'), 0.2)
+    assert not world.alive[0] and world.banned == {0}

@@ -416,13 +416,15 @@ def decode(text: str | bytes, verify=None) -> Envelope:
     data = parse(text)
     signature = data.pop('sig', None)
     envelope = from_dict(data)
-    envelope = dataclasses.replace(
-        envelope, text=text if isinstance(text, str) else text.decode('utf-8', 'replace'))
-    if verify is None:
-        return envelope
+    if verify is not None:
+        _verify(envelope.message.sender, text, data, signature, verify)
+    return dataclasses.replace(envelope, signed=verify is not None, text=text if isinstance(
+        text, str) else text.decode('utf-8', 'replace'))
+
+
+def _verify(sender: int, text: str | bytes, data: dict, signature, verify) -> None:
     if not isinstance(signature, str):
         raise InputError('message.sig', 'unsigned')
-    sender = envelope.message.sender
     as_sent = _without_signature(text, signature)
     try:
         verify(sender, canonical(data) if as_sent is None else as_sent, signature)
@@ -430,7 +432,6 @@ def decode(text: str | bytes, verify=None) -> Envelope:
         if as_sent is None:
             raise
         verify(sender, canonical(data), signature)   # a sender that does not encode canonically
-    return dataclasses.replace(envelope, signed=True)
 
 
 def _without_signature(text: str | bytes, signature: str) -> bytes | None:

@@ -66,6 +66,8 @@ class UavAgent:
         """A fresh brain on the (possibly further learned) table, before the first tick."""
         self.brain = UavBrain(self.uav, self.scenario, self.values, self.planner,
                               self.settings, self)
+        if self.market is not None:     # a relay is checked against the roster and mission
+            self.market.verify, self.market.epoch = self.verify, self.epoch
         self.tick: Tick | None = None
         self.flying = False
         self.answered = -1
@@ -104,7 +106,6 @@ class UavAgent:
                 self.dropped['another mission epoch'] += 1
             elif isinstance(message, MARKET_TYPES) and self.market is not None and self.flying:
                 self._check_member(message.sender)
-                self.market.epoch = self.epoch      # a relay of an older mission's is stale
                 self.market.on_message(message, now, envelope.text)
             self._tell_caught(now)
             self._try_report(now)

@@ -49,8 +49,7 @@ class UavBrain:
         self.wallet = Holdings(capital=settings.market.capital, valuer=self.valuer)
         """Everything the UAV holds, kept in step with its tour (the market changes it)."""
         self.market = MarketAgent(uav, scenario.n_uavs, self.wallet, settings.market, bus,
-                                  scenario.contract_pois, scenario.max_steps,
-                                  getattr(bus, 'verify', None)) \
+                                  scenario.contract_pois, scenario.max_steps) \
             if planner == 'economic' else None
 
     # -- what the UAV knows ------------------------------------------------------------------

@@ -14,7 +14,6 @@ from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Evide
 from ..config import MarketConfig
 from . import checks
 from .checks import Terms
-from .conduct import heard_digest
 from .handshake import Handshake
 from .holdings import Holdings
 from .journal import Journal
@@ -189,7 +188,7 @@ class MarketAgent:
                     self.nudges += 1
                     self._publish(Nudge(award.auction, self.uav, award.winner, r.view))
         else:
-            waiting, heard = _decided_by(r)
+            waiting, heard = self.rounds.judge.decided_by(s, r)
             for peer in sorted(self.rounds.waiting_for()):
                 owner = self.uav if r.phase is Phase.ROLL else peer
                 self.nudges += 1
@@ -314,13 +313,3 @@ class MarketAgent:
         self.sent[type(message).__name__.lower()] += 1
         self.bus.publish(message)
 
-
-def _decided_by(r) -> tuple[str, str]:
-    """What a member waiting in the round's phase waits for, and the digest of what it
-    decided that by (section 13): a sheet, on the announcements; an award, on the
-    sheets."""
-    if r.phase is Phase.COLLECT:
-        return 'bids', heard_digest(r.announces)
-    if r.phase is Phase.AWARDS:
-        return 'award', heard_digest({u: b for u, b in r.sheets.items() if u in r.members})
-    return '', ''

@@ -16,7 +16,7 @@ from replanner_msgs_py.schema import InputError
 from .checks import Terms, form_problem, message_problem
 from .journal import Journal
 from .ledger import Breach, Ledger
-from .rounds import Round, Session
+from .rounds import Phase, Round, Session
 
 
 EQUIVOCATED = 'signed two different messages for one slot'
@@ -119,10 +119,10 @@ class Judge:
         from the other members (an implied announcement, never signed, is not; an answer
         is filed under its seller's auction)."""
         n = self.terms.n_uavs
-        names = {TYPE_NAMES[kind] for kind in kinds}
-        auctions = {auction_id(session, index * n + u) for u in range(n)}
-        found = [known for key, known in sorted(self.heard.items(), key=lambda i: repr(i[0]))
-                 if key[0] in names and key[1] in auctions]
+        found = [self.heard[key] for u in range(n) for kind in kinds
+                 for sender in (range(n) if kind is Ack else (u,))
+                 if (key := (TYPE_NAMES[kind], auction_id(session, index * n + u), sender))
+                 in self.heard]
         if found:
             self._relay(session, index, [self._text(m, wire) for m, wire in found])
 
@@ -157,16 +157,24 @@ class Judge:
         UAV's, relay the round's announcements (a member whose session is over passes a
         round with a sheet that names none); keep the sheets' digest, for a member that
         nudges it for an award."""
-        mine = r.sheets[self.terms.uav].heard
-        if any(sheet.heard not in ('', mine) for u, sheet in r.sheets.items()
-               if u in r.members):
+        if self._sheets_differ(r, 'heard'):
             self.relay_round(s.id, r.index, (Announce,))
-        mine = r.sheets[self.terms.uav].answered
-        if mine and any(sheet.answered not in ('', mine) for u, sheet in r.sheets.items()
-                        if u in r.members):
+        if self._sheets_differ(r, 'answered'):
             self.relay_round(s.id, r.index - 1, (Award, Ack))
-        self.decided[(s.id, r.index, 'award')] = heard_digest(
-            {u: sheet for u, sheet in r.sheets.items() if u in r.members})
+        self.decided[(s.id, r.index, 'award')] = heard_digest(r.sheets)
+
+    def _sheets_differ(self, r: Round, digest: str) -> bool:
+        """A member's sheet names another ``digest`` than this UAV's ('' names none)."""
+        mine = getattr(r.sheets[self.terms.uav], digest)
+        return bool(mine) and any(getattr(sheet, digest) not in ('', mine)
+                                  for sheet in r.sheets.values())
+
+    def decided_by(self, s: Session, r: Round) -> tuple[str, str]:
+        """What this UAV, waiting in the round's phase, waits for (a sheet or an award),
+        and the digest of what it decided that by (the announcements, or the sheets), for
+        its nudges to name ('', '' in the other phases)."""
+        waiting = {Phase.COLLECT: 'bids', Phase.AWARDS: 'award'}.get(r.phase, '')
+        return waiting, self.decided.get((s.id, r.index, waiting), '')
 
     @staticmethod
     def answered(previous: Round | None, r: Round) -> str:
@@ -232,15 +240,12 @@ class Judge:
         record (the digest its sheet names) agrees with this UAV's; the contracts
         announced are then noted offered (an adopter's, possibly held)."""
         mine = r.sheets[self.terms.uav].ledger
-        r.agreed = all(sheet.ledger == mine for u, sheet in r.sheets.items()
-                       if u in r.members)
+        r.agreed = all(sheet.ledger == mine for sheet in r.sheets.values())
         adopter = min(r.members) if s.roll and \
             r.index == self.terms.first_round(r.view) + 1 else None
         if r.agreed:
             self._convict(offer_breaches(r.record, s, r, adopter))
         for uav, a in sorted(r.announces.items()):
-            if uav not in r.members:
-                continue
             s.offered.setdefault(uav, set()).update(lot.contract for lot in a.lots)
             adopting = uav == adopter and a.trust
             for lot in a.lots:
@@ -293,8 +298,6 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None) ->
     contract it does not hold."""
     found = []
     for uav, a in sorted(r.announces.items()):
-        if uav not in r.members:
-            continue
         for lot in a.lots:
             if not ledger.may_hold(uav, lot.contract, adopting=uav == adopter and a.trust):
                 found.append(Breach(uav, 'offered a contract it does not hold', a.auction,
@@ -306,8 +309,6 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None) ->
                 break
     trust = {u for u, a in r.announces.items() if a.trust}
     for bidder, sheet in sorted(r.sheets.items()):
-        if bidder not in r.members:
-            continue
         for o in sheet.offers:
             if o.swap is not None and not ledger.may_hold(bidder, o.swap):
                 found.append(Breach(bidder, 'offered a swap of a contract it does not hold',
@@ -361,7 +362,7 @@ def went_on(s: Session, r: Round) -> list[Breach]:
     return [Breach(uav, 'refused an award it won, as if it had left the view', award.auction,
                    (award, ack, r.announces[uav]))
             for uav, (award, ack) in sorted(s.refused.items())
-            if award.view == r.view and uav in r.announces and uav in r.members]
+            if award.view == r.view and uav in r.announces]
 
 
 def _own_terms(r: Round, award: Award) -> bool:

@@ -182,42 +182,42 @@ class Ledger:
         for award in self.awards.get(message.auction, ()):
             for ack in self.acks.get(message.auction, ()):
                 if ack.accepted and answers(ack, award) and award.winner != award.seller:
-                    self._offer(award)
+                    self._enter(award)
         answers_given = {(a.winner, a.accepted) for a in self.acks.get(message.auction, ())}
         if any((winner, not accepted) in answers_given for winner, accepted in answers_given):
             self._either(message.auction)
 
     def _either(self, auction: str) -> None:
         """A winner signed both an acceptance and a refusal of one award: the seller may
-        have taken the contract back (it heard the refusal) or not. Both are possible
-        holders of each contract the award moves, and their money is unknown."""
+        have taken the contract back (it heard the refusal) or not, so the money of both
+        is unknown too."""
         for award in self.awards.get(auction, ()):
-            if award.winner is None:
-                continue
-            for contract in (award.contract, award.swap):
-                if contract is not None:
-                    self.holders[contract] = self.holders[contract] | {award.seller,
-                                                                       award.winner}
-            self.capital[award.seller] = self.capital[award.winner] = None
+            if award.winner is not None:
+                self._open([award])
+                self.capital[award.winner] = None
 
-    def _offer(self, award: Award) -> None:
+    def _enter(self, award: Award) -> None:
+        """An accepted award: its trade, once per winner. A second accepted version (its
+        seller signed two awards of one lot): each winner took the contract and paid."""
         entered = self.traded.setdefault(award.auction, [])
-        if all(a.winner != award.winner for a in entered):
-            entered.append(award)
-            self._enter(award, entered)
-
-    def _enter(self, award: Award, entered: list[Award]) -> None:
+        if any(a.winner == award.winner for a in entered):
+            return
+        entered.append(award)
         if len(entered) == 1:
             self._trade(award)
             return
-        # A second accepted version: each winner took the contract and paid; what the
-        # seller took back, kept or was paid, it alone knows.
-        for contract in {c for a in entered for c in (a.contract, a.swap) if c is not None}:
-            self.holders[contract] = self.holders[contract] | {
-                u for a in entered for u in (a.winner, a.seller)}
+        self._open(entered)
         if not award.trust:
             self._pay(award.winner, -award.price)
-        self.capital[award.seller] = None
+
+    def _open(self, awards: list[Award]) -> None:
+        """Every party to ``awards`` may hold each contract they move (what a seller took
+        back, kept or was paid, it alone knows)."""
+        parties = {u for a in awards for u in (a.winner, a.seller)}
+        for contract in {c for a in awards for c in (a.contract, a.swap) if c is not None}:
+            self.holders[contract] = self.holders[contract] | parties
+        for award in awards:
+            self.capital[award.seller] = None
 
     def forget_before(self, session: int) -> None:
         for kept in (self.awards, self.acks, self.traded):

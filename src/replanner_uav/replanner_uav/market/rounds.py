@@ -35,7 +35,9 @@ class Round:
     index: int
     view: int
     members: frozenset
-    """The members of the view the round is decided in."""
+    """The members of the view the round is decided in: every announcement, sheet, award
+    and claim a round keeps is from one of them (the agent drops the others), so what
+    the round gathered needs no filtering by membership."""
     phase: Phase = Phase.ANNOUNCE
     announces: dict = field(default_factory=dict)
     answered: str = ''
@@ -155,7 +157,7 @@ def match(awards) -> dict[int, Award]:
 
 def sales(r: Round) -> dict[int, Announce]:
     """The round's announcements with lots, by seller."""
-    return {u: a for u, a in r.announces.items() if a.lots and u in r.members}
+    return {u: a for u, a in r.announces.items() if a.lots}
 
 
 def awarding_sellers(r: Round, min_gain: float) -> set:
@@ -167,8 +169,6 @@ def awarding_sellers(r: Round, min_gain: float) -> set:
     awarding = {u for u, a in selling.items() if a.trust}
     reserves = {(u, lot.contract): lot.reserve for u, a in selling.items() for lot in a.lots}
     for bidder, sheet in r.sheets.items():
-        if bidder not in r.members:
-            continue
         for o in sheet.offers:
             reserve = reserves.get((o.seller, o.contract))
             if reserve is not None and (o.swap is not None or o.price - reserve > min_gain):

@@ -50,7 +50,7 @@ class Seller:
         ``dropped``), for lots it still holds."""
         fitting = []
         for bidder, sheet in sorted(r.sheets.items()):
-            if bidder not in r.members or bidder in caught:
+            if bidder in caught:
                 continue
             for offer in (o for o in sheet.offers if o.seller == self.terms.uav):
                 problem = checks.offer_problem(self.terms, offer, r.lots, r.trust, stage)
