@@ -80,13 +80,15 @@ def test_two_versions_of_a_liars_announcements_are_caught_with_both_signed():
             assert first.auction == second.auction and type(first) is type(second)
 
 
-@pytest.mark.xfail(strict=True, reason='issue 21: a seller that signs two awards of one lot '
-                                       'to two winners that both bid for it sells it twice '
-                                       '(caught, but both winners took it and paid)')
 def test_a_lot_awarded_twice_is_not_sold_twice():
     """A seller signs two awards of one lot: the lowest other member's names it the winner
-    at the price it offered. Each winner accepts what its own matching gives it."""
+    at the price it offered. Each winner accepts what its own matching gives it, and its
+    next bid sheet names the purchase as signed: after every delivery no contract is held
+    twice among the honest (two unconfirmed purchases of one award are one holding), and
+    once the session is over nobody holds one unconfirmed and no contract is held twice;
+    money is conserved, every honest member caught the seller, nobody honest was."""
     from replanner_uav.adversary import sells_twice
+    voided = 0
     for n, pois, seed in CASES:
         bus = ScriptedBus()
         agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
@@ -98,6 +100,74 @@ def test_a_lot_awarded_twice_is_not_sold_twice():
         while bus.inflight:
             bus.deliver(0)
             assert double_holdings(honest) == [], (n, pois, seed)
+            assert money_problems(agents, TOUR_ONLY.capital, {liar.uav}) == [], \
+                (n, pois, seed)
+        held = [c for a in honest for c in {*a.wallet.contracts, *a.trust}]
+        assert len(held) == len(set(held)), (n, pois, seed)
+        assert not any(a.wallet.unconfirmed for a in honest if not a.active), (n, pois, seed)
+        assert honest_convicted(honest, {liar.uav}) == []
+        if any(a.rounds.purchases.voided for a in honest):
+            voided += 1
+            assert all(liar.uav in a.breaches for a in honest), (n, pois, seed)
+    # The lie bites where the lowest member bid for a lot the liar awards another: both
+    # winners then accepted, and the sheets voided what they bought.
+    assert voided >= len(CASES) // 4, voided
+
+
+def _three_with_a_seller():
+    """Three members: a buyer, a seller holding a contract, and another."""
+    agents = make_market(3, 2, [1, 1], 60, 0, TOUR_ONLY)
+    seller = next(a for a in agents if a.wallet.contracts)
+    buyer, other = (a for a in agents if a is not seller)
+    return buyer, seller, other
+
+
+def test_a_purchase_is_confirmed_by_the_next_sheets_and_voided_by_another_version():
+    """The third step of a trade, directly: a winner's purchase is unconfirmed until the
+    next round's sheets; a sheet naming another version of that award (signed by the
+    seller) voids it: the contract goes and the price comes back."""
+    from replanner_msgs_py.messages import Award, Bids
+    buyer, seller, other = _three_with_a_seller()
+    contract = next(iter(seller.wallet.contracts))
+    poi = seller.contract_pois[contract]
+    capital = buyer.wallet.capital
+    mine = Award(f'0:{3 + seller.uav}', seller.uav, contract, buyer.uav, 1.5)
+    theirs = replace(mine, winner=other.uav, price=2.0)
+    purchases = buyer.rounds.purchases
+
+    def bought():
+        buyer.rounds.judge.note(mine)           # heard from the seller
+        buyer.wallet.buy(mine, poi, None, bid=True)
+        return buyer.rounds.judge.text_of(mine)
+    assert bought() and purchases.named() and contract in buyer.wallet.contracts
+    purchases.sheets_in({other.uav: Bids(f'0:{3 + other.uav}', other.uav, ())})
+    assert buyer.wallet.unconfirmed == {} and contract in buyer.wallet.contracts
+    assert buyer.wallet.capital == capital - 1.5 and not purchases.voided
+    buyer.wallet.contracts.pop(contract)
+    buyer.wallet.capital = capital
+    bought()
+    other_text = other.rounds.judge.text_of(theirs)
+    purchases.sheets_in({other.uav: Bids(f'0:{3 + other.uav}', other.uav, (), bought=(other_text,))})
+    assert contract not in buyer.wallet.contracts and buyer.wallet.capital == capital
+    assert buyer.wallet.unconfirmed == {} and purchases.voided == {contract}
+    assert seller.uav in buyer.breaches           # two signed awards of one lot
+
+
+def test_a_sheet_naming_a_purchase_that_is_not_its_senders_voids_nothing():
+    """A member cannot void another's purchase by naming an award to someone else, or a
+    text that does not decode: both are dropped and counted, and the purchase stands."""
+    from replanner_msgs_py.messages import Award, Bids
+    buyer, seller, other = _three_with_a_seller()
+    contract = next(iter(seller.wallet.contracts))
+    mine = Award(f'0:{3 + seller.uav}', seller.uav, contract, buyer.uav, 1.5)
+    buyer.wallet.buy(mine, seller.contract_pois[contract], None, bid=True)
+    forged = other.rounds.judge.text_of(replace(mine, price=0.5))    # names the buyer
+    sheet = Bids(f'0:{3 + other.uav}', other.uav, (), bought=(forged, 'not a message'))
+    buyer.rounds.purchases.sheets_in({other.uav: sheet})
+    assert contract in buyer.wallet.contracts and not buyer.rounds.purchases.voided
+    assert buyer.dropped['purchase named in a bid sheet that is not its sender\'s'] == 1
+    assert buyer.dropped['purchase named in a bid sheet message that does not decode or '
+                         'verify'] == 1
 
 
 @pytest.mark.parametrize('behaviour', sorted(BEHAVIOURS))
@@ -165,10 +235,10 @@ def test_a_mission_lists_the_member_caught_with_the_evidence(small_scenario, sma
     liar = 0
     answer = Handshake.answer
 
-    def refuse(self, m, offer_and_quote, matched, can_serve, matching=''):
+    def refuse(self, m, offer_and_quote, matched, can_serve, matching='', wire=''):
         if self.terms.uav == liar:
-            return answer(self, m, offer_and_quote, matched, lambda poi: False, matching)
-        return answer(self, m, offer_and_quote, matched, can_serve, matching)
+            return answer(self, m, offer_and_quote, matched, lambda poi: False, matching, wire)
+        return answer(self, m, offer_and_quote, matched, can_serve, matching, wire)
     monkeypatch.setattr(Handshake, 'answer', refuse)
     result = fly(small_scenario, small_tables['economic'], 'economic', small_settings())
     excluded = result['market_excluded']

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 10
+SCHEMA_VERSION = 11
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -110,6 +110,10 @@ class Bids:
     answered: str = ''
     """A digest of the answers to the last round's awards the sender heard ('' in a view's
     first round): where two members' differ, a winner signed two answers to one award."""
+    bought: tuple[str, ...] = ()
+    """The sender's purchases not yet confirmed: each the award it accepted, as its seller
+    signed it (docs/market.md, section 7). A member that sees another version of one of its
+    own voids it: the seller sold that lot twice."""
 
     @property
     def sender(self) -> int:

@@ -142,7 +142,7 @@ def refuses_as_if_it_had_left_the_view(liar, agents):
     member says after a view change made it abandon the round), and trades on."""
     answer = liar.handshake.answer
 
-    def refuse(m, offer_and_quote, matched, can_serve, matching=''):
+    def refuse(m, offer_and_quote, matched, can_serve, matching='', wire=''):
         return answer(m, None, False, None)
     liar.handshake.answer = refuse
     return None
@@ -154,7 +154,7 @@ def refuses_naming_another_matching(liar, agents):
     Nobody can convict it of that; it must still not keep the session going."""
     answer = liar.handshake.answer
 
-    def refuse(m, offer_and_quote, matched, can_serve, matching=''):
+    def refuse(m, offer_and_quote, matched, can_serve, matching='', wire=''):
         return answer(m, None, False, None, 'not the matching')
     liar.handshake.answer = refuse
     return None
@@ -199,8 +199,8 @@ def equivocates_sheets(liar, agents):
 
 def sells_twice(liar, agents):
     """It signs two versions of each award it makes: the lowest other member gets one
-    naming it the winner at the price it offered, if it offered (section 13: caught, but
-    not yet made harmless; only test/test_dishonest.py draws it)."""
+    naming it the winner at the price it offered, if it offered (both winners accept; the
+    next round's bid sheets void both purchases: sections 7 and 13)."""
     first = min(a.uav for a in agents if a is not liar)
 
     def change(m):
@@ -215,6 +215,7 @@ def sells_twice(liar, agents):
 
 EQUIVOCATES = EQUIVOCATED
 EQUIVOCATES_SHEETS = 'signed two different bid sheets for one slot'
+SELLS_TWICE = 'signed two awards of one lot to two winners'
 LIES = {
     'offered a contract it does not hold': offers_what_it_does_not_hold,
     'offered more money than it has': pays_more_than_it_has,
@@ -225,10 +226,11 @@ LIES = {
     'refused, naming another matching': refuses_naming_another_matching,
     EQUIVOCATES: equivocates,
     EQUIVOCATES_SHEETS: equivocates_sheets,
+    SELLS_TWICE: sells_twice,
 }
 """What a lying member does, by name: each returns how it alters what it sends
 (``forge(message, receiver)``), or None if it changes its own conduct."""
-OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES}
+OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES, SELLS_TWICE: EQUIVOCATES}
 
 
 def offence(lie: str) -> str:
@@ -538,7 +540,7 @@ class MarketMachine(RuleBasedStateMachine):
         if not self.agents:
             return
         honest = [a for a in self.live() if a.uav not in self.liars]
-        found = double_holdings(honest) + money_problems(self.agents, self.capital) \
+        found = double_holdings(honest) + money_problems(self.agents, self.capital, self.liars) \
             + two_trades_in_a_round(self.agents) + stale_implied(self.honest()) \
             + honest_convicted(self.honest(), self.liars)
         if not self.liars:      # honest members never disagree on what was signed

@@ -32,22 +32,39 @@ def live_markets(agents, dead, alive) -> list:
 
 
 def double_holdings(markets) -> list[str]:
-    owners = defaultdict(list)
+    """Contracts two UAVs hold. The unconfirmed purchases of one auction are one holding:
+    a seller that signed two awards of a lot made two members accept, and the next round's
+    bid sheets void every one of them but, at most, one (docs/market.md, section 7)."""
+    owners = defaultdict(dict)
     for market in markets:
+        bought = {a.contract: auction for auction, (a, _) in market.wallet.unconfirmed.items()}
         for contract in {*market.wallet.contracts, *market.trust}:
-            owners[contract].append(market.uav)
-    return [f'contract {c} held by UAVs {sorted(u)}' for c, u in sorted(owners.items())
-            if len(u) > 1]
+            holding = ('bought', bought[contract]) if contract in bought else market.uav
+            owners[contract].setdefault(holding, []).append(market.uav)
+    return [f'contract {c} held by UAVs {sorted(u for us in h.values() for u in us)}'
+            for c, h in sorted(owners.items()) if len(h) > 1]
 
 
-def money_problems(markets, capital_each: float) -> list[str]:
-    """``markets``: every UAV's market, dead ones included."""
-    paid = {a: p for m in markets for a, p in m.paid.items()}
-    received = {a: r for m in markets for a, r in m.received.items()}
+def money_problems(markets, capital_each: float, liars=()) -> list[str]:
+    """``markets``: every UAV's market, dead ones included. A payment is in flight until
+    its seller receives it. A liar that signed two awards of one lot books what each
+    winner paid; a winner that voided its purchase took the money back (docs/market.md,
+    section 7), so the liar never had it."""
+    paid = defaultdict(list)
+    for m in markets:
+        for auction, price in m.paid.items():
+            paid[auction].append(price)
+    received, taken_back = {}, 0.0
+    for m in markets:
+        for auction, price in m.received.items():
+            if m.uav in liars and price not in paid.get(auction, ()):
+                taken_back += price
+            else:
+                received[auction] = price
     problems = [f'auction {a}: received {r} but the winner paid {paid.get(a)}'
-                for a, r in received.items() if paid.get(a) != r]
-    in_flight = sum(p for a, p in paid.items() if a not in received)
-    total = sum(m.wallet.capital for m in markets) + in_flight
+                for a, r in received.items() if r not in paid.get(a, ())]
+    in_flight = sum(sum(p) - received.get(a, 0.0) for a, p in paid.items())
+    total = sum(m.wallet.capital for m in markets) - taken_back + in_flight
     expected = capital_each * len(markets)
     if not math.isclose(total, expected, rel_tol=0, abs_tol=1e-6 * max(expected, 1.0)):
         problems.append(f'capital plus payments in flight is {total}, not {expected}')

@@ -5,7 +5,7 @@
 - :mod:`.phases` and :mod:`.rounds`: a round's phases, the matching, stages (4, 10);
 - :mod:`.intake`: which of a round's messages it keeps (4);
 - :mod:`.seller`, :mod:`.bidder`: what a member offers and bids (5, 6);
-- :mod:`.handshake`: award and acknowledgement (7);
+- :mod:`.handshake`, :mod:`.purchases`: award, acknowledgement and confirmation (7);
 - :mod:`.roll`: the roll call (8);
 - :mod:`.journal`: what a member sends again (9);
 - :mod:`.holdings`: contracts, trust, escrow, capital and the tour, kept in step (3);
@@ -19,7 +19,7 @@ from .deal import initial_deal
 from .holdings import Holdings, Valuer
 from .rounds import Phase, match
 
-MARKET_RULES = 18
+MARKET_RULES = 19
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 
 __all__ = ['Bus', 'Holdings', 'LocalBus', 'MARKET_RULES', 'MarketAgent', 'Phase', 'Valuer',

@@ -62,10 +62,6 @@ class MarketAgent:
         """Members this UAV waited for ``market.offer_timeout`` in silence (logged)."""
         self.nudges = 0
         self.verify = verify
-        """Checks a relayed message's signature (``verify(sender, bytes, sig)``; None in a
-        swarm that does not sign)."""
-        self.epoch: int | None = None
-        """The mission a signed relayed message must belong to (None: any)."""
 
     # -- what others read ------------------------------------------------------------------
 
@@ -83,6 +79,26 @@ class MarketAgent:
     stale_implied = property(lambda self: self.rounds.stale_implied)
     active = property(lambda self: self.rounds.active)
     breaches = property(lambda self: self.ledger.breaches)
+
+    @property
+    def verify(self):
+        """Checks the signature of a message another member passes on, a relayed one or a
+        purchase its bid sheet names (``verify(sender, bytes, sig)``; None in a swarm that
+        does not sign)."""
+        return self.rounds.judge.verify
+
+    @verify.setter
+    def verify(self, verify) -> None:
+        self.rounds.judge.verify = verify
+
+    @property
+    def epoch(self) -> int | None:
+        """The mission a signed message passed on must belong to (None: any)."""
+        return self.rounds.judge.epoch
+
+    @epoch.setter
+    def epoch(self, epoch: int | None) -> None:
+        self.rounds.judge.epoch = epoch
 
     @property
     def session(self) -> Session | None:
@@ -215,10 +231,12 @@ class MarketAgent:
         if self.session is not None and where[0] == self.session.id:
             self.session.heard[message.sender] = now
         if isinstance(message, Evidence):
-            self.rounds.judge.relayed_to_me(message, self.verify, self.epoch, self.dropped)
+            self.rounds.judge.relayed_to_me(message, self.dropped)
+            self.rounds.purchases.proven()
             return
         if not checks.form_problem(self.terms, message):
             self.rounds.judge.note(message, wire)
+            self.rounds.purchases.proven()
         if isinstance(message, Ack):
             self.rounds.judge.answer_heard(message)
         if isinstance(message, (Award, Ack)):

@@ -19,14 +19,14 @@ class Bidder:
         return self.holdings.valuer
 
     def sheet(self, s: Session, r: Round, selling: dict[int, Announce], auction: str,
-              ledger: str, heard: str, caught=()) -> Bids:
+              ledger: str, heard: str, caught=(), bought=()) -> Bids:
         """This UAV's offers for the lots of every other seller of the round but those it
         ``caught`` breaking the rules (kept in ``r.offers`` for checking the awards), naming
-        the digest of its ``ledger``."""
+        the digest of its ``ledger`` and its unconfirmed purchases (``bought``)."""
         offers = [self._offer(s, r, a, lot) for u, a in sorted(selling.items())
                   if u != self.terms.uav and u not in caught for lot in a.lots]
         return Bids(auction, self.terms.uav, tuple(o for o in offers if o is not None), r.view,
-                    ledger, heard, r.answered)
+                    ledger, heard, r.answered, tuple(bought))
 
     def _offer(self, s: Session, r: Round, a: Announce, lot: Lot) -> Offer | None:
         """This UAV's offer for an announced lot; None if it cannot or would not buy it."""

@@ -71,6 +71,12 @@ def view_problem(terms: Terms, message: Message, index: int) -> str:
     return '' if message.view == terms.view_of(index) else 'view other than its round\'s'
 
 
+MAX_UNCONFIRMED = 2
+"""Purchases a bid sheet may name as not yet confirmed (docs/market.md, section 7). A
+member holds one at most: it buys at most once a round, and a round's sheets confirm the
+purchases before them, before any award of that round."""
+
+
 def shape_problem(terms: Terms, m: Message) -> str:
     """What can be checked of a message before it meets any state: the contracts an award
     or a claim names exist (a late award is answered without its round)."""
@@ -80,6 +86,8 @@ def shape_problem(terms: Terms, m: Message) -> str:
         return claim_problem(terms, m)
     if isinstance(m, Evidence) and len(m.messages) > 3 * terms.n_uavs + 2:
         return 'relay of more messages than a round has'
+    if isinstance(m, Bids) and len(m.bought) > MAX_UNCONFIRMED:
+        return 'bid sheet naming more purchases than a member holds unconfirmed'
     return ''
 
 

@@ -53,6 +53,13 @@ class Judge:
         self.decided: dict[tuple[int, int, str], str] = {}
         """(session, round, 'bids' or 'award') -> the digest of the messages this UAV
         decided its bid sheet (the announcements) or who awards (the sheets) by."""
+        self.verify = None
+        """Checks a passed-on message's signature (``verify(sender, bytes, sig)``; None in a
+        swarm that does not sign)."""
+        self.epoch: int | None = None
+        """The mission a signed passed-on message must belong to (None: any)."""
+        self.equivocated: set[tuple] = set()
+        """The slots of the latest sessions for which this UAV holds two signed messages."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -69,6 +76,7 @@ class Judge:
         known, known_wire = self.heard.setdefault(key, (message, wire))
         if known == message:
             return
+        self.equivocated.add(key)
         pair = tuple(sorted((known, message), key=repr))
         self._convict([Breach(message.sender, EQUIVOCATED, message.auction, pair)])
         session, turn = parse_auction(message.auction)
@@ -90,29 +98,37 @@ class Judge:
         heapq.heappush(kept, (-where[0], -where[1], key))
         return True
 
-    def relayed_to_me(self, m: Evidence, verify, epoch: int | None, dropped) -> None:
-        """Another member's relay: each message, as its sender signed it (``verify``: the
-        roster's check, None unsigned), of this mission (``epoch``), goes through the
-        checks any message gets and is compared with the one this UAV holds for its
-        slot; its awards and answers are public facts for the ledger."""
+    def relayed_to_me(self, m: Evidence, dropped) -> None:
+        """Another member's relay: each message goes through :meth:`unwrap` and is
+        compared with the one this UAV holds for its slot; its awards and answers are
+        public facts for the ledger."""
         for text in m.messages:
-            try:
-                envelope = decode(text, verify)
-            except InputError:
-                dropped['relayed message that does not decode or verify'] += 1
-                continue
-            relayed = envelope.message
-            if envelope.signed and epoch is not None and envelope.epoch != epoch:
-                dropped['relayed message of another mission'] += 1
-                continue
-            problem = '' if isinstance(relayed, Evidence) else \
-                message_problem(self.terms, relayed) or form_problem(self.terms, relayed)
-            if problem:
-                dropped[f'relayed {problem}'] += 1
-                continue
-            self.note(relayed, text)
-            if isinstance(relayed, (Award, Ack)):
-                self.ledger.hear(relayed)
+            relayed = self.unwrap(text, dropped, 'relayed')
+            if relayed is not None:
+                self.note(relayed, text)
+                if isinstance(relayed, (Award, Ack)):
+                    self.ledger.hear(relayed)
+
+    def unwrap(self, text: str, dropped, what: str) -> Message | None:
+        """A message another member passes on as its sender signed it: verified against the
+        roster (``verify``, None in a swarm that does not sign), of this mission
+        (``epoch``), with the checks any message gets; None (dropped and counted, as
+        ``what``) otherwise. A relay inside one is not checked further."""
+        try:
+            envelope = decode(text, self.verify)
+        except InputError:
+            dropped[f'{what} message that does not decode or verify'] += 1
+            return None
+        message = envelope.message
+        if envelope.signed and self.epoch is not None and envelope.epoch != self.epoch:
+            dropped[f'{what} message of another mission'] += 1
+            return None
+        problem = '' if isinstance(message, Evidence) else \
+            message_problem(self.terms, message) or form_problem(self.terms, message)
+        if problem:
+            dropped[f'{what} {problem}'] += 1
+            return None
+        return message
 
     def relay_round(self, session: int, index: int, kinds) -> None:
         """Relay, as signed, the messages of ``kinds`` of round ``index`` this UAV heard
@@ -140,9 +156,16 @@ class Judge:
     def _text(message: Message, wire: str) -> str:
         return wire or encode(Envelope(0, 0, message))
 
+    def text_of(self, message: Message) -> str:
+        """Another member's message as this UAV heard it signed (encoded unsigned if it
+        kept no wire text for it)."""
+        known = self.heard.get(slot(message))
+        return self._text(message, known[1] if known and known[0] == message else '')
+
     def forget_before(self, session: int) -> None:
         for key in [k for k in self.heard if parse_auction(k[1])[0] < session]:
             del self.heard[key]
+        self.equivocated = {k for k in self.equivocated if parse_auction(k[1])[0] >= session}
         for sender, kept in self.slots.items():
             self.slots[sender] = [k for k in kept if -k[0] >= session]
             heapq.heapify(self.slots[sender])

@@ -99,10 +99,11 @@ class Handshake:
     # -- the winner's side -----------------------------------------------------------------
 
     def answer(self, m: Award, offer_and_quote, matched: bool, can_serve,
-               matching: str = '') -> Ack:
+               matching: str = '', wire: str = '') -> Ack:
         """Accept the award the matching gave this UAV, if it carries the terms of its own
         offer and it can still honour it; refuse it otherwise. An award is answered once;
-        the answer names the digest of the ``matching`` it was decided by."""
+        the answer names the digest of the ``matching`` it was decided by. A purchase is
+        unconfirmed until the next round's bid sheets (``wire``: the award as signed)."""
         if self.answered(m):
             return self.journal[(m.auction, Ack)]
         offer, quote = offer_and_quote or (None, None)
@@ -113,7 +114,7 @@ class Handshake:
         poi = self.terms.contract_pois[m.contract]
         accepted = matched and self.holdings.can_take(m, poi) and can_serve(poi)
         if accepted:
-            self.holdings.buy(m, poi, quote, bid=m.swap is None)
+            self.holdings.buy(m, poi, quote, bid=m.swap is None, wire=wire)
             if m.trust:
                 self.placed_value += offer.price
         ack = Ack(m.auction, self.terms.uav, m.seller, m.contract, m.price, accepted, m.swap,

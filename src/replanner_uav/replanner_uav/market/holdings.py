@@ -46,6 +46,10 @@ class Holdings:
         """Payments it made as a winner, by auction."""
         self.received: dict[str, float] = {}
         """Payments it received as a seller, by auction."""
+        self.unconfirmed: dict[str, tuple[Award, str]] = {}
+        """Its purchases not yet confirmed, by auction, each with the award's wire text as
+        its seller signed it: held like its own, until the next round whose every bid
+        sheet it has seen confirms or voids them (docs/market.md, section 7)."""
         self.valuer = valuer
         for contract, poi in dict(contracts or {}).items():   # in the order given
             self._own(contract, poi)
@@ -97,6 +101,7 @@ class Holdings:
         self.contracts.clear()
         self.trust.clear()
         self.escrow.clear()
+        self.unconfirmed.clear()
 
     # -- the handshake (docs/market.md, section 7) ------------------------------------------
 
@@ -121,16 +126,33 @@ class Holdings:
         if award.swap is not None:
             self._own(award.swap, swap_poi)
 
-    def buy(self, award: Award, poi: int, quote, bid: bool) -> None:
+    def buy(self, award: Award, poi: int, quote, bid: bool, wire: str = '') -> None:
         """It accepted an award: it takes the contract (where it bid for it), pays, and
-        hands over the swap's contract."""
+        hands over the swap's contract; the purchase is unconfirmed until the next round's
+        bid sheets (``wire``: the award as its seller signed it)."""
         if award.swap is not None:
             self._tour_without(self.contracts.pop(award.swap))
         self.contracts[award.contract] = poi
         self.capital -= award.price
         self.paid[award.auction] = award.price
+        self.unconfirmed[award.auction] = (award, wire)
         if self.valuer is not None:
             self.valuer.gain(poi, quote, bid=bid)
+
+    def void(self, auction: str, swap_poi: int | None) -> Award:
+        """An unconfirmed purchase whose seller signed another award of the lot, which
+        another member may have accepted: undone as if refused. The contract goes (unless
+        a visit fulfilled it meanwhile), the price comes back, the swap's contract
+        returns."""
+        award, _ = self.unconfirmed.pop(auction)
+        poi = self.contracts.pop(award.contract, None)
+        if poi is not None:
+            self._tour_without(poi)
+        self.capital += award.price
+        self.paid.pop(auction, None)
+        if award.swap is not None:
+            self._own(award.swap, swap_poi)
+        return award
 
     def keep_placed(self, contract: int) -> None:
         """A contract in trust that it placed with itself becomes its own."""

@@ -179,6 +179,8 @@ class Ledger:
         if message in kept:
             return
         kept.append(message)
+        if isinstance(message, Award):
+            self._two_awards(message.auction)
         for award in self.awards.get(message.auction, ()):
             for ack in self.acks.get(message.auction, ()):
                 if ack.accepted and answers(ack, award) and award.winner != award.seller:
@@ -186,6 +188,20 @@ class Ledger:
         answers_given = {(a.winner, a.accepted) for a in self.acks.get(message.auction, ())}
         if any((winner, not accepted) in answers_given for winner, accepted in answers_given):
             self._either(message.auction)
+
+    def _two_awards(self, auction: str) -> None:
+        """A seller signed two awards of one lot to other members: each winner may have
+        bought it and may have voided its purchase since (docs/market.md, section 7), so
+        the lot may be any party's or nobody's, and each party's money is unknown."""
+        versions = [a for a in self.awards[auction] if a.winner not in (None, a.seller)]
+        if len({a.winner for a in versions}) < 2:
+            return      # a winner answers an auction once, whatever the versions
+        self._open(versions)
+        for award in versions:
+            for contract in (award.contract, award.swap):
+                if contract is not None:
+                    self.holders[contract] |= {NOBODY}
+            self.capital[award.winner] = None
 
     def _either(self, auction: str) -> None:
         """A winner signed both an acceptance and a refusal of one award: the seller may

@@ -15,6 +15,7 @@ from .holdings import Holdings
 from .intake import Intake
 from .journal import Journal
 from .ledger import Ledger
+from .purchases import VOIDED, Purchases
 from .roll import adopt_orphans
 from .rounds import (UNMATCHED, Phase, Round, Session, awarded, awarding_sellers, implied,
                      match, sales, unanswered)
@@ -38,6 +39,7 @@ class Rounds:
         self.bidder = Bidder(terms, holdings)
         self.judge = Judge(terms, ledger, journal, events)
         self.intake = Intake(terms, handshake, self.judge, dropped)
+        self.purchases = Purchases(terms, holdings, self.judge, ledger, dropped)
         self.session: Session | None = None
         self.auctions = 0
         self.stale_implied = 0
@@ -211,7 +213,8 @@ class Rounds:
             self._end_stage(now)
             return
         sheet = self.bidder.sheet(s, r, selling, self.auction(r.index),
-                                  self.judge.record(s, r), heard, self.judge.caught)
+                                  self.judge.record(s, r), heard, self.judge.caught,
+                                  self.purchases.named())
         r.sheets[self.uav] = sheet
         self.journal.send(sheet)
         self._set_phase(Phase.COLLECT, now)
@@ -232,6 +235,7 @@ class Rounds:
         """Every member's bid sheet is in: check them and the announcements against the
         ledger (section 13), then award a lot, if this UAV is one of the sellers that do."""
         r = self.session.round
+        self.purchases.sheets_in(r.sheets)
         self.judge.sheets_in(self.session, r)
         self.judge.offers(self.session, r)
         r.awarding = awarding_sellers(r, self.config.min_gain)
@@ -274,13 +278,15 @@ class Rounds:
         self._set_phase(Phase.SETTLE, now)
 
     def _answer(self, award: Award, matched: bool) -> None:
-        """Answer an award by the round's matching, or refuse a seller this UAV caught,
-        naming why (others may not have caught it yet: nobody counts that as a breach)."""
+        """Answer an award by the round's matching, or refuse a seller this UAV caught, or
+        a swap of a contract whose purchase it voided, naming why (the others may not know
+        yet: nobody counts that as a breach)."""
         r = self.session.round
-        caught = award.seller in self.judge.caught
+        excuse = CAUGHT_SELLER if award.seller in self.judge.caught else \
+            VOIDED if award.swap in self.purchases.voided else ''
         ack = self.handshake.answer(award, r.offers.get((award.seller, award.contract)),
-                                    matched and not caught, self.holdings.valuer.can_serve,
-                                    CAUGHT_SELLER if caught else r.matching)
+                                    matched and not excuse, self.holdings.valuer.can_serve,
+                                    excuse or r.matching, self.judge.text_of(award))
         r.acks[award.seller] = ack
 
     def _close_round(self, now: float) -> None:

@@ -1,0 +1,96 @@
+"""Confirming purchases (docs/market.md, section 7): a trade's third step.
+
+A seller with a key can sign two awards of one lot and send each to another member; each
+winner's own matching then gives it the lot, and both accept. Neither can tell from what
+it heard. So a purchase is *unconfirmed* until the next round whose every bid sheet the
+buyer has seen: every sheet names its sender's unconfirmed purchases, as their sellers
+signed them, and a buyer that sees another version of one of its own voids it (so does a
+buyer that holds two signed versions, however they came). Every sheet of a round is sent
+after its sender answered the awards of the rounds before, so of two members that accepted
+two versions, the first to see the other's sheet voids; the other saw that member's sheet
+naming the purchase, or sees it void, or decides later and voids too: no two honest
+members both keep one lot. Nothing moves before the confirmation: it comes at the sheets,
+before the round's awards, and the UAVs fly only when the session is over.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+from replanner_msgs_py.messages import Award, Bids, slot
+
+from .checks import Terms
+from .conduct import Judge
+from .holdings import Holdings
+from .ledger import Ledger
+
+VOIDED = 'voided'
+"""What a refusal names for the matching when the swap it offered gives a contract whose
+purchase this UAV voided since (its offers were made before it knew)."""
+
+
+class Purchases:
+    """This UAV's unconfirmed purchases: what its sheets name, and when each is confirmed
+    or voided."""
+
+    def __init__(self, terms: Terms, holdings: Holdings, judge: Judge, ledger: Ledger,
+                 dropped: Counter):
+        self.terms = terms
+        self.holdings = holdings
+        self.judge = judge
+        self.ledger = ledger
+        self.dropped = dropped
+        self.voided: set[int] = set()
+        """Contracts whose purchase this UAV voided (a swap of one it offered is refused,
+        naming why)."""
+
+    def named(self) -> tuple[str, ...]:
+        """What this UAV's bid sheet names: its unconfirmed purchases, as signed."""
+        return tuple(wire for _, (_, wire) in sorted(self.holdings.unconfirmed.items()))
+
+    def sheets_in(self, sheets: dict[int, Bids]) -> None:
+        """Every bid sheet of a round is in: another member's purchase of a lot this UAV
+        bought in a version of its own award voids this UAV's; the others are confirmed."""
+        own = self.holdings.unconfirmed
+        for bidder, sheet in sorted(sheets.items()):
+            if bidder == self.terms.uav:
+                continue
+            for award, text in self._named_by(sheet):
+                self.judge.note(award, text)
+                self.ledger.hear(award)
+                mine = own.get(award.auction)
+                if mine is not None and mine[0] != award:
+                    self._void(award.auction)
+        self.proven()
+        own.clear()
+
+    def proven(self) -> None:
+        """Void every unconfirmed purchase whose seller this UAV holds two signed awards
+        of the lot from (relayed, or named in a sheet)."""
+        for auction, (award, _) in sorted(self.holdings.unconfirmed.items()):
+            if slot(award) in self.judge.equivocated:
+                self._void(auction)
+
+    def _named_by(self, sheet: Bids) -> list[tuple[Award, str]]:
+        """The purchases a sheet names, with their texts: awards to its sender by another
+        member, signed by their seller, of this mission (the others dropped and
+        counted)."""
+        found = []
+        for text in sheet.bought:
+            award = self.judge.unwrap(text, self.dropped, 'purchase named in a bid sheet')
+            if award is None:
+                continue
+            if not isinstance(award, Award) or award.winner != sheet.bidder \
+                    or award.seller == sheet.bidder:
+                self.dropped['purchase named in a bid sheet that is not its sender\'s'] += 1
+                continue
+            found.append((award, text))
+        return found
+
+    def _void(self, auction: str) -> None:
+        award = self.holdings.unconfirmed[auction][0]
+        swap_poi = None if award.swap is None else self.terms.contract_pois[award.swap]
+        self.holdings.void(auction, swap_poi)
+        self.voided.add(award.contract)
+        self.judge.events.append(('warning', f'UAV {award.seller} awarded contract '
+                                             f'{award.contract} twice (auction {auction}); '
+                                             'this UAV\'s purchase of it is void'))
