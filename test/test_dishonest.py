@@ -122,10 +122,13 @@ def _three_with_a_seller():
     return buyer, seller, other
 
 
-def test_a_purchase_is_confirmed_by_the_next_sheets_and_voided_by_another_version():
+@pytest.mark.parametrize('noted', [True, False])
+def test_a_purchase_is_confirmed_by_the_next_sheets_and_voided_by_another_version(noted):
     """The third step of a trade, directly: a winner's purchase is unconfirmed until the
     next round's sheets; a sheet naming another version of that award (signed by the
-    seller) voids it: the contract goes and the price comes back."""
+    seller) voids it: the contract goes and the price comes back. It does so whether or
+    not the buyer still holds the seller's award among the slots it keeps (``noted``: a
+    flood of a liar's slots may have pushed it out); holding both convicts the seller."""
     from replanner_msgs_py.messages import Award, Bids
     buyer, seller, other = _three_with_a_seller()
     contract = next(iter(seller.wallet.contracts))
@@ -135,22 +138,26 @@ def test_a_purchase_is_confirmed_by_the_next_sheets_and_voided_by_another_versio
     theirs = replace(mine, winner=other.uav, price=2.0)
     purchases = buyer.rounds.purchases
 
-    def bought():
-        buyer.rounds.judge.note(mine)           # heard from the seller
-        buyer.wallet.buy(mine, poi, None, bid=True)
-        return buyer.rounds.judge.text_of(mine)
-    assert bought() and purchases.named() and contract in buyer.wallet.contracts
-    purchases.sheets_in({other.uav: Bids(f'0:{3 + other.uav}', other.uav, ())})
+    def sheet(*bought):
+        return Bids(f'0:{3 + other.uav}', other.uav, (), bought=bought)
+
+    def buy():
+        if noted:
+            buyer.rounds.judge.note(mine)       # heard from the seller
+        text = buyer.rounds.judge.text_of(mine)
+        buyer.wallet.buy(mine, poi, None, bid=True, wire=text)
+        assert purchases.named() == (text,) and contract in buyer.wallet.contracts
+    buy()
+    purchases.sheets_in({other.uav: sheet()})
     assert buyer.wallet.unconfirmed == {} and contract in buyer.wallet.contracts
     assert buyer.wallet.capital == capital - 1.5 and not purchases.voided
     buyer.wallet.contracts.pop(contract)
     buyer.wallet.capital = capital
-    bought()
-    other_text = other.rounds.judge.text_of(theirs)
-    purchases.sheets_in({other.uav: Bids(f'0:{3 + other.uav}', other.uav, (), bought=(other_text,))})
+    buy()
+    purchases.sheets_in({other.uav: sheet(other.rounds.judge.text_of(theirs))})
     assert contract not in buyer.wallet.contracts and buyer.wallet.capital == capital
     assert buyer.wallet.unconfirmed == {} and purchases.voided == {contract}
-    assert seller.uav in buyer.breaches           # two signed awards of one lot
+    assert (seller.uav in buyer.breaches) == noted
 
 
 def test_a_sheet_naming_a_purchase_that_is_not_its_senders_voids_nothing():
@@ -497,3 +504,86 @@ def test_the_world_leaves_out_a_member_every_other_caught_for_whatever_breach(
     assert world.alive[0] and not world.banned
     world.receive(beat(2, 1, 'refused an award it won', '0:6'), 0.2)
     assert not world.alive[0] and world.banned == {0}
+
+
+def test_a_member_whose_session_is_over_passes_a_round_naming_its_unconfirmed_purchase():
+    """A member whose session is over passes a later round a peer nudges it about with an
+    empty sheet: it names its unconfirmed purchase like any sheet, or the peer's sheets
+    would confirm the peer's own purchase of another version of that award."""
+    from replanner_msgs_py.messages import Award, Bids, Nudge, auction_id
+    bus = ScriptedBus()
+    agents = make_market(3, 2, [1, 1], 60, 0, TOUR_ONLY, bus)
+    for agent in agents:
+        agent.begin(0, range(3), 0.0, [1, 1])
+    bus.flush()
+    member, peer = agents[0], agents[1]
+    assert not member.active
+    seller = next(a for a in agents if a.wallet.contracts and a is not member)
+    contract = next(iter(seller.wallet.contracts))
+    award = Award(auction_id(0, 3 + seller.uav), seller.uav, contract, member.uav, 1.0)
+    member.rounds.judge.note(award)
+    member.wallet.buy(award, seller.contract_pois[contract], None, bid=True,
+                      wire=member.rounds.judge.text_of(award))
+    later = member.session.round.index + 5
+    member.on_message(Nudge(auction_id(0, later * 3 + member.uav), peer.uav, member.uav, 0,
+                            'bids', ''), 100.0)
+    passed = [m for _, m in bus.inflight if isinstance(m, Bids) and m.bidder == member.uav]
+    assert passed and all(m.bought == (member.rounds.judge.text_of(award),) for m in passed)
+
+
+def test_the_ledger_accuses_neither_winner_of_a_lot_awarded_twice():
+    """A seller signed two awards of one lot to two winners, and both accepted: each may
+    have voided its purchase since (taking its money back), so the ledger forgets both
+    winners' money and keeps every party, or nobody, as the lot's possible holder; a
+    voided winner that bids all its capital again, or offers what it kept, is caught of
+    nothing, and the caller of a roll call may adopt the lot."""
+    from replanner_msgs_py.messages import Ack, Award
+    from replanner_uav.market.ledger import NOBODY, Ledger
+    ledger = Ledger(3, [0, 1, 2], 100.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    for winner, price in ((1, 60.0), (2, 50.0)):
+        ledger.hear(Award('0:0', 0, 0, winner, price))
+        ledger.hear(Ack('0:0', winner, 0, 0, price, True))
+    assert ledger.can_pay(1, 100.0) and ledger.can_pay(2, 100.0)
+    assert {0, 1, 2, NOBODY} <= ledger.holders[0]
+    assert ledger.may_hold(1, 1) and ledger.may_hold(2, 2)
+
+
+def test_a_swap_of_a_voided_purchase_is_refused_naming_why():
+    """A member offered a swap of a contract it had bought, then voided that purchase at
+    the round's sheets (its seller had signed two awards): it cannot honour the swap, and
+    its refusal names why (``voided``), so that no member that has not seen the void yet
+    counts it as refusing a win."""
+    from replanner_msgs_py.messages import Ack, Award
+    from replanner_uav.market.purchases import VOIDED
+    bus = ScriptedBus()
+    agents = make_market(3, 3, [1, 1, 1], 60, 0, TOUR_ONLY, bus)
+    for agent in agents:
+        agent.begin(0, range(3), 0.0, [1, 1, 1])
+    buyer = agents[0]
+    seller = next(a for a in agents if a.wallet.contracts and a is not buyer)
+    contract = next(iter(seller.wallet.contracts))
+    voided = next(c for c in range(3) if c != contract)
+    buyer.rounds.purchases.voided.add(voided)
+    swap = Award(buyer.rounds.auction(1, seller.uav), seller.uav, contract, buyer.uav, 0.0,
+                 voided)
+    buyer.rounds._answer(swap, matched=True)
+    acks = [m for _, m in bus.inflight if isinstance(m, Ack) and m.winner == buyer.uav]
+    assert acks and all(not a.accepted and a.matching == VOIDED for a in acks)
+
+
+def test_a_voided_swap_gives_the_buyer_its_own_contract_back():
+    """Voiding a swap undoes it whole: the contract bought goes, the one handed over in
+    exchange comes back into the buyer's contracts and tour."""
+    from replanner_msgs_py.messages import Award
+    agents = make_market(2, 2, [1, 1], 60, 0, TOUR_ONLY)
+    buyer = next(a for a in agents if a.wallet.contracts)
+    seller = next(a for a in agents if a is not buyer)
+    own = next(iter(buyer.wallet.contracts))
+    bought = next(c for c in range(2) if c != own)
+    swap = Award('0:1', seller.uav, bought, buyer.uav, 0.0, own)
+    buyer.wallet.buy(swap, buyer.contract_pois[bought], None, bid=False)
+    assert own not in buyer.wallet.contracts and bought in buyer.wallet.contracts
+    buyer.wallet.void('0:1', buyer.contract_pois[own])
+    assert buyer.wallet.contracts == {own: buyer.contract_pois[own]}
+    assert set(buyer.valuer.tour.order) == {buyer.contract_pois[own]}

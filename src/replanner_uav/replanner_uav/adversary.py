@@ -668,5 +668,7 @@ def run(schedules: int, steps: int = 60, liars: bool = False) -> Counter:
             totals['rounds abandoned at a view change'] += sum(
                 a.rounds.abandoned for a in self.agents)
             totals['relays sent'] += sum(a.rounds.judge.relayed for a in self.agents)
+            totals['purchases voided (their seller signed two awards)'] += sum(
+                len(a.rounds.purchases.voided) for a in self.agents)
     run_state_machine_as_test(Counting, settings=config)
     return totals

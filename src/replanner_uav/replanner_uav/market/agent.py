@@ -299,7 +299,8 @@ class MarketAgent:
         peer hears that it is alive and behind). A UAV whose session is over passes the
         round (an empty announcement and sheet), or sends its claim to a roll call: new
         messages, so at most once per retry interval for each peer (a member with a key
-        cannot make it send without bound by nudging about rounds to come)."""
+        cannot make it send without bound by nudging about rounds to come). The sheet
+        names its unconfirmed purchases, like any (section 7)."""
         sent = self.journal.about(m.auction)
         for message in sent:
             self.journal.again(message, now)
@@ -320,7 +321,9 @@ class MarketAgent:
         if slot == self.uav:
             self.journal.send(Announce(m.auction, session, index * self.n_uavs + slot,
                                        self.uav, view=view))
-            self.journal.send(Bids(m.auction, self.uav, (), view))
+            # Its unconfirmed purchases too: the peer's sheets confirm its own by them.
+            self.journal.send(Bids(m.auction, self.uav, (), view,
+                                   bought=self.rounds.purchases.named()))
         elif slot == m.uav and s.roll and index == self.terms.first_round(view):
             self.journal.send(Claim(m.auction, self.uav, slot, self.holdings.answers_for(),
                                     view))
