@@ -80,25 +80,13 @@ class MarketAgent:
     active = property(lambda self: self.rounds.active)
     breaches = property(lambda self: self.ledger.breaches)
 
-    @property
-    def verify(self):
-        """Checks the signature of a message another member passes on, a relayed one or a
-        purchase its bid sheet names (``verify(sender, bytes, sig)``; None in a swarm that
-        does not sign)."""
-        return self.rounds.judge.verify
-
-    @verify.setter
-    def verify(self, verify) -> None:
-        self.rounds.judge.verify = verify
-
-    @property
-    def epoch(self) -> int | None:
-        """The mission a signed message passed on must belong to (None: any)."""
-        return self.rounds.judge.epoch
-
-    @epoch.setter
-    def epoch(self, epoch: int | None) -> None:
-        self.rounds.judge.epoch = epoch
+    # What a message another member passes on (relayed, or a purchase its sheet names) is
+    # checked by: the roster's signature check (None: a swarm that does not sign) and
+    # the mission it must belong to (None: any); the judge keeps them.
+    verify = property(lambda self: self.rounds.judge.verify,
+                      lambda self, verify: setattr(self.rounds.judge, 'verify', verify))
+    epoch = property(lambda self: self.rounds.judge.epoch,
+                     lambda self, epoch: setattr(self.rounds.judge, 'epoch', epoch))
 
     @property
     def session(self) -> Session | None:

@@ -301,17 +301,10 @@ class Rounds:
             if self.waiting_for():
                 return
         self.judge.answers(s, r, awarded(r))
-        r.traded = {seller: a for seller, a in r.matched.items() if a.winner == a.seller
-                    or getattr(r.acks.get(seller), 'accepted', False)}
+        s.note_trades(r)
         for award in r.traded.values():
             if award.winner == award.seller:
                 self.ledger.placed(award)
-        if r.traded:
-            s.clear_offers()    # a trade: every member may offer everything again
-        for award in r.traded.values():
-            s.moves[award.contract] += 1
-            if award.swap is not None:
-                s.moves[award.swap] += 1
         self._start_round(r.index + 1, now)
 
     def _end_session(self, converged: bool, now: float) -> None:

@@ -132,6 +132,18 @@ class Session:
             self.full.clear()
             self.entrusted.clear()
 
+    def note_trades(self, r: Round) -> None:
+        """The round's matched trades that happened (accepted, or placed with the seller
+        itself): each opens the offers again and counts a move of its contracts."""
+        r.traded = {seller: a for seller, a in r.matched.items() if a.winner == a.seller
+                    or getattr(r.acks.get(seller), 'accepted', False)}
+        if r.traded:
+            self.clear_offers()     # a trade: every member may offer everything again
+        for award in r.traded.values():
+            self.moves[award.contract] += 1
+            if award.swap is not None:
+                self.moves[award.swap] += 1
+
     def note_full(self, announces: dict) -> None:
         """Keep each member's full announcement from the round's (all in, in id order),
         and which members hold contracts in trust."""
