@@ -28,7 +28,7 @@ from replanner_world.reward import RewardConfig
 
 from .config import MarketConfig
 from .invariants import (double_holdings, honest_convicted, money_problems, stale_implied,
-                         two_trades_in_a_round)
+                         two_trades_in_a_round, unconfirmed_beyond_one)
 from .market import Holdings, LocalBus, MarketAgent, initial_deal
 from .market.conduct import EQUIVOCATED
 from .qtable import Legs
@@ -542,6 +542,7 @@ class MarketMachine(RuleBasedStateMachine):
         honest = [a for a in self.live() if a.uav not in self.liars]
         found = double_holdings(honest) + money_problems(self.agents, self.capital, self.liars) \
             + two_trades_in_a_round(self.agents) + stale_implied(self.honest()) \
+            + unconfirmed_beyond_one(self.honest()) \
             + honest_convicted(self.honest(), self.liars)
         if not self.liars:      # honest members never disagree on what was signed
             found += [f'UAV {a.uav} relayed with no liar' for a in self.agents

@@ -45,6 +45,14 @@ def double_holdings(markets) -> list[str]:
             for c, h in sorted(owners.items()) if len(h) > 1]
 
 
+def unconfirmed_beyond_one(markets) -> list[str]:
+    """UAVs holding more than one unconfirmed purchase: a UAV buys at most once a round,
+    and the sheets of every round with an award confirm the purchases before them
+    (docs/market.md, section 7)."""
+    return [f'UAV {m.uav} holds {len(m.wallet.unconfirmed)} unconfirmed purchases'
+            for m in markets if len(m.wallet.unconfirmed) > 1]
+
+
 def money_problems(markets, capital_each: float, liars=()) -> list[str]:
     """``markets``: every UAV's market, dead ones included. A payment is in flight until
     its seller receives it. A liar that signed two awards of one lot books what each
@@ -108,6 +116,7 @@ def check_network(network) -> None:
     found = double_holdings(live_markets(agents, network.dead, network.world.alive))
     found += money_problems(markets, agents[0].settings.market.capital)
     found += two_trades_in_a_round(markets) + stale_implied(markets)
+    found += unconfirmed_beyond_one(markets)
     found += honest_convicted(markets)
     if found:
         raise InvariantBroken(f'after delivery {network.deliveries} (step '
