@@ -5,12 +5,16 @@ winner's own matching then gives it the lot, and both accept. Neither can tell f
 it heard. So a purchase is *unconfirmed* until the next round whose every bid sheet the
 buyer has seen: every sheet names its sender's unconfirmed purchases, as their sellers
 signed them, and a buyer that sees another version of one of its own voids it (so does a
-buyer that holds two signed versions, however they came). Every sheet of a round is sent
-after its sender answered the awards of the rounds before, so of two members that accepted
-two versions, the first to see the other's sheet voids; the other saw that member's sheet
-naming the purchase, or sees it void, or decides later and voids too: no two honest
-members both keep one lot. Nothing moves before the confirmation: it comes at the sheets,
-before the round's awards, and the UAVs fly only when the session is over.
+buyer that holds two signed versions, however they came); otherwise it is confirmed.
+
+Why no two honest members keep one lot: a sheet of a later round is sent only after its
+sender answered every award of the rounds before, and a round's sheets are in only when
+every member's is. Of two members that accepted two versions, take the first to confirm:
+the sheets it confirmed at include the other's, sent after the other accepted; unless
+the other had voided already, that sheet names its purchase, and the first would have
+voided. Nothing
+moves before the confirmation: it comes at the sheets, before the round's awards, and the
+UAVs fly only when the session is over.
 """
 from __future__ import annotations
 
