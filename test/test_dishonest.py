@@ -587,3 +587,26 @@ def test_a_voided_swap_gives_the_buyer_its_own_contract_back():
     buyer.wallet.void('0:1', buyer.contract_pois[own])
     assert buyer.wallet.contracts == {own: buyer.contract_pois[own]}
     assert set(buyer.valuer.tour.order) == {buyer.contract_pois[own]}
+
+
+def test_two_versions_of_an_award_to_the_same_winner_leave_its_purchase_standing():
+    """Found by an independent tester: a liar that relays another version of its award
+    naming the same winner (another gain) or nobody made the buyer void its purchase,
+    while every other ledger still gave it the contract and charged it, and the buyer's
+    next honest bid got it convicted. Such versions leave the buyer the only one that
+    could have bought the lot (it answers an auction once): the seller is caught, the
+    purchase stands and is confirmed."""
+    from replanner_msgs_py.messages import Award, Bids
+    buyer, seller, other = _three_with_a_seller()
+    contract = next(iter(seller.wallet.contracts))
+    mine = Award(f'0:{3 + seller.uav}', seller.uav, contract, buyer.uav, 1.5, gain=1.0)
+    judge = buyer.rounds.judge
+    judge.note(mine)
+    buyer.wallet.buy(mine, seller.contract_pois[contract], None, bid=True,
+                     wire=judge.text_of(mine))
+    for version in (replace(mine, gain=2.0), replace(mine, winner=None)):
+        judge.note(version)
+        buyer.rounds.purchases.proven()
+    assert seller.uav in buyer.breaches and not buyer.rounds.purchases.voided
+    buyer.rounds.purchases.sheets_in({other.uav: Bids(f'0:{3 + other.uav}', other.uav, ())})
+    assert contract in buyer.wallet.contracts and buyer.wallet.unconfirmed == {}

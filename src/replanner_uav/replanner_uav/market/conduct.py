@@ -58,8 +58,9 @@ class Judge:
         swarm that does not sign)."""
         self.epoch: int | None = None
         """The mission a signed passed-on message must belong to (None: any)."""
-        self.equivocated: set[tuple] = set()
-        """The slots of the latest sessions for which this UAV holds two signed messages."""
+        self.equivocated: dict[tuple, set] = {}
+        """The slots of the latest sessions for which this UAV holds two signed messages,
+        with the winners their versions name (for awards)."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -76,7 +77,8 @@ class Judge:
         known, known_wire = self.heard.setdefault(key, (message, wire))
         if known == message:
             return
-        self.equivocated.add(key)
+        self.equivocated.setdefault(key, set()).update(
+            getattr(m, 'winner', None) for m in (known, message))
         pair = tuple(sorted((known, message), key=repr))
         self._convict([Breach(message.sender, EQUIVOCATED, message.auction, pair)])
         session, turn = parse_auction(message.auction)
@@ -165,7 +167,8 @@ class Judge:
     def forget_before(self, session: int) -> None:
         for key in [k for k in self.heard if parse_auction(k[1])[0] < session]:
             del self.heard[key]
-        self.equivocated = {k for k in self.equivocated if parse_auction(k[1])[0] >= session}
+        self.equivocated = {k: w for k, w in self.equivocated.items()
+                            if parse_auction(k[1])[0] >= session}
         for sender, kept in self.slots.items():
             self.slots[sender] = [k for k in kept if -k[0] >= session]
             heapq.heapify(self.slots[sender])

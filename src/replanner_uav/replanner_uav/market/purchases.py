@@ -68,10 +68,13 @@ class Purchases:
         own.clear()
 
     def proven(self) -> None:
-        """Void every unconfirmed purchase whose seller this UAV holds two signed awards
-        of the lot from (relayed, or named in a sheet)."""
+        """Void every unconfirmed purchase whose seller this UAV holds another signed award
+        of the lot from, naming another winner (relayed, or named in a sheet): that one
+        may have bought it. Versions naming this UAV or nobody leave it the only buyer
+        (it answers an auction once)."""
         for auction, (award, _) in sorted(self.holdings.unconfirmed.items()):
-            if slot(award) in self.judge.equivocated:
+            named = self.judge.equivocated.get(slot(award), set())
+            if named - {self.terms.uav, award.seller, None}:
                 self._void(auction)
 
     def _named_by(self, sheet: Bids) -> list[tuple[Award, str]]:
