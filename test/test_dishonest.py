@@ -610,3 +610,26 @@ def test_two_versions_of_an_award_to_the_same_winner_leave_its_purchase_standing
     assert seller.uav in buyer.breaches and not buyer.rounds.purchases.voided
     buyer.rounds.purchases.sheets_in({other.uav: Bids(f'0:{3 + other.uav}', other.uav, ())})
     assert contract in buyer.wallet.contracts and buyer.wallet.unconfirmed == {}
+
+
+def test_a_replayed_trade_of_an_older_session_moves_nothing_in_the_ledger():
+    """Found by an independent tester: a liar relayed, sessions later, the genuine signed
+    award and acceptance of an old trade; every ledger entered it again (charging the
+    winner twice, handing back a contract that had moved on) and convicted honest
+    members on it. The ledger takes in only the sessions it keeps."""
+    from replanner_msgs_py.messages import Ack, Award
+    from replanner_uav.market.ledger import Ledger
+    ledger = Ledger(3, [0, 1, 2], 100.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    old = (Award('0:0', 0, 0, 1, 30.0), Ack('0:0', 1, 0, 0, 30.0, True))
+    resold = (Award('20:1', 1, 0, 2, 40.0), Ack('20:1', 2, 1, 0, 40.0, True))
+    for message in (*old, *resold):
+        if message.auction.startswith('20:'):
+            ledger.forget_before(20)
+        ledger.hear(message)
+    before = (dict(ledger.capital), dict(ledger.holders))
+    ledger.forget_before(39)
+    for message in old:
+        ledger.hear(message)
+    assert (ledger.capital, ledger.holders) == before
+    assert ledger.holders[0] == {2} and ledger.capital[1] == 110.0

@@ -62,6 +62,10 @@ class Ledger:
         self.traded: dict[str, list[Award]] = {}
         """The trades entered for each auction of the latest sessions (two: a seller
         signed two awards of one lot, and both winners accepted)."""
+        self.since = 0
+        """The oldest session whose awards and answers the ledger keeps: one of an older
+        session it entered then, or never will (a replay of an old trade would enter it
+        again)."""
         self.breaches: dict[int, Breach] = {}
         """The members caught, with the first breach found (they are out for the mission)."""
 
@@ -174,6 +178,8 @@ class Ledger:
         winner's signed consent, which an honest winner gives only to the award its
         matching gives it). A seller that signed two awards of one lot may have sold it
         twice; each winner pays once for an auction, however many versions it answers."""
+        if parse_auction(message.auction)[0] < self.since:
+            return
         kept = (self.awards if isinstance(message, Award) else self.acks).setdefault(
             message.auction, [])
         if message in kept:
@@ -236,6 +242,7 @@ class Ledger:
             self.capital[award.seller] = None
 
     def forget_before(self, session: int) -> None:
+        self.since = max(self.since, session)
         for kept in (self.awards, self.acks, self.traded):
             for auction in [a for a in kept if parse_auction(a)[0] < session]:
                 del kept[auction]
