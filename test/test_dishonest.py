@@ -633,3 +633,26 @@ def test_a_replayed_trade_of_an_older_session_moves_nothing_in_the_ledger():
         ledger.hear(message)
     assert (ledger.capital, ledger.holders) == before
     assert ledger.holders[0] == {2} and ledger.capital[1] == 110.0
+
+
+def test_many_versions_of_one_message_make_one_relay_each():
+    """Found by an independent tester: every new version a liar signed for one slot made
+    each honest member send its relay of the round again, grown by that version (400
+    small messages from the liar became 43 MB of relays). Two versions are the proof:
+    each member relays a slot's first two, once."""
+    from replanner_msgs_py.messages import Announce, Evidence, Lot, auction_id
+    bus = ScriptedBus()
+    agents = make_market(3, 4, [1] * 4, 60, 0, TOUR_ONLY, bus)
+    for agent in agents:
+        agent.begin(0, range(3), 0.0, [1] * 4)
+    liar, honest = agents[0], agents[1:]
+    contract = next(iter(liar.wallet.contracts))
+    poi = liar.contract_pois[contract]
+    for k in range(50):
+        version = Announce(auction_id(0, liar.uav), 0, liar.uav, liar.uav,
+                           (Lot(contract, poi, 10.0, 5.0, float(k)),), view=0)
+        for agent in honest:
+            agent.on_message(version, 0.0)
+    relays = [m for m in bus.history if isinstance(m, Evidence)]
+    assert all(liar.uav in a.breaches for a in honest)
+    assert len(relays) == len(honest) and all(len(m.messages) == 2 for m in relays)

@@ -77,8 +77,11 @@ class Judge:
         known, known_wire = self.heard.setdefault(key, (message, wire))
         if known == message:
             return
+        relayed = key in self.equivocated
         self.equivocated.setdefault(key, set()).update(
             getattr(m, 'winner', None) for m in (known, message))
+        if relayed:
+            return      # caught, and two versions relayed: a third shows nothing more
         pair = tuple(sorted((known, message), key=repr))
         self._convict([Breach(message.sender, EQUIVOCATED, message.auction, pair)])
         session, turn = parse_auction(message.auction)
