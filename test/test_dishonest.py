@@ -656,3 +656,31 @@ def test_many_versions_of_one_message_make_one_relay_each():
     relays = [m for m in bus.history if isinstance(m, Evidence)]
     assert all(liar.uav in a.breaches for a in honest)
     assert len(relays) == len(honest) and all(len(m.messages) == 2 for m in relays)
+
+
+def test_a_liar_naming_a_made_up_record_still_cannot_sell_what_it_does_not_hold():
+    """Found by an independent tester: a liar whose every sheet names a made-up record
+    keeps each round from agreeing on the record, so nobody convicts it on the record; it
+    then sold an honest member's contract, and two honest members held it. A winner
+    accepts only an award of a contract the record it bid on lets the seller hold, and
+    refuses the others naming why (nobody counts that a breach)."""
+    from replanner_msgs_py.messages import Bids
+    from replanner_uav.adversary import settle
+    refused = 0
+    for n, pois, seed in CASES:
+        bus = ScriptedBus()
+        agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+        liar = agents[seed % n]
+        honest = [a for a in agents if a is not liar]
+        theirs = next(c for a in honest for c in sorted(a.wallet.contracts))
+        liar.holdings._own(theirs, liar.contract_pois[theirs])     # it "holds" it too
+        bus.forger = (liar.uav, lambda m, r: replace(m, ledger='made up')
+                      if isinstance(m, Bids) else m)
+        for agent in agents:
+            agent.begin(0, range(n), 0.0, [1] * pois)
+        settle(agents, bus, stuck_on={liar.uav}, until=honest)
+        assert double_holdings(honest) == [], (n, pois, seed)
+        assert honest_convicted(honest, {liar.uav}) == []
+        refused += any(m.matching == "not the seller's" for m in bus.history
+                       if getattr(m, 'matching', None) is not None and m.sender != liar.uav)
+    assert refused, refused

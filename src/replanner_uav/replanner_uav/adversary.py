@@ -30,7 +30,7 @@ from .config import MarketConfig
 from .invariants import (double_holdings, honest_convicted, money_problems, stale_implied,
                          two_trades_in_a_round, unconfirmed_beyond_one)
 from .market import Holdings, LocalBus, MarketAgent, initial_deal
-from .market.conduct import EQUIVOCATED
+from .market.conduct import EQUIVOCATED, Judge
 from .qtable import Legs
 from .tour import CostModel, Tour, TourValuer
 
@@ -547,6 +547,8 @@ class MarketMachine(RuleBasedStateMachine):
         if not self.liars:      # honest members never disagree on what was signed
             found += [f'UAV {a.uav} relayed with no liar' for a in self.agents
                       if a.rounds.judge.relayed]
+            found += [f'UAV {a.uav} refused an award its record did not back, with no liar'
+                      for a in self.agents if a.dropped[Judge.REFUSED_UNHELD]]
         assert not found, found
 
     def teardown(self):

@@ -21,6 +21,9 @@ from .rounds import Phase, Round, Session
 
 EQUIVOCATED = 'signed two different messages for one slot'
 CAUGHT_SELLER = 'caught'
+NOT_THE_SELLERS = 'not the seller\'s'
+"""What a refusal names when the record its winner bid on does not give the seller the
+contract awarded (see :meth:`Judge.may_sell`)."""
 """What a refusal names for the matching when its winner caught the seller: members catch
 a liar at their own times (a relay reaches each when it does), so one may refuse what
 another still counts a win; a refusal is no trade, whatever it names."""
@@ -270,8 +273,7 @@ class Judge:
         announced are then noted offered (an adopter's, possibly held)."""
         mine = r.sheets[self.terms.uav].ledger
         r.agreed = all(sheet.ledger == mine for sheet in r.sheets.values())
-        adopter = min(r.members) if s.roll and \
-            r.index == self.terms.first_round(r.view) + 1 else None
+        adopter = self._adopter(s, r)
         if r.agreed:
             self._convict(offer_breaches(r.record, s, r, adopter))
         for uav, a in sorted(r.announces.items()):
@@ -280,6 +282,25 @@ class Judge:
             for lot in a.lots:
                 if self.ledger.may_hold(uav, lot.contract, adopting):
                     self.ledger.offered(uav, lot.contract, a.trust, adopting)
+
+    def _adopter(self, s: Session, r: Round) -> int | None:
+        """The caller of the roll call that opened this view, in its first trading round
+        (it may offer in trust what may be nobody's), or None."""
+        return min(r.members) if s.roll and \
+            r.index == self.terms.first_round(r.view) + 1 else None
+
+    def may_sell(self, s: Session, r: Round, award: Award) -> bool:
+        """The record this UAV bid on lets the seller hold the contract it awards. A winner
+        accepts nothing else, agreed record or not: a member that names a made-up record
+        keeps the round from convicting, but not from being refused (the record keeps
+        every possible holder, so an honest seller is never refused so)."""
+        if r.record is None:
+            return True
+        adopting = award.seller == self._adopter(s, r) and award.trust
+        return r.record.may_hold(award.seller, award.contract, adopting)
+
+    REFUSED_UNHELD = 'award refused: the record does not give the seller the contract'
+    """How many such refusals a member counts (``dropped``): none with no liar."""
 
     def answers(self, s: Session, r: Round, awarded: list[Award]) -> None:
         """Every award of the round is answered (the refusals that say their winner never
