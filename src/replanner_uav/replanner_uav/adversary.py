@@ -30,7 +30,7 @@ from .config import MarketConfig
 from .invariants import (double_holdings, honest_convicted, money_problems, stale_implied,
                          two_trades_in_a_round, unconfirmed_beyond_one)
 from .market import Holdings, LocalBus, MarketAgent, initial_deal
-from .market.conduct import EQUIVOCATED, Judge
+from .market.conduct import EQUIVOCATED, REFUSED_UNHELD
 from .qtable import Legs
 from .tour import CostModel, Tour, TourValuer
 
@@ -548,7 +548,7 @@ class MarketMachine(RuleBasedStateMachine):
             found += [f'UAV {a.uav} relayed with no liar' for a in self.agents
                       if a.rounds.judge.relayed]
             found += [f'UAV {a.uav} refused an award its record did not back, with no liar'
-                      for a in self.agents if a.dropped[Judge.REFUSED_UNHELD]]
+                      for a in self.agents if a.dropped[REFUSED_UNHELD]]
         assert not found, found
 
     def teardown(self):

@@ -24,6 +24,8 @@ CAUGHT_SELLER = 'caught'
 NOT_THE_SELLERS = 'not the seller\'s'
 """What a refusal names when the record its winner bid on does not give the seller the
 contract awarded (see :meth:`Judge.may_sell`)."""
+REFUSED_UNHELD = 'award refused: the record does not give the seller the contract'
+"""Under which a member counts such refusals (``dropped``): none with no liar."""
 """What a refusal names for the matching when its winner caught the seller: members catch
 a liar at their own times (a relay reaches each when it does), so one may refuse what
 another still counts a win; a refusal is no trade, whatever it names."""
@@ -299,8 +301,6 @@ class Judge:
         adopting = award.seller == self._adopter(s, r) and award.trust
         return r.record.may_hold(award.seller, award.contract, adopting)
 
-    REFUSED_UNHELD = 'award refused: the record does not give the seller the contract'
-    """How many such refusals a member counts (``dropped``): none with no liar."""
 
     def answers(self, s: Session, r: Round, awarded: list[Award]) -> None:
         """Every award of the round is answered (the refusals that say their winner never

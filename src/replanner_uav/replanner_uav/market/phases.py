@@ -9,7 +9,7 @@ from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Message, auc
 
 from .bidder import Bidder
 from .checks import Terms
-from .conduct import CAUGHT_SELLER, NOT_THE_SELLERS, Judge
+from .conduct import CAUGHT_SELLER, NOT_THE_SELLERS, REFUSED_UNHELD, Judge
 from .handshake import Handshake
 from .holdings import Holdings
 from .intake import Intake
@@ -286,7 +286,7 @@ class Rounds:
             VOIDED if award.swap in self.purchases.voided else \
             NOT_THE_SELLERS if not self.judge.may_sell(self.session, r, award) else ''
         if excuse == NOT_THE_SELLERS:
-            self.dropped[Judge.REFUSED_UNHELD] += 1
+            self.dropped[REFUSED_UNHELD] += 1
         ack = self.handshake.answer(award, r.offers.get((award.seller, award.contract)),
                                     matched and not excuse, self.holdings.valuer.can_serve,
                                     excuse or r.matching, self.judge.text_of(award))

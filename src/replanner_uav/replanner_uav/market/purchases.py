@@ -12,9 +12,8 @@ sender answered every award of the rounds before, and a round's sheets are in on
 every member's is. Of two members that accepted two versions, take the first to confirm:
 the sheets it confirmed at include the other's, sent after the other accepted; unless
 the other had voided already, that sheet names its purchase, and the first would have
-voided. Nothing
-moves before the confirmation: it comes at the sheets, before the round's awards, and the
-UAVs fly only when the session is over.
+voided. Nothing moves before the confirmation: it comes at the sheets, before the round's
+awards, and the UAVs fly only when the session is over.
 """
 from __future__ import annotations
 
