@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import pytest
 
-from replanner_uav.adversary import (EQUIVOCATES, LIES, NOT_CAUGHT, TOUR_ONLY, ScriptedBus,
+from replanner_uav.adversary import (EQUIVOCATES, ESCAPES, LIES, NOT_CAUGHT, TOUR_ONLY, ScriptedBus,
                                      make_market, offence)
 from replanner_uav.invariants import honest_convicted, money_problems
 from replanner_uav.config import MarketConfig
@@ -214,7 +214,7 @@ def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
         contracts = pois
         rounds = max(a.rounds.played for a in honest)
         assert rounds <= 2 * (trades + 1) * (contracts + 1), (rounds, trades)
-    if behaviour in NOT_CAUGHT:
+    if behaviour in NOT_CAUGHT | ESCAPES:
         return
     assert caught >= len(CASES) // 2, caught
 
@@ -658,29 +658,123 @@ def test_many_versions_of_one_message_make_one_relay_each():
     assert len(relays) == len(honest) and all(len(m.messages) == 2 for m in relays)
 
 
-def test_a_liar_naming_a_made_up_record_still_cannot_sell_what_it_does_not_hold():
-    """Found by an independent tester: a liar whose every sheet names a made-up record
-    keeps each round from agreeing on the record, so nobody convicts it on the record; it
-    then sold an honest member's contract, and two honest members held it. A winner
-    accepts only an award of a contract the record it bid on lets the seller hold, and
-    refuses the others naming why (nobody counts that a breach)."""
-    from replanner_msgs_py.messages import Bids
+def _made_up_record_liar(n, pois, seed, shows_old_trade):
+    """A liar whose every sheet names a made-up record, which "holds" an honest member's
+    contract too; ``shows_old_trade``: its sheets show an award of it to the liar (in a
+    swarm that does not sign, as if from a trade long past)."""
+    from replanner_msgs_py.messages import Award, Bids, Envelope, auction_id, encode
     from replanner_uav.adversary import settle
+    bus = ScriptedBus()
+    agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+    liar = agents[seed % n]
+    honest = [a for a in agents if a is not liar]
+    owner, theirs = next((a, c) for a in honest for c in sorted(a.wallet.contracts))
+    liar.holdings._own(theirs, liar.contract_pois[theirs])
+    if shows_old_trade:
+        old = Award(auction_id(0, 450 * n + owner.uav), owner.uav, theirs, liar.uav, 1.0)
+        liar.holdings.proofs[theirs] = (encode(Envelope(0, 0, old)),)
+    bus.forger = (liar.uav, lambda m, r: replace(m, ledger='made up')
+                  if isinstance(m, Bids) else m)
+    for agent in agents:
+        agent.begin(0, range(n), 0.0, [1] * pois)
+    settle(agents, bus, stuck_on={liar.uav}, until=honest)
+    assert double_holdings(honest) == [], (n, pois, seed)
+    assert honest_convicted(honest, {liar.uav}) == []
+    return liar, honest, bus
+
+
+def test_a_liar_naming_a_made_up_record_is_caught_offering_what_it_does_not_hold():
+    """Found by an independent tester: a liar whose every sheet names a made-up record
+    kept each round from agreeing on the record, so nobody convicted it on the record.
+    Where records differ, a member is still convicted for offering what the record does
+    not give it, unless its sheet shows the signed trade it came by it in."""
+    for n, pois, seed in CASES:
+        liar, honest, _ = _made_up_record_liar(n, pois, seed, shows_old_trade=False)
+        verdicts = [a.breaches.get(liar.uav) for a in honest]
+        assert all(b is not None and b.offence == 'offered a contract it does not hold'
+                   for b in verdicts), (n, pois, seed, verdicts)
+
+
+def test_a_liar_showing_a_trade_its_record_has_moved_on_from_still_cannot_sell():
+    """A shown trade only excuses: a liar that shows an old purchase of a contract the
+    record has since given another is not convicted where records differ, but no winner
+    accepts its award of it (it accepts only what the record it bid on lets the seller
+    hold, and refuses the others naming why: nobody counts that a breach)."""
+    from replanner_uav.market.conduct import NOT_THE_SELLERS
     refused = 0
+    for n, pois, seed in CASES:
+        liar, honest, bus = _made_up_record_liar(n, pois, seed, shows_old_trade=True)
+        refused += any(getattr(m, 'matching', None) == NOT_THE_SELLERS
+                       for m in bus.history if m.sender != liar.uav)
+    assert refused, refused
+
+
+def test_a_member_whose_purchase_a_record_missed_shows_it_and_is_not_convicted():
+    """Records part when a member misses a trade (its award and answer reached the
+    others only). Where they differ, the buyer's offers of what it bought are excused by
+    the award its sheet shows, signed by its seller; without it the member that missed
+    the trade would convict an honest buyer."""
+    from replanner_msgs_py.messages import Ack, Announce, Award, auction_id
+    from replanner_uav.adversary import settle
+    offered = 0
     for n, pois, seed in CASES:
         bus = ScriptedBus()
         agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
-        liar = agents[seed % n]
-        honest = [a for a in agents if a is not liar]
-        theirs = next(c for a in honest for c in sorted(a.wallet.contracts))
-        liar.holdings._own(theirs, liar.contract_pois[theirs])     # it "holds" it too
-        bus.forger = (liar.uav, lambda m, r: replace(m, ledger='made up')
-                      if isinstance(m, Bids) else m)
+        seller, buyer, missed = agents[0], agents[1], agents[2]
+        contract = min(seller.wallet.contracts)
+        poi = seller.contract_pois[contract]
+        award = Award(auction_id(0, 450 * n + seller.uav), seller.uav, contract, buyer.uav,
+                      0.0, gain=1.0)
+        ack = Ack(award.auction, buyer.uav, seller.uav, contract, 0.0, True)
+        if buyer.holdings.holds_poi(poi):
+            continue
+        seller.holdings.to_escrow(contract, False)
+        seller.holdings.settle_sale(award, None)
+        buyer.rounds.judge.note(award)
+        buyer.holdings.buy(award, poi, None, bid=True, wire=buyer.rounds.judge.text_of(award))
+        buyer.holdings.unconfirmed.clear()          # confirmed long ago
         for agent in agents:
+            if agent is not missed:
+                agent.ledger.hear(award)
+                agent.ledger.hear(ack)
             agent.begin(0, range(n), 0.0, [1] * pois)
-        settle(agents, bus, stuck_on={liar.uav}, until=honest)
-        assert double_holdings(honest) == [], (n, pois, seed)
-        assert honest_convicted(honest, {liar.uav}) == []
-        refused += any(m.matching == "not the seller's" for m in bus.history
-                       if getattr(m, 'matching', None) is not None and m.sender != liar.uav)
-    assert refused, refused
+        settle(agents, bus)
+        assert honest_convicted(agents, set()) == [], (n, pois, seed)
+        offered += any(isinstance(m, Announce) and m.seller == buyer.uav and
+                       any(lot.contract == contract for lot in m.lots) for m in bus.history)
+    assert offered, offered
+
+
+def test_what_a_sheet_shows_excuses_exactly_the_holdings_its_messages_give():
+    """Where records differ, a member offering what the checker's record does not give it
+    is excused only by a signed message of another member showing how it came by it or
+    kept it: an award of it to the member not heard refused, an acceptance of a swap
+    giving it, a refusal of the member's own award of it, or (a purchase it voided) two
+    versions of a swap award naming two winners. Nothing else excuses."""
+    from replanner_msgs_py.messages import Ack, Award, Bids
+    from replanner_uav.market.conduct import shown_in
+    from replanner_uav.market.rounds import Round
+    checker, member, seller = make_market(3, 4, [1] * 4, 60, 0, TOUR_ONLY)
+    judge = checker.rounds.judge
+
+    def shows(contract, *messages):
+        held = tuple(m if isinstance(m, str) else seller.rounds.judge._text(m, '')
+                     for m in messages)
+        r = Round(3, 0, frozenset(range(3)))
+        r.sheets = {member.uav: Bids('0:10', member.uav, (), held=held)}
+        return shown_in(judge, r)(member.uav, contract)
+    bought = Award('0:2', seller.uav, 1, member.uav, 2.0)
+    assert shows(1, bought) and not shows(2, bought) and not shows(1, 'not a message')
+    assert not shows(1, replace(bought, winner=checker.uav))
+    assert shows(3, Ack(f'0:{3 + member.uav}', seller.uav, member.uav, 0, 1.0, True, swap=3))
+    assert not shows(3, Ack(f'0:{3 + member.uav}', seller.uav, member.uav, 0, 1.0, False, swap=3))
+    assert shows(0, Ack(f'0:{3 + member.uav}', seller.uav, member.uav, 0, 1.0, False))
+    assert not shows(0, Ack(f'0:{3 + member.uav}', seller.uav, member.uav, 0, 1.0, True))
+    swap = Award('0:8', seller.uav, 2, member.uav, 0.0, 3)
+    assert not shows(3, swap)
+    assert shows(3, swap, replace(swap, winner=checker.uav))
+    again = replace(swap, auction='0:14')
+    assert not shows(3, again, replace(again, price=1.0))     # the same winner: not void
+    refused = Award('0:11', seller.uav, 1, member.uav, 2.0)
+    judge.note(Ack('0:11', member.uav, seller.uav, 1, 2.0, False))
+    assert not shows(1, refused)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 11
+SCHEMA_VERSION = 12
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -114,6 +114,12 @@ class Bids:
     """The sender's purchases not yet confirmed: each the award it accepted, as its seller
     signed it (docs/market.md, section 7). A member that sees another version of one of its
     own voids it: the seller sold that lot twice."""
+    held: tuple[str, ...] = ()
+    """How the sender came by what it offers this round (the lots it announced, the
+    contracts its swaps give), where it bought one or took it in a swap: the award as
+    its seller signed it, or the acceptance as the swap's winner signed it
+    (docs/market.md, section 13). A member whose record missed that trade does not take
+    the sender for a liar."""
 
     @property
     def sender(self) -> int:

@@ -131,6 +131,16 @@ def pays_more_than_it_has(liar, agents):
     return lie
 
 
+def pays_what_it_does_not_have(liar, agents):
+    """Every offer it makes is twice the configured capital, and it takes what it wins,
+    its capital going below zero."""
+    held = liar.holdings
+    held.can_take = lambda award, poi: not held.holds_poi(poi) \
+        and (award.swap is None or award.swap in held.contracts)
+    liar.rounds.bidder._affordable = lambda price: 2 * liar.config.capital
+    return None
+
+
 def refuses_what_it_wins(liar, agents):
     """It bids, and refuses every award it wins (it cannot take anything)."""
     liar.holdings.can_take = lambda award, poi: False
@@ -213,12 +223,31 @@ def sells_twice(liar, agents):
     return _to_the_first(liar, agents, Award, change)
 
 
+def naming_a_made_up_record(base: str):
+    """The lie ``base``, its bid sheets naming a record nobody has (so that no round's
+    records agree: docs/market.md, section 13)."""
+    def made_up(liar, agents):
+        forge = LIES[base](liar, agents)
+
+        def lie(m, receiver):
+            m = m if forge is None else forge(m, receiver)
+            return replace(m, ledger='made up') if isinstance(m, Bids) else m
+        return lie
+    return made_up
+
+
 EQUIVOCATES = EQUIVOCATED
 EQUIVOCATES_SHEETS = 'signed two different bid sheets for one slot'
 SELLS_TWICE = 'signed two awards of one lot to two winners'
+MADE_UP = ', naming a made-up record'
+PAYS_ANYWAY = 'offered more money than it has, and paid it'
+MADE_UP_BASES = ('offered a contract it does not hold',
+                 'offered a swap of a contract it does not hold', 'refused an award it won',
+                 PAYS_ANYWAY)
 LIES = {
     'offered a contract it does not hold': offers_what_it_does_not_hold,
     'offered more money than it has': pays_more_than_it_has,
+    PAYS_ANYWAY: pays_what_it_does_not_have,
     'offered a swap of a contract it does not hold': swaps_what_it_does_not_hold,
     'refused an award it won': refuses_what_it_wins,
     'refused an award it won, as if it had left the view': refuses_as_if_it_had_left_the_view,
@@ -228,9 +257,12 @@ LIES = {
     EQUIVOCATES_SHEETS: equivocates_sheets,
     SELLS_TWICE: sells_twice,
 }
+LIES.update({base + MADE_UP: naming_a_made_up_record(base) for base in MADE_UP_BASES})
 """What a lying member does, by name: each returns how it alters what it sends
 (``forge(message, receiver)``), or None if it changes its own conduct."""
-OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES, SELLS_TWICE: EQUIVOCATES}
+OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES, SELLS_TWICE: EQUIVOCATES,
+            PAYS_ANYWAY: 'offered more money than it has'}
+OFFENCES.update({base + MADE_UP: OFFENCES.get(base, base) for base in MADE_UP_BASES})
 
 
 def offence(lie: str) -> str:
@@ -247,6 +279,13 @@ NOT_CAUGHT = {
     'refused, naming another matching',
 }
 """Lies that are harmless rather than caught."""
+ESCAPES = {
+    # Its money only its own record tells, and it names none: it pays what it does not
+    # have, uncaught (docs/market.md, section 13, "Not yet built").
+    PAYS_ANYWAY + MADE_UP,
+}
+"""Lies neither caught nor harmless yet: the state machine draws them, and every invariant
+must still hold."""
 MACHINE_LIES = set(LIES)
 """The lies the state machine draws: every one. (A liar that forges what it sends also
 equivocates whenever the adversary delivers a copy of what it signed first.)"""

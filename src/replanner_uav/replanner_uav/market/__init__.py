@@ -19,7 +19,7 @@ from .deal import initial_deal
 from .holdings import Holdings, Valuer
 from .rounds import Phase, match
 
-MARKET_RULES = 19
+MARKET_RULES = 20
 """Version of the trading rules (bumped when a change alters outcomes; caches key on it)."""
 
 __all__ = ['Bus', 'Holdings', 'LocalBus', 'MARKET_RULES', 'MarketAgent', 'Phase', 'Valuer',

@@ -88,6 +88,8 @@ def shape_problem(terms: Terms, m: Message) -> str:
         return 'relay of more messages than a round has'
     if isinstance(m, Bids) and len(m.bought) > MAX_UNCONFIRMED:
         return 'bid sheet naming more purchases than a member holds unconfirmed'
+    if isinstance(m, Bids) and len(m.held) > len(terms.contract_pois):
+        return 'bid sheet showing more trades than there are contracts'
     return ''
 
 

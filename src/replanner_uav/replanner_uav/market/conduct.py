@@ -21,14 +21,14 @@ from .rounds import Phase, Round, Session
 
 EQUIVOCATED = 'signed two different messages for one slot'
 CAUGHT_SELLER = 'caught'
+"""What a refusal names for the matching when its winner caught the seller: members catch
+a liar at their own times (a relay reaches each when it does), so one may refuse what
+another still counts a win; a refusal is no trade, whatever it names."""
 NOT_THE_SELLERS = 'not the seller\'s'
 """What a refusal names when the record its winner bid on does not give the seller the
 contract awarded (see :meth:`Judge.may_sell`)."""
 REFUSED_UNHELD = 'award refused: the record does not give the seller the contract'
 """Under which a member counts such refusals (``dropped``): none with no liar."""
-"""What a refusal names for the matching when its winner caught the seller: members catch
-a liar at their own times (a relay reaches each when it does), so one may refuse what
-another still counts a win; a refusal is no trade, whatever it names."""
 MAX_HEARD = 50_000
 """Slots whose first signed message a member keeps at most (of the latest sessions), an
 equal share for each member."""
@@ -41,11 +41,14 @@ class Judge:
     change never checked it, and every member must go by one membership. This UAV only
     stops trading with it: no bid for its lots, no award to it, a refusal of its awards."""
 
-    def __init__(self, terms: Terms, ledger: Ledger, journal: Journal, events: list):
+    def __init__(self, terms: Terms, ledger: Ledger, journal: Journal, events: list,
+                 dropped):
         self.terms = terms
         self.ledger = ledger
         self.journal = journal
         self.events = events
+        self.dropped = dropped
+        """Where this UAV counts what it drops (a shown trade that does not verify)."""
         self.heard: dict[tuple, tuple[Message, str]] = {}
         """slot -> the first signed message heard for it (directly or relayed), with its
         wire text ('' off the wire), of the latest sessions."""
@@ -66,6 +69,8 @@ class Judge:
         self.equivocated: dict[tuple, set] = {}
         """The slots of the latest sessions for which this UAV holds two signed messages,
         with the winners their versions name (for awards)."""
+        self.versions: dict[tuple, tuple[str, str]] = {}
+        """The first two versions of each slot in ``equivocated``, as signed."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -90,8 +95,8 @@ class Judge:
         pair = tuple(sorted((known, message), key=repr))
         self._convict([Breach(message.sender, EQUIVOCATED, message.auction, pair)])
         session, turn = parse_auction(message.auction)
-        self._relay(session, turn // self.terms.n_uavs,
-                    (self._text(known, known_wire), self._text(message, wire)))
+        self.versions[key] = (self._text(known, known_wire), self._text(message, wire))
+        self._relay(session, turn // self.terms.n_uavs, self.versions[key])
 
     def _room(self, sender: int, key: tuple) -> bool:
         """Room for a new slot of ``sender``'s: each member's slots are bounded; when its
@@ -177,6 +182,7 @@ class Judge:
             del self.heard[key]
         self.equivocated = {k: w for k, w in self.equivocated.items()
                             if parse_auction(k[1])[0] >= session}
+        self.versions = {k: v for k, v in self.versions.items() if k in self.equivocated}
         for sender, kept in self.slots.items():
             self.slots[sender] = [k for k in kept if -k[0] >= session]
             heapq.heapify(self.slots[sender])
@@ -270,14 +276,16 @@ class Judge:
         return heard
 
     def offers(self, s: Session, r: Round) -> None:
-        """Every bid sheet of the round is in: convict on its offers if every member's
-        record (the digest its sheet names) agrees with this UAV's; the contracts
+        """Every bid sheet of the round is in: convict on its offers, on every check if
+        every member's record (the digest its sheet names) agrees with this UAV's, else on
+        the contracts offered only, each excused by the trade its sender's sheet shows it
+        came by it in (a member that missed that trade has no record of it); the contracts
         announced are then noted offered (an adopter's, possibly held)."""
         mine = r.sheets[self.terms.uav].ledger
         r.agreed = all(sheet.ledger == mine for sheet in r.sheets.values())
         adopter = self._adopter(s, r)
-        if r.agreed:
-            self._convict(offer_breaches(r.record, s, r, adopter))
+        self._convict(offer_breaches(r.record, s, r, adopter,
+                                     None if r.agreed else shown_in(self, r)))
         for uav, a in sorted(r.announces.items()):
             s.offered.setdefault(uav, set()).update(lot.contract for lot in a.lots)
             adopting = uav == adopter and a.trust
@@ -301,13 +309,13 @@ class Judge:
         adopting = award.seller == self._adopter(s, r) and award.trust
         return r.record.may_hold(award.seller, award.contract, adopting)
 
-
     def answers(self, s: Session, r: Round, awarded: list[Award]) -> None:
         """Every award of the round is answered (the refusals that say their winner never
         matched it are checked in the next round: :func:`went_on`)."""
         s.refused = unmatched_refusals(r, awarded)
-        if r.agreed:
-            self._convict(answer_breaches(r, awarded, r.matching, set(self.caught)))
+        # Records need not agree: an honest winner refuses a trade of the matching only
+        # naming why (``_answer`` in phases), never naming the matching itself.
+        self._convict(answer_breaches(r, awarded, r.matching, set(self.caught)))
 
     def _convict(self, breaches: list[Breach]) -> None:
         for breach in breaches:
@@ -340,31 +348,40 @@ def matching_digest(matched: dict) -> str:
                          in matched.items()))
 
 
-def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None) -> list[Breach]:
+def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
+                   shown=None) -> list[Breach]:
     """With every announcement and bid sheet of the round in: a member that offers a
     contract the ledger does not give it (``adopter``: the caller of the roll call that
     opened this view, in its first round, may take what may be nobody's), offers one
     again before a trade, bids more money than the ledger gives it, or offers a swap of a
-    contract it does not hold."""
+    contract it does not hold. ``shown`` (the members' records differ; None if they
+    agree): (member, contract) -> its sheet shows a trade it came by the contract in; then
+    only the contracts offered are checked (what a member offered since the last trade,
+    and its money, only its own record could tell)."""
+    agreed = shown is None
+
+    def unheld(uav: int, contract: int, adopting: bool = False) -> bool:
+        return not ledger.may_hold(uav, contract, adopting) \
+            and (agreed or not shown(uav, contract))
     found = []
     for uav, a in sorted(r.announces.items()):
         for lot in a.lots:
-            if not ledger.may_hold(uav, lot.contract, adopting=uav == adopter and a.trust):
+            if unheld(uav, lot.contract, adopting=uav == adopter and a.trust):
                 found.append(Breach(uav, 'offered a contract it does not hold', a.auction,
                                     (a,)))
                 break
-            if lot.contract in s.offered.get(uav, ()):
+            if agreed and lot.contract in s.offered.get(uav, ()):
                 found.append(Breach(uav, 'offered a contract again before a trade',
                                     a.auction, (a,)))
                 break
     trust = {u for u, a in r.announces.items() if a.trust}
     for bidder, sheet in sorted(r.sheets.items()):
         for o in sheet.offers:
-            if o.swap is not None and not ledger.may_hold(bidder, o.swap):
+            if o.swap is not None and unheld(bidder, o.swap):
                 found.append(Breach(bidder, 'offered a swap of a contract it does not hold',
                                     sheet.auction, (sheet,)))
                 break
-            if o.seller not in trust and not ledger.can_pay(bidder, o.price):
+            if agreed and o.seller not in trust and not ledger.can_pay(bidder, o.price):
                 found.append(Breach(bidder, 'offered more money than it has', sheet.auction,
                                     (sheet,)))
                 break
@@ -413,6 +430,52 @@ def went_on(s: Session, r: Round) -> list[Breach]:
                    (award, ack, r.announces[uav]))
             for uav, (award, ack) in sorted(s.refused.items())
             if award.view == r.view and uav in r.announces]
+
+
+def shown_in(judge: Judge, r: Round):
+    """(member, contract) -> True if the member's sheet of the round shows a signed
+    message it came by the contract, or kept it, by: an award of it to the member,
+    signed by its seller, that ``judge``'s UAV did not hear the member refuse; or an
+    answer, signed by its winner, accepting a swap that gives it to the member, or
+    refusing the member's award of it. Read only for what the record denies; each message
+    shown is compared with the one the judge holds for its slot (a winner that signed two
+    answers is caught); or an award to the member of a swap that gave the contract away,
+    another version of which names another winner (the member voided that purchase, and
+    has the contract back: section 7)."""
+    def refused(award: Award) -> bool:      # a winner answers an auction once
+        known = judge.heard.get((TYPE_NAMES[Ack], award.auction, award.winner))
+        return known is not None and not known[0].accepted
+
+    def voided(award: Award, uav: int) -> bool:    # another version names another winner
+        return bool(judge.equivocated.get(slot(award), set()) - {uav, award.seller, None})
+
+    def shown(uav: int, contract: int) -> bool:
+        messages = []
+        for text in getattr(r.sheets.get(uav), 'held', ()):
+            m = judge.unwrap(text, judge.dropped, 'trade shown in a bid sheet')
+            if m is not None:
+                judge.note(m, text)
+                messages.append(m)
+        return any(_shows(m, uav, contract) and not (isinstance(m, Award) and refused(m))
+                   or isinstance(m, Award) and _gave(m, uav, contract) and voided(m, uav)
+                   for m in messages)
+    return shown
+
+
+def _shows(m: Message | None, uav: int, contract: int) -> bool:
+    """``m``, signed by another member, shows how ``uav`` came by ``contract`` or kept it
+    (see :func:`shown_in`)."""
+    if isinstance(m, Award):
+        return (m.winner, m.contract) == (uav, contract) and m.seller != uav
+    if isinstance(m, Ack) and m.auctioneer == uav and m.winner != uav:
+        return m.swap == contract if m.accepted else m.contract == contract
+    return False
+
+
+def _gave(award: Award, uav: int, contract: int) -> bool:
+    """In ``award`` (signed by another member), ``uav`` bought and gave ``contract`` in
+    exchange: it has it back if it voided that purchase."""
+    return (award.winner, award.swap) == (uav, contract) and award.seller != uav
 
 
 def _own_terms(r: Round, award: Award) -> bool:

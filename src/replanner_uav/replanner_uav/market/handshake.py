@@ -55,16 +55,16 @@ class Handshake:
         """The winner accepted this UAV's award of ``auction`` (of the current session)."""
         return self.outcome.get(auction, False)
 
-    def on_ack(self, m: Ack) -> bool:
-        """The winner's answer; True if it closed a sale. An ack that contradicts the award
-        changes nothing."""
+    def on_ack(self, m: Ack, wire: str = '') -> bool:
+        """The winner's answer (``wire``: as its winner signed it); True if it closed a
+        sale. An ack that contradicts the award changes nothing."""
         award = self.open.get(m.auction)
         if award is None:
             return False
         if not answers(m, award):
             self.dropped['ack that contradicts the award'] += 1
             return False
-        self._close(award, m.accepted)
+        self._close(award, m.accepted, wire)
         return True
 
     def winners_lost(self, uavs) -> bool:
@@ -83,14 +83,14 @@ class Handshake:
         for award in list(self.open.values()):
             self.journal.again(award, now)
 
-    def _close(self, award: Award, accepted: bool) -> None:
+    def _close(self, award: Award, accepted: bool, wire: str = '') -> None:
         del self.open[award.auction]
         self.outcome[award.auction] = accepted
         if not accepted:
-            self.holdings.take_back(award.contract, award.trust)
+            self.holdings.take_back(award.contract, award.trust, wire)
             return
         swap_poi = None if award.swap is None else self.terms.contract_pois[award.swap]
-        self.holdings.settle_sale(award, swap_poi)
+        self.holdings.settle_sale(award, swap_poi, wire)
         if award.trust:
             self.placements += 1
         else:

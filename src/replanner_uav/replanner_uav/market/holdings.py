@@ -50,6 +50,14 @@ class Holdings:
         """Its purchases not yet confirmed, by auction, each with the award's wire text as
         its seller signed it: held like its own, until the next round whose every bid
         sheet it has seen confirms or voids them (docs/market.md, section 7)."""
+        self.proofs: dict[int, tuple[str, ...]] = {}
+        """Contract -> the signed messages that show how it came by it or kept it, where
+        it bought it, took it in a swap, had its award of it refused, or had it back from a
+        purchase it voided: the award as its seller signed it, the winner's answer as
+        signed, or the seller's two versions of the award. Its bid sheets show these for
+        what they offer, so that a member whose record missed that trade (or heard the
+        winner sign two answers) does not take it for a liar (docs/market.md, section
+        13)."""
         self.valuer = valuer
         for contract, poi in dict(contracts or {}).items():   # in the order given
             self._own(contract, poi)
@@ -102,6 +110,7 @@ class Holdings:
         self.trust.clear()
         self.escrow.clear()
         self.unconfirmed.clear()
+        self.proofs.clear()
 
     # -- the handshake (docs/market.md, section 7) ------------------------------------------
 
@@ -109,14 +118,18 @@ class Holdings:
         """Its award names another UAV: the contract waits in escrow for the answer."""
         self.escrow[contract] = self.held(from_trust).pop(contract)
 
-    def take_back(self, contract: int, to_trust: bool) -> None:
+    def take_back(self, contract: int, to_trust: bool, wire: str = '') -> None:
         """Its award was refused, unmatched, or its winner is lost (the tour still has
-        the POI: it was never given away)."""
+        the POI: it was never given away; ``wire``: the refusal as its winner signed
+        it)."""
         self.held(to_trust)[contract] = self.escrow.pop(contract)
+        if wire:
+            self.proofs[contract] = (wire,)
 
-    def settle_sale(self, award: Award, swap_poi: int | None) -> None:
+    def settle_sale(self, award: Award, swap_poi: int | None, wire: str = '') -> None:
         """The winner accepted: the contract leaves escrow; a sale is paid, and a swap's
-        contract comes in (a placement in trust is for nothing)."""
+        contract comes in (a placement in trust is for nothing; ``wire``: the acceptance
+        as its winner signed it)."""
         poi = self.escrow.pop(award.contract)
         if award.trust:
             return
@@ -125,6 +138,7 @@ class Holdings:
         self._tour_without(poi)
         if award.swap is not None:
             self._own(award.swap, swap_poi)
+            self.proofs[award.swap] = (wire,)
 
     def buy(self, award: Award, poi: int, quote, bid: bool, wire: str = '') -> None:
         """It accepted an award: it takes the contract (where it bid for it), pays, and
@@ -136,15 +150,16 @@ class Holdings:
         self.capital -= award.price
         self.paid[award.auction] = award.price
         self.unconfirmed[award.auction] = (award, wire)
+        self.proofs[award.contract] = (wire,)
         if self.valuer is not None:
             self.valuer.gain(poi, quote, bid=bid)
 
-    def void(self, auction: str, swap_poi: int | None) -> Award:
+    def void(self, auction: str, swap_poi: int | None, versions=()) -> Award:
         """An unconfirmed purchase whose seller signed another award of the lot, which
         another member may have accepted: undone as if refused. The contract goes (unless
         a visit fulfilled it meanwhile), the price comes back, the swap's contract
-        returns."""
-        award, _ = self.unconfirmed.pop(auction)
+        returns (``versions``: the seller's signed awards of the lot that show why)."""
+        award, wire = self.unconfirmed.pop(auction)
         poi = self.contracts.pop(award.contract, None)
         if poi is not None:
             self._tour_without(poi)
@@ -152,7 +167,14 @@ class Holdings:
         self.paid.pop(auction, None)
         if award.swap is not None:
             self._own(award.swap, swap_poi)
+            self.proofs[award.swap] = tuple(dict.fromkeys((wire, *versions)))
         return award
+
+    def shown(self, contracts) -> tuple[str, ...]:
+        """How it came by those of ``contracts`` it holds by a trade (see ``proofs``)."""
+        held = {*self.contracts, *self.trust}
+        return tuple(sorted({text for c in contracts if c in held
+                             for text in self.proofs.get(c, ()) if text}))
 
     def keep_placed(self, contract: int) -> None:
         """A contract in trust that it placed with itself becomes its own."""

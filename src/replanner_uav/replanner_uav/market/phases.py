@@ -37,7 +37,7 @@ class Rounds:
         self.dropped = dropped
         self.seller = Seller(terms, holdings, events)
         self.bidder = Bidder(terms, holdings)
-        self.judge = Judge(terms, ledger, journal, events)
+        self.judge = Judge(terms, ledger, journal, events, dropped)
         self.intake = Intake(terms, handshake, self.judge, dropped)
         self.purchases = Purchases(terms, holdings, self.judge, ledger, dropped)
         self.session: Session | None = None
@@ -107,7 +107,7 @@ class Rounds:
         """A winner's answer, which every member hears: the seller's handshake takes its
         own; every member notes the answers to the round's awards in its ledger. 'wait'
         for an answer to a round this UAV has not matched yet."""
-        closed = self.handshake.on_ack(m)
+        closed = self.handshake.on_ack(m, self.judge.text_of(m))
         s = self.session
         if s is None or session > s.id:
             return 'wait'

@@ -62,7 +62,7 @@ class Purchases:
                 self.ledger.hear(award)
                 mine = own.get(award.auction)
                 if mine is not None and mine[0] != award:
-                    self._void(award.auction)
+                    self._void(award.auction, (text,))
         self.proven()
         own.clear()
 
@@ -74,7 +74,7 @@ class Purchases:
         for auction, (award, _) in sorted(self.holdings.unconfirmed.items()):
             named = self.judge.equivocated.get(slot(award), set())
             if named - {self.terms.uav, award.seller, None}:
-                self._void(auction)
+                self._void(auction, self.judge.versions.get(slot(award), ()))
 
     def _named_by(self, sheet: Bids) -> list[tuple[Award, str]]:
         """The purchases a sheet names, with their texts: awards to its sender by another
@@ -92,10 +92,10 @@ class Purchases:
             found.append((award, text))
         return found
 
-    def _void(self, auction: str) -> None:
+    def _void(self, auction: str, versions) -> None:
         award = self.holdings.unconfirmed[auction][0]
         swap_poi = None if award.swap is None else self.terms.contract_pois[award.swap]
-        self.holdings.void(auction, swap_poi)
+        self.holdings.void(auction, swap_poi, versions)
         self.voided.add(award.contract)
         self.judge.events.append(('warning', f'UAV {award.seller} awarded contract '
                                              f'{award.contract} twice (auction {auction}); '
