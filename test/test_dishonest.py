@@ -778,3 +778,18 @@ def test_what_a_sheet_shows_excuses_exactly_the_holdings_its_messages_give():
     refused = Award('0:11', seller.uav, 1, member.uav, 2.0)
     judge.note(Ack('0:11', member.uav, seller.uav, 1, 2.0, False))
     assert not shows(1, refused)
+
+
+def test_a_message_of_a_session_forgotten_fills_no_slot():
+    """A relayed or shown signed message of a session a member has forgotten is not kept:
+    a liar passing on an honest member's many old messages would otherwise crowd that
+    member's slots of the sessions kept out of the bound (``MAX_HEARD``), and with them
+    the first versions a second would be caught by."""
+    from replanner_msgs_py.messages import Announce, slot
+    judge = make_market(3, 2, [1, 1], 60, 0)[0].rounds.judge
+    judge.forget_before(5)
+    judge.note(Announce('4:2', 4, 2, 2))
+    assert judge.heard == {}
+    now = Announce('5:2', 5, 2, 2)
+    judge.note(now)
+    assert slot(now) in judge.heard

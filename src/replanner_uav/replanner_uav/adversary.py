@@ -373,6 +373,8 @@ class MarketMachine(RuleBasedStateMachine):
         self.config = TOUR_ONLY
         self.liars: set[int] = set()
         """Members that break the rules on purpose (none unless a test says so)."""
+        self.lie = ''
+        """How the liar lies (one of ``LIES``)."""
 
     @initialize(n_uavs=st.integers(2, 4), n_pois=st.integers(1, 6), seed=st.integers(0, 10**4),
                 k=st.integers(1, 2), priced=st.booleans(), roll=st.booleans(),
@@ -421,7 +423,7 @@ class MarketMachine(RuleBasedStateMachine):
         forge = LIES[lie](agent, self.agents)
         if forge is not None:
             self.bus.forger = (agent.uav, forge)
-        self.liars = {agent.uav}
+        self.liars, self.lie = {agent.uav}, lie
         self.stats[f'liars: {lie}'] += 1
 
     # -- the adversary's moves ---------------------------------------------------------------
@@ -621,6 +623,7 @@ class MarketMachine(RuleBasedStateMachine):
         caught = bool(liar) and all(liar <= set(a.breaches) for a in honest)
         if liar:
             self.stats['liars caught by every honest member'] += caught
+            self.stats[f'liars caught by every honest member: {self.lie}'] += caught
         live = [a for a in live if a.uav not in self.world_lost]
         liar &= {a.uav for a in live}
         if liar and (stuck or caught):

@@ -71,6 +71,8 @@ class Judge:
         with the winners their versions name (for awards)."""
         self.versions: dict[tuple, tuple[str, str]] = {}
         """The first two versions of each slot in ``equivocated``, as signed."""
+        self.since = 0
+        """The oldest session whose messages this UAV keeps (and compares)."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -80,8 +82,9 @@ class Judge:
         an order every member gives them), and this UAV relays both, so that every
         member can tell."""
         key = slot(message)
-        if key is None or message.sender == self.terms.uav:
-            return
+        if key is None or message.sender == self.terms.uav \
+                or parse_auction(message.auction)[0] < self.since:
+            return      # of a session forgotten: it would crowd out the signer's slots
         if key not in self.heard and not self._room(message.sender, key):
             return
         known, known_wire = self.heard.setdefault(key, (message, wire))
@@ -178,6 +181,7 @@ class Judge:
         return self._text(message, known[1] if known and known[0] == message else '')
 
     def forget_before(self, session: int) -> None:
+        self.since = max(self.since, session)
         for key in [k for k in self.heard if parse_auction(k[1])[0] < session]:
             del self.heard[key]
         self.equivocated = {k: w for k, w in self.equivocated.items()
