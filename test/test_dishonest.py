@@ -793,3 +793,21 @@ def test_a_message_of_a_session_forgotten_fills_no_slot():
     now = Announce('5:2', 5, 2, 2)
     judge.note(now)
     assert slot(now) in judge.heard
+
+
+def test_an_answer_heard_a_session_after_its_winner_was_lost_leaves_the_seller_possible():
+    """A winner accepted, and was counted lost before its answer reached anyone: its
+    seller took the contract back on the world's notice. The answer, heard only in the
+    next session, must not give the contract to the dead winner alone (the seller, who
+    holds it, would then be taken for a liar offering it): the seller may hold it, or
+    nobody, and its money is unknown."""
+    from replanner_msgs_py.messages import Ack, Award
+    from replanner_uav.market.ledger import NOBODY, Ledger
+    ledger = Ledger(3, [0, 1, 2], 100.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    ledger.hear(Award('0:0', 0, 0, 1, 30.0))
+    ledger.lose([1])
+    ledger.begin([0, 2], [0, 2], [1, 1, 1], None)
+    ledger.hear(Ack('0:0', 1, 0, 0, 30.0, True))
+    assert ledger.holders[0] == {0, NOBODY} and ledger.may_hold(0, 0)
+    assert ledger.capital[0] is None and ledger.capital[2] == 100.0

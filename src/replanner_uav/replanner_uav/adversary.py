@@ -620,7 +620,7 @@ class MarketMachine(RuleBasedStateMachine):
         liar = self.liars & {a.uav for a in live}
         stuck = settle(live, bus, self.market_invariants, until=honest, stuck_on=self.liars,
                        world=self._world)
-        caught = bool(liar) and all(liar <= set(a.breaches) for a in honest)
+        caught = bool(liar and honest) and all(liar <= set(a.breaches) for a in honest)
         if liar:
             self.stats['liars caught by every honest member'] += caught
             self.stats[f'liars caught by every honest member: {self.lie}'] += caught

@@ -129,15 +129,22 @@ class Ledger:
         took the swap and was paid when it heard the answer, unless the world's notice of
         the winner's loss reached it first (it then took the contract back). So with the
         seller lost the contract is the winner's; with the winner lost, the contract and
-        the swap may be the seller's, or nobody's, and so may the seller's money."""
+        the swap may be the seller's, or nobody's, and so may the seller's money. A party
+        no longer live when the answer is heard (a session late) counts as lost."""
         award = self.sold[contract]
-        if award.winner in self.lost:
-            self.holders[contract] = frozenset({award.seller, NOBODY}) - self.lost
-            if award.seller not in self.lost:
+        if self._gone(award.winner):
+            if self._gone(award.seller):
+                self.holders[contract] = frozenset({NOBODY})
+            else:
+                self.holders[contract] = frozenset({award.seller, NOBODY})
                 self.capital[award.seller] = None
-        elif award.seller in self.lost:
+        elif self._gone(award.seller):
             self.holders[contract] = frozenset(
                 {award.winner} if contract == award.contract else {NOBODY})
+
+    def _gone(self, uav: int) -> bool:
+        """Lost in this session, or not live at all (an answer heard a session late)."""
+        return uav in self.lost or (self.live is not None and uav not in self.live)
 
     def _forget(self, uav: int) -> None:
         for contract, held in self.holders.items():
