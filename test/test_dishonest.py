@@ -6,7 +6,7 @@ from dataclasses import replace
 
 import pytest
 
-from replanner_uav.adversary import (EQUIVOCATES, ESCAPES, LIES, NOT_CAUGHT, TOUR_ONLY, ScriptedBus,
+from replanner_uav.adversary import (ACCEPTS_FOR_THE_SELLER, EQUIVOCATES, ESCAPES, LIES, NOT_CAUGHT, TOUR_ONLY, ScriptedBus,
                                      make_market, offence)
 from replanner_uav.invariants import honest_convicted, money_problems
 from replanner_uav.config import MarketConfig
@@ -16,7 +16,9 @@ PRICED = MarketConfig(offer_timeout=5.0, retry_interval=1.0)
 LIMIT = 200_000
 
 
-BEHAVIOURS = dict(LIES)
+BEHAVIOURS = {lie: how for lie, how in LIES.items() if not lie.startswith(ACCEPTS_FOR_THE_SELLER)}
+"""The lies every honest member catches alike (same breach, same evidence); the seller
+of an award whose acceptance only it got catches that liar otherwise than the rest."""
 
 
 def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES):
@@ -242,7 +244,7 @@ def test_a_mission_lists_the_member_caught_with_the_evidence(small_scenario, sma
     liar = 0
     answer = Handshake.answer
 
-    def refuse(self, m, offer_and_quote, matched, can_serve, matching='', wire=''):
+    def refuse(self, m, offer_and_quote, matched, can_serve, matching='', wire='', sold=''):
         if self.terms.uav == liar:
             return answer(self, m, offer_and_quote, matched, lambda poi: False, matching, wire)
         return answer(self, m, offer_and_quote, matched, can_serve, matching, wire)
@@ -811,3 +813,74 @@ def test_an_answer_heard_a_session_after_its_winner_was_lost_leaves_the_seller_p
     ledger.hear(Ack('0:0', 1, 0, 0, 30.0, True))
     assert ledger.holders[0] == {0, NOBODY} and ledger.may_hold(0, 0)
     assert ledger.capital[0] is None and ledger.capital[2] == 100.0
+
+
+@pytest.mark.parametrize('variant', ['', ', naming another matching'])
+def test_an_acceptance_signed_for_the_seller_only_frames_nobody(variant):
+    """Found by an independent tester: a winner that refuses an award the matching does
+    not give it, but signs its seller an acceptance (the others get the refusal). The
+    seller took the sale; as the winner of another trade of the round it then refused
+    that purchase, naming the matching, and the others (who heard the refusal) convicted
+    it (31 of these 144 small cases), and a swap's contract could end held by two honest
+    members. Now a seller takes an acceptance naming its own matching
+    of an award that matching does not give as a refusal, and a member that refuses a
+    purchase because it sold names why (``sold``) and shows the acceptance, as signed.
+    After every delivery no contract is held twice among the honest; nobody honest is
+    convicted, money is conserved (what the liar signed it paid, it owes), every session
+    ends, and an honest member catches the liar whenever it lied (refused an award)."""
+    from replanner_msgs_py.messages import Ack
+    lied = 0
+    cases = [(n, pois, seed) for n in (3, 4) for pois in (4, 6, 8) for seed in range(12)]
+    for config in (TOUR_ONLY, PRICED):
+        for n, pois, seed in cases:
+            agents, liar, honest = run_with_liar(ACCEPTS_FOR_THE_SELLER + variant, n, pois,
+                                                 seed, config)
+            assert not any(a.active for a in honest), (n, pois, seed)
+            assert honest_convicted(honest, {liar.uav}) == [], (n, pois, seed)
+            assert money_problems(agents, config.capital, {liar.uav}) == [], (n, pois, seed)
+            refused = any(isinstance(m, Ack) and not m.accepted
+                          for m in liar.journal.sent.values())
+            assert refused == any(liar.uav in a.breaches for a in honest), (n, pois, seed)
+            lied += refused
+    assert lied >= len(cases) // 2, lied
+
+
+@pytest.mark.parametrize('named', ['mine', 'another'])
+def test_a_seller_takes_an_acceptance_its_own_matching_denies_as_a_refusal(named):
+    """An honest winner accepts only what its matching gives it; an acceptance naming the
+    seller's own matching of an award that matching does not give is a lie, and the seller
+    takes the contract back (counted). One naming another matching it settles: an honest
+    winner that matched the round otherwise took the contract."""
+    from replanner_msgs_py.messages import Ack, Award
+    from replanner_uav.market.rounds import Round
+    agents = make_market(3, 3, [1, 1, 1], 60, 0, TOUR_ONLY)
+    seller = next(a for a in agents if a.wallet.contracts)
+    winner = next(a for a in agents if a is not seller)
+    contract = min(seller.wallet.contracts)
+    award = Award(f'0:{3 + seller.uav}', seller.uav, contract, winner.uav, 1.0)
+    seller.handshake.award(award)
+    r = Round(1, 0, frozenset(range(3)))
+    r.matched, r.matching = {}, 'the matching'
+    ack = Ack(award.auction, winner.uav, seller.uav, contract, 1.0, True,
+              matching='the matching' if named == 'mine' else 'another')
+    assert seller.rounds.intake.settle(ack, r)
+    lie = 'acceptance of an award its own matching does not give'
+    assert (contract in seller.wallet.contracts) == (named == 'mine')
+    assert seller.dropped[lie] == (named == 'mine')
+
+
+def test_a_refusal_naming_a_sale_must_show_it():
+    """A winner that refuses a trade of the matching because its own award of the round
+    was accepted names ``sold`` and shows that acceptance; one that names ``sold`` and
+    shows none is refusing what it won."""
+    from replanner_msgs_py.messages import Ack, Award, Bids, Offer
+    from replanner_uav.market.conduct import SOLD, answer_breaches
+    from replanner_uav.market.rounds import Round
+    award = Award('0:3', 0, 1, 2, 4.0)
+    r = Round(1, 0, frozenset(range(3)))
+    r.matched, r.matching = {0: award}, 'm'
+    r.sheets = {2: Bids('0:5', 2, (Offer(0, 1, 4.0),))}
+    r.acks = {0: Ack('0:3', 2, 0, 1, 4.0, False, matching=SOLD)}
+    assert [b.offence for b in answer_breaches(r, [award], 'm', set())] == \
+        ['refused an award it won']
+    assert answer_breaches(r, [award], 'm', set(), lambda ack: True) == []

@@ -218,6 +218,10 @@ class Ack:
     matching: str = ''
     """A digest of the round's matching as the winner computed it ('' if it never matched
     the round): a refusal of a trade of that very matching is a breach."""
+    sold: str = ''
+    """With ``matching`` 'sold' (a refusal of a purchase because the winner's own award of
+    the round was accepted, and a member trades once a round): that acceptance, as its
+    winner signed it (docs/market.md, section 13)."""
 
     @property
     def sender(self) -> int:

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import (RuleBasedStateMachine, initialize, invariant, precondition,
                                  rule)
 
-from replanner_msgs_py.messages import (Announce, Award, Bids, Lot, Message, Nudge, auction_id,
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Lot, Message, Nudge, auction_id,
                                         is_for)
 from replanner_world.reward import RewardConfig
 
@@ -141,6 +141,19 @@ def pays_what_it_does_not_have(liar, agents):
     return None
 
 
+def accepts_for_the_seller_only(matching: str | None):
+    """It signs, for the seller's copy only, an acceptance of each award it refuses (the
+    others get the refusal), naming its own matching (``matching`` None) or another."""
+    def lies(liar, agents):
+        def lie(m, receiver):
+            if isinstance(m, Ack) and not m.accepted and receiver == m.auctioneer:
+                return replace(m, accepted=True, matching=m.matching if matching is None
+                               else matching)
+            return m
+        return lie
+    return lies
+
+
 def refuses_what_it_wins(liar, agents):
     """It bids, and refuses every award it wins (it cannot take anything)."""
     liar.holdings.can_take = lambda award, poi: False
@@ -152,7 +165,7 @@ def refuses_as_if_it_had_left_the_view(liar, agents):
     member says after a view change made it abandon the round), and trades on."""
     answer = liar.handshake.answer
 
-    def refuse(m, offer_and_quote, matched, can_serve, matching='', wire=''):
+    def refuse(m, offer_and_quote, matched, can_serve, matching='', wire='', sold=''):
         return answer(m, None, False, None)
     liar.handshake.answer = refuse
     return None
@@ -164,7 +177,7 @@ def refuses_naming_another_matching(liar, agents):
     Nobody can convict it of that; it must still not keep the session going."""
     answer = liar.handshake.answer
 
-    def refuse(m, offer_and_quote, matched, can_serve, matching='', wire=''):
+    def refuse(m, offer_and_quote, matched, can_serve, matching='', wire='', sold=''):
         return answer(m, None, False, None, 'not the matching')
     liar.handshake.answer = refuse
     return None
@@ -258,6 +271,10 @@ LIES = {
     SELLS_TWICE: sells_twice,
 }
 LIES.update({base + MADE_UP: naming_a_made_up_record(base) for base in MADE_UP_BASES})
+ACCEPTS_FOR_THE_SELLER = 'signed, for its seller only, an acceptance of an award it refused'
+LIES[ACCEPTS_FOR_THE_SELLER] = accepts_for_the_seller_only(None)
+LIES[ACCEPTS_FOR_THE_SELLER + ', naming another matching'] = \
+    accepts_for_the_seller_only('not the matching')
 """What a lying member does, by name: each returns how it alters what it sends
 (``forge(message, receiver)``), or None if it changes its own conduct."""
 OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES, SELLS_TWICE: EQUIVOCATES,

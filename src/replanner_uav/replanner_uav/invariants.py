@@ -57,22 +57,25 @@ def money_problems(markets, capital_each: float, liars=()) -> list[str]:
     """``markets``: every UAV's market, dead ones included. A payment is in flight until
     its seller receives it. A liar that signed two awards of one lot books what each
     winner paid; a winner that voided its purchase took the money back (docs/market.md,
-    section 7), so the liar never had it."""
+    section 7), so the liar never had it. What an honest seller received that no winner
+    booked, a liar owes: it signed an acceptance (to that seller only) and kept the money."""
     paid = defaultdict(list)
     for m in markets:
         for auction, price in m.paid.items():
             paid[auction].append(price)
-    received, taken_back = {}, 0.0
+    received, taken_back, kept = {}, 0.0, 0.0
     for m in markets:
         for auction, price in m.received.items():
-            if m.uav in liars and price not in paid.get(auction, ()):
+            if price in paid.get(auction, ()) or not liars:
+                received[auction] = price
+            elif m.uav in liars:
                 taken_back += price
             else:
-                received[auction] = price
+                kept += price       # a liar signed an acceptance and never paid
     problems = [f'auction {a}: received {r} but the winner paid {paid.get(a)}'
                 for a, r in received.items() if r not in paid.get(a, ())]
     in_flight = sum(sum(p) - received.get(a, 0.0) for a, p in paid.items())
-    total = sum(m.wallet.capital for m in markets) - taken_back + in_flight
+    total = sum(m.wallet.capital for m in markets) - taken_back - kept + in_flight
     expected = capital_each * len(markets)
     if not math.isclose(total, expected, rel_tol=0, abs_tol=1e-6 * max(expected, 1.0)):
         problems.append(f'capital plus payments in flight is {total}, not {expected}')

@@ -14,6 +14,7 @@ from replanner_msgs_py.messages import (TYPE_NAMES, Ack, Announce, Award, Bids, 
 from replanner_msgs_py.schema import InputError
 
 from .checks import Terms, form_problem, message_problem
+from .handshake import answers
 from .journal import Journal
 from .ledger import Breach, Ledger
 from .rounds import Phase, Round, Session
@@ -24,6 +25,10 @@ CAUGHT_SELLER = 'caught'
 """What a refusal names for the matching when its winner caught the seller: members catch
 a liar at their own times (a relay reaches each when it does), so one may refuse what
 another still counts a win; a refusal is no trade, whatever it names."""
+SOLD = 'sold'
+"""What a refusal names for the matching when its winner's own award of the round was
+accepted (a member trades once a round); the refusal shows that acceptance (``Ack.sold``),
+since the others may hold another version of it."""
 NOT_THE_SELLERS = 'not the seller\'s'
 """What a refusal names when the record its winner bid on does not give the seller the
 contract awarded (see :meth:`Judge.may_sell`)."""
@@ -319,7 +324,8 @@ class Judge:
         s.refused = unmatched_refusals(r, awarded)
         # Records need not agree: an honest winner refuses a trade of the matching only
         # naming why (``_answer`` in phases), never naming the matching itself.
-        self._convict(answer_breaches(r, awarded, r.matching, set(self.caught)))
+        self._convict(answer_breaches(r, awarded, r.matching, set(self.caught),
+                                      lambda ack: sale_shown(self, r, ack)))
 
     def _convict(self, breaches: list[Breach]) -> None:
         for breach in breaches:
@@ -392,19 +398,23 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
     return _first_each(found)
 
 
-def answer_breaches(r: Round, awards: list[Award], mine: str, caught) -> list[Breach]:
+def answer_breaches(r: Round, awards: list[Award], mine: str, caught,
+                    sale_shown=lambda ack: False) -> list[Breach]:
     """With every award of the round answered: a winner that answered by the same matching
     as this member (``mine``: its digest) and refused a trade of it carrying its own
     offer's terms (an honest winner always accepts one: its offers were capped by its
     capital and priced on its tour at the start of the round), unless its own award was
     accepted or the seller is one this member ``caught`` (every member that checks this
     round caught the round's offenders alike; a winner that caught the seller earlier made
-    it no offer); or accepted an award the matching does not give it."""
+    it no offer); or accepted an award the matching does not give it. A refusal naming
+    ``sold`` counts as naming the matching unless ``sale_shown(ack)``: it shows its
+    winner's own award of the round accepted."""
     found = []
     sold = {a.seller for a in awards if (ack := r.acks.get(a.seller)) and ack.accepted}
     for award in awards:
         ack = r.acks.get(award.seller)
-        if ack is None or ack.matching != mine:
+        if ack is None or ack.matching != mine and not (ack.matching == SOLD
+                                                        and not sale_shown(ack)):
             continue
         matched = r.matched.get(award.seller) == award
         if matched and not ack.accepted and award.winner not in sold \
@@ -434,6 +444,18 @@ def went_on(s: Session, r: Round) -> list[Breach]:
                    (award, ack, r.announces[uav]))
             for uav, (award, ack) in sorted(s.refused.items())
             if award.view == r.view and uav in r.announces]
+
+
+def sale_shown(judge: Judge, r: Round, ack: Ack) -> bool:
+    """A refusal naming ``sold`` shows an acceptance, signed by its winner, of the
+    refuser's own award of the round (compared with the version ``judge``'s UAV holds: a
+    winner that signed two answers is caught so)."""
+    m = judge.unwrap(ack.sold, judge.dropped, 'sale shown in a refusal') if ack.sold else None
+    if m is None:
+        return False
+    judge.note(m, ack.sold)
+    own = r.awards.get(ack.winner)
+    return isinstance(m, Ack) and m.accepted and own is not None and answers(m, own)
 
 
 def shown_in(judge: Judge, r: Round):

@@ -99,10 +99,11 @@ class Handshake:
     # -- the winner's side -----------------------------------------------------------------
 
     def answer(self, m: Award, offer_and_quote, matched: bool, can_serve,
-               matching: str = '', wire: str = '') -> Ack:
+               matching: str = '', wire: str = '', sold: str = '') -> Ack:
         """Accept the award the matching gave this UAV, if it carries the terms of its own
         offer and it can still honour it; refuse it otherwise. An award is answered once;
-        the answer names the digest of the ``matching`` it was decided by. A purchase is
+        the answer names the digest of the ``matching`` it was decided by (or why it
+        refuses; ``sold``: the acceptance of its own sale, as signed). A purchase is
         unconfirmed until the next round's bid sheets (``wire``: the award as signed)."""
         if self.answered(m):
             return self.journal[(m.auction, Ack)]
@@ -118,7 +119,7 @@ class Handshake:
             if m.trust:
                 self.placed_value += offer.price
         ack = Ack(m.auction, self.terms.uav, m.seller, m.contract, m.price, accepted, m.swap,
-                  m.view, matching)
+                  m.view, matching, sold)
         self.journal.send(ack)
         return ack
 

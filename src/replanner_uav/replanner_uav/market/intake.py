@@ -5,6 +5,7 @@ reason. Which messages reach this point (their round, their view) is section 1's
 from __future__ import annotations
 
 from collections import Counter
+from dataclasses import replace
 
 from replanner_msgs_py.messages import Ack, Announce, Award, Bids, Claim, Message
 
@@ -66,6 +67,20 @@ class Intake:
     def _claim(s: Session, m: Claim) -> None:
         if s.round.phase is Phase.ROLL and m.uav not in s.claims:
             s.claims[m.uav] = m         # its contracts exist: checked on the way in
+
+    def settle(self, m: Ack, r: Round | None) -> bool:
+        """A winner's answer, for the seller's handshake (``r``: the round it answers, if
+        this UAV is there; its seller matched it by now); True if it closed a sale. An
+        acceptance naming this UAV's own matching of an award that matching does not give
+        its winner is a lie (an honest winner accepts only what its matching gives it), so
+        it is taken as a refusal (the others' copy may say refused: the liar signed two
+        answers)."""
+        if r is not None and r.matched is not None and m.accepted \
+                and m.auctioneer == self.terms.uav and m.matching == r.matching \
+                and getattr(r.matched.get(m.auctioneer), 'auction', None) != m.auction:
+            self.dropped['acceptance of an award its own matching does not give'] += 1
+            return self.handshake.on_ack(replace(m, accepted=False))
+        return self.handshake.on_ack(m, self.judge.text_of(m))
 
     @staticmethod
     def ack(r: Round, m: Ack) -> None:

@@ -269,9 +269,12 @@ class Ledger:
             if contract is not None:
                 self._unsure(contract)
 
-    def placed(self, award: Award) -> None:
-        """A seller placed a contract in trust with itself (the matching says so)."""
-        self.trusted.discard(award.contract)
+    def placed(self, traded) -> None:
+        """The trades of a round: a seller that placed a contract in trust with itself (the
+        matching says so) holds it as its own."""
+        for award in traded:
+            if award.winner == award.seller:
+                self.trusted.discard(award.contract)
 
     def _pay(self, uav: int, amount: float) -> None:
         if self.capital[uav] is not None:

@@ -9,7 +9,7 @@ from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Message, auc
 
 from .bidder import Bidder
 from .checks import Terms
-from .conduct import CAUGHT_SELLER, NOT_THE_SELLERS, REFUSED_UNHELD, Judge
+from .conduct import CAUGHT_SELLER, NOT_THE_SELLERS, REFUSED_UNHELD, SOLD, Judge
 from .handshake import Handshake
 from .holdings import Holdings
 from .intake import Intake
@@ -104,19 +104,19 @@ class Rounds:
         self.advance(now)
 
     def on_ack(self, m: Ack, session: int, index: int, now: float) -> str:
-        """A winner's answer, which every member hears: the seller's handshake takes its
-        own; every member notes the answers to the round's awards in its ledger. 'wait'
-        for an answer to a round this UAV has not matched yet."""
-        closed = self.handshake.on_ack(m, self.judge.text_of(m))
+        """A winner's answer, which every member hears and keeps for the round; the
+        seller's handshake takes its own. 'wait' while this UAV has not matched its round
+        (a seller settles by its matching: section 7)."""
         s = self.session
         if s is None or session > s.id:
             return 'wait'
-        if session == s.id and not s.done and index >= s.round.index:
-            if index > s.round.index or s.round.phase in UNMATCHED:
-                return 'wait'
-            if s.round.phase is Phase.SETTLE:
-                self.intake.ack(s.round, m)
-                closed = True
+        current = session == s.id and not s.done and index >= s.round.index
+        if current and (index > s.round.index or s.round.phase in UNMATCHED):
+            return 'wait'
+        closed = self.intake.settle(m, s.round if current else None)
+        if current and s.round.phase is Phase.SETTLE:
+            self.intake.ack(s.round, m)
+            closed = True
         if closed:
             self.advance(now)
         return 'done'
@@ -277,37 +277,37 @@ class Rounds:
                 self.handshake.refuse(award)    # a seller that was not to award
         self._set_phase(Phase.SETTLE, now)
 
-    def _answer(self, award: Award, matched: bool) -> None:
-        """Answer an award by the round's matching, or refuse a seller this UAV caught, or
-        a swap of a contract whose purchase it voided, naming why (the others may not know
-        yet: nobody counts that as a breach)."""
+    def _answer(self, award: Award, matched: bool, sold: Ack | None = None) -> None:
+        """Answer an award by the round's matching, or refuse naming why (nobody counts
+        that a breach): a seller this UAV caught, a swap of a contract it voided, a
+        purchase of a round it sold in (``sold``: the acceptance, shown as signed)."""
         r = self.session.round
         excuse = CAUGHT_SELLER if award.seller in self.judge.caught else \
             VOIDED if award.swap in self.purchases.voided else \
-            NOT_THE_SELLERS if not self.judge.may_sell(self.session, r, award) else ''
+            NOT_THE_SELLERS if not self.judge.may_sell(self.session, r, award) else \
+            SOLD if sold is not None else ''
         if excuse == NOT_THE_SELLERS:
             self.dropped[REFUSED_UNHELD] += 1
         ack = self.handshake.answer(award, r.offers.get((award.seller, award.contract)),
                                     matched and not excuse, self.holdings.valuer.can_serve,
-                                    excuse or r.matching, self.judge.text_of(award))
+                                    excuse or r.matching, self.judge.text_of(award),
+                                    self.judge.text_of(sold) if excuse == SOLD else '')
         r.acks[award.seller] = ack
 
     def _close_round(self, now: float) -> None:
         """Every award of the round is answered: a purchase that waited for this UAV's own
-        is accepted if that was refused (this UAV did not sell), refused otherwise. Only
-        trades that happened (every member heard their answers) open the offers again:
-        a member that refuses what it wins cannot keep a stage going."""
+        is accepted if that was refused, refused if it sold. Only trades that happened open
+        the offers again: a member that refuses what it wins cannot keep a stage going."""
         s, r = self.session, self.session.round
         if r.purchase is not None:
-            self._answer(r.purchase, not self.handshake.sold(r.award.auction))
+            sold = self.handshake.sold(r.award.auction)
+            self._answer(r.purchase, not sold, r.acks.get(self.uav) if sold else None)
             r.purchase = None
             if self.waiting_for():
                 return
         self.judge.answers(s, r, awarded(r))
         s.note_trades(r)
-        for award in r.traded.values():
-            if award.winner == award.seller:
-                self.ledger.placed(award)
+        self.ledger.placed(r.traded.values())
         self._start_round(r.index + 1, now)
 
     def _end_session(self, converged: bool, now: float) -> None:
