@@ -272,9 +272,9 @@ LIES = {
 }
 LIES.update({base + MADE_UP: naming_a_made_up_record(base) for base in MADE_UP_BASES})
 ACCEPTS_FOR_THE_SELLER = 'signed, for its seller only, an acceptance of an award it refused'
+SPLITS_A_TRADE = ACCEPTS_FOR_THE_SELLER + ', naming another matching'
 LIES[ACCEPTS_FOR_THE_SELLER] = accepts_for_the_seller_only(None)
-LIES[ACCEPTS_FOR_THE_SELLER + ', naming another matching'] = \
-    accepts_for_the_seller_only('not the matching')
+LIES[SPLITS_A_TRADE] = accepts_for_the_seller_only('not the matching')
 """What a lying member does, by name: each returns how it alters what it sends
 (``forge(message, receiver)``), or None if it changes its own conduct."""
 OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES, SELLS_TWICE: EQUIVOCATES,
@@ -599,9 +599,12 @@ class MarketMachine(RuleBasedStateMachine):
             return
         honest = [a for a in self.live() if a.uav not in self.liars]
         found = double_holdings(honest) + money_problems(self.agents, self.capital, self.liars) \
-            + two_trades_in_a_round(self.agents) + stale_implied(self.honest()) \
-            + unconfirmed_beyond_one(self.honest()) \
+            + two_trades_in_a_round(self.agents) + unconfirmed_beyond_one(self.honest()) \
             + honest_convicted(self.honest(), self.liars)
+        if self.lie != SPLITS_A_TRADE:
+            # I5, but where a liar's seller took a sale the others heard refused (their
+            # implied announcement of it is then stale: it awards no lot it sold)
+            found += stale_implied(self.honest())
         if not self.liars:      # honest members never disagree on what was signed
             found += [f'UAV {a.uav} relayed with no liar' for a in self.agents
                       if a.rounds.judge.relayed]
