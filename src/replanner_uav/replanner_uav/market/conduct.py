@@ -299,7 +299,7 @@ class Judge:
             s.offered.setdefault(uav, set()).update(lot.contract for lot in a.lots)
             adopting = uav == adopter and a.trust
             for lot in a.lots:
-                if self.ledger.may_hold(uav, lot.contract, adopting):
+                if adopting or self.ledger.may_hold(uav, lot.contract):
                     self.ledger.offered(uav, lot.contract, a.trust, adopting)
 
     def _adopter(self, s: Session, r: Round) -> int | None:
@@ -366,13 +366,17 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
     again before a trade, bids more money than the ledger gives it, or offers a swap of a
     contract it does not hold. ``shown`` (the members' records differ; None if they
     agree): (member, contract) -> its sheet shows a trade it came by the contract in; then
-    only the contracts offered are checked (what a member offered since the last trade,
-    and its money, only its own record could tell)."""
+    only the contracts offered are checked, and a roll call's caller is excused what it
+    adopted (what a member offered since the last trade, and its money, only its own
+    record could tell)."""
     agreed = shown is None
 
     def unheld(uav: int, contract: int, adopting: bool = False) -> bool:
-        return not ledger.may_hold(uav, contract, adopting) \
-            and (agreed or not shown(uav, contract))
+        if ledger.may_hold(uav, contract, adopting) or agreed:
+            return not ledger.may_hold(uav, contract, adopting)
+        # An adoption goes by the members' claims, which a record that missed a trade
+        # may contradict: the caller's adoptions are excused, as the trades shown are.
+        return not (adopting or ledger.adopted.get(contract) == uav or shown(uav, contract))
     found = []
     for uav, a in sorted(r.announces.items()):
         for lot in a.lots:

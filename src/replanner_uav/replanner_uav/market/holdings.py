@@ -171,10 +171,10 @@ class Holdings:
         return award
 
     def shown(self, contracts) -> tuple[str, ...]:
-        """How it came by those of ``contracts`` it holds by a trade (see ``proofs``)."""
-        held = {*self.contracts, *self.trust}
-        return tuple(sorted({text for c in contracts if c in held
-                             for text in self.proofs.get(c, ()) if text}))
+        """How it came by ``contracts`` (see ``proofs``): what it offers this round, held
+        when it announced them (a purchase it voided since still shows why it offered)."""
+        return tuple(sorted({text for c in contracts for text in self.proofs.get(c, ())
+                             if text}))
 
     def keep_placed(self, contract: int) -> None:
         """A contract in trust that it placed with itself becomes its own."""

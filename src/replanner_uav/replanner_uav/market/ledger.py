@@ -42,6 +42,11 @@ class Ledger:
         self.holders: dict[int, frozenset] = dict.fromkeys(range(len(self.contract_pois)),
                                                            everyone)
         """Contract -> its possible holders (one: the ledger knows)."""
+        self.adopted: dict[int, int] = {}
+        """Contract -> the roll call's caller that adopted it as an orphan, as its
+        announcement in trust said (every member of the view hears it): where records
+        differ, that excuses the caller's offers of it (the claims it adopted by may
+        contradict a record that missed a trade)."""
         self.trusted: set[int] = set()
         """Contracts known to be held in trust (a visit by their holder does not fulfil
         them)."""
@@ -159,7 +164,7 @@ class Ledger:
         copy = Ledger.__new__(Ledger)
         copy.__dict__.update(self.__dict__)
         copy.holders, copy.capital = dict(self.holders), dict(self.capital)
-        copy.trusted = set(self.trusted)
+        copy.trusted, copy.adopted = set(self.trusted), dict(self.adopted)
         return copy
 
     def may_hold(self, uav: int, contract: int, adopting: bool = False) -> bool:
@@ -174,6 +179,8 @@ class Ledger:
         holder would look the liar): only the caller of a roll call that adopts one that
         may be nobody's becomes one of its possible holders. In trust, it is known so."""
         held = self.holders[contract]
+        if adopting:
+            self.adopted[contract] = uav
         if adopting and NOBODY in held:
             self.holders[contract] = (held - {NOBODY}) | {uav}
         if trust:
