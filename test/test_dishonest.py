@@ -884,3 +884,46 @@ def test_a_refusal_naming_a_sale_must_show_it():
     assert [b.offence for b in answer_breaches(r, [award], 'm', set())] == \
         ['refused an award it won']
     assert answer_breaches(r, [award], 'm', set(), lambda ack: True) == []
+
+
+def test_a_lot_whose_purchase_was_voided_after_it_was_announced_is_shown():
+    """Found by bench adversary --liars: a liar awarded one lot to two members and was then
+    counted lost; one buyer announced the lot in the new view, then voided its purchase
+    (a relay showed the other version) before it sent its sheet, and its sheet showed
+    nothing for that lot: the other buyer, whose record differed, convicted it. A sheet
+    shows why its sender offered each lot it announced, held or voided since."""
+    from replanner_uav.adversary import MarketMachine
+    state = MarketMachine()
+    state.start(n_uavs=3, n_pois=2, seed=0, k=1, priced=False, roll=False, lost_first=None,
+                told_first=set(), blind=set(), capital=None,
+                liar=(0, 'signed two awards of one lot to two winners'))
+    state.flow(n=30)
+    state.count_lost_while_alive(u=0)
+    state.count_lost_while_alive(u=0)
+    state.market_invariants()
+    state.teardown()
+    assert all(a.rounds.purchases.voided for a in state.agents[1:])
+
+
+def test_where_records_differ_a_callers_adoptions_are_excused():
+    """Found by bench faults (9 UAVs, 20% loss, a UAV killed): a roll call's caller adopts
+    the orphans the members' claims leave, and a member whose record missed a trade
+    gives some of them to a live member (itself, here): it convicted the honest caller.
+    Where records differ, the caller's adoptions are excused, in the view's first trading
+    round and after (every member notes them); where they agree, they are not."""
+    from replanner_msgs_py.messages import Announce, Bids, Lot
+    from replanner_uav.market.conduct import offer_breaches
+    from replanner_uav.market.ledger import Ledger
+    from replanner_uav.market.rounds import Round, Session
+    ledger = Ledger(3, [0, 1, 2], 100.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    s = Session(0, set(range(3)), (1, 1, 1))
+    r = Round(1, 0, frozenset(range(3)))
+    r.announces = {0: Announce('0:3', 0, 3, 0, (Lot(2, 2),), trust=True)}
+    r.sheets = {u: Bids(f'0:{3 + u}', u, ()) for u in range(3)}
+    never = lambda uav, contract: False       # noqa: E731
+    assert offer_breaches(ledger, s, r, 0, never) == []
+    assert [b.uav for b in offer_breaches(ledger, s, r, 0)] == [0]
+    assert [b.uav for b in offer_breaches(ledger, s, r, None, never)] == [0]
+    ledger.offered(0, 2, True, adopting=True)
+    assert offer_breaches(ledger, s, r, None, never) == []
