@@ -927,3 +927,25 @@ def test_where_records_differ_a_callers_adoptions_are_excused():
     assert [b.uav for b in offer_breaches(ledger, s, r, None, never)] == [0]
     ledger.offered(0, 2, True, adopting=True)
     assert offer_breaches(ledger, s, r, None, never) == []
+
+
+@pytest.mark.parametrize('agreed', [False, True])
+def test_where_records_differ_a_winner_takes_what_the_caller_adopted(agreed):
+    """Found by bench faults (9 UAVs, 20% loss, a UAV killed; GC 80 since market rules
+    19): a winner whose record missed a trade refused the caller's placement of an orphan
+    it had adopted by the claims, and a POI went unserved. Where records differ, a winner
+    takes the caller's adopted contracts; where they agree, only what the record gives."""
+    from replanner_msgs_py.messages import Award
+    from replanner_uav.market.rounds import Round, Session
+    agents = make_market(3, 3, [1, 1, 1], 60, 0, TOUR_ONLY)
+    judge = agents[2].rounds.judge
+    contract = next(c for c, held in judge.ledger.holders.items() if 0 not in held)
+    s = Session(0, set(range(3)), (1, 1, 1), roll=True)
+    r = Round(1, 0, frozenset(range(3)))           # the caller, 0, adopts in round 1
+    r.record, r.agreed = judge.ledger.snapshot(), agreed
+    award = Award('0:3', 0, contract, 2, 0.0, trust=True)
+    assert judge.may_sell(s, r, award) == (not agreed)
+    later = Round(2, 0, frozenset(range(3)))
+    judge.ledger.offered(0, contract, True, adopting=True)
+    later.record, later.agreed = judge.ledger.snapshot(), agreed
+    assert judge.may_sell(s, later, replace(award, auction='0:6')) == (not agreed)

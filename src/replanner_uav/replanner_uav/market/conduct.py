@@ -309,13 +309,15 @@ class Judge:
             r.index == self.terms.first_round(r.view) + 1 else None
 
     def may_sell(self, s: Session, r: Round, award: Award) -> bool:
-        """The record this UAV bid on lets the seller hold the contract it awards. A winner
-        accepts nothing else, agreed record or not: a member that names a made-up record
-        keeps the round from convicting, but not from being refused (the record keeps
-        every possible holder, so an honest seller is never refused so)."""
+        """The record this UAV bid on lets the seller hold the contract it awards (where
+        records differ, a roll call's caller may also sell what it adopted: the claims
+        it adopted by may contradict a record). A winner accepts nothing else: the record
+        keeps every possible holder, so an honest seller is never refused so."""
         if r.record is None:
             return True
         adopting = award.seller == self._adopter(s, r) and award.trust
+        if not r.agreed and (adopting or r.record.adopted.get(award.contract) == award.seller):
+            return True     # adopted by the claims, which a record may contradict
         return r.record.may_hold(award.seller, award.contract, adopting)
 
     def answers(self, s: Session, r: Round, awarded: list[Award]) -> None:
