@@ -271,7 +271,7 @@ def test_malformed_and_meaningless_messages_are_counted_and_dropped(context, fil
             # does not exist, well formed, so that the member check drops it.
             'market/ack': [wire('ack', 77, auction='0:0', winner=77, auctioneer=0,
                                 contract=0, price=1.0, accepted=True, swap=None, view=0,
-                                matching='')],
+                                matching='', sold='')],
         }
         for topic, pub in pubs.items():
             for text in undecodable:
