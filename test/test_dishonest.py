@@ -949,3 +949,49 @@ def test_where_records_differ_a_winner_takes_what_the_caller_adopted(agreed):
     judge.ledger.offered(0, contract, True, adopting=True)
     later.record, later.agreed = judge.ledger.snapshot(), agreed
     assert judge.may_sell(s, later, replace(award, auction='0:6')) == (not agreed)
+
+
+def test_a_member_that_had_finished_its_session_takes_the_callers_adoptions_for_possible():
+    """Found by bench adversary --liars (an honest schedule): UAV 1 is counted lost while
+    alive after UAV 2 had finished the session. UAV 2 passes the new view's rounds, so it
+    never heard the caller adopt UAV 1's contracts and place one with itself; in the next
+    session its record said that contract was nobody's, and it convicted the honest caller
+    of offering it. A member that had finished takes every contract that may be nobody's
+    for possibly the new view's caller's, and forgets the members' money (it hears the
+    view's trades only as they come)."""
+    from replanner_uav.adversary import MarketMachine
+    state = MarketMachine()
+    state.start(n_uavs=3, n_pois=2, seed=2, k=1, priced=True, roll=True, lost_first=None,
+                told_first=set(), blind={(0, 0)}, capital=3.1415926535, liar=None)
+    state.flow(n=30)
+    state.copy_comes_back(i=12850, j=1)
+    state.flow(n=10)
+    state.deliver(picks=[0])
+    state.count_lost_while_alive(u=1)
+    state.deliver(picks=[0])
+    state.market_invariants()
+    state.teardown()
+    finished = state.agents[2]
+    assert finished.ledger.may_hold(0, 1) and not finished.breaches
+
+
+def test_where_records_differ_a_bid_of_more_money_than_the_record_gives_convicts():
+    """A liar whose sheets name a made-up record still cannot bid money it does not have
+    (found by an independent tester): money is checked whatever the records. A record
+    whose member abandoned a round forgets the money of the sellers whose answers it did
+    not hear, and then convicts nobody on money."""
+    from replanner_msgs_py.messages import Bids, Offer
+    from replanner_uav.market.conduct import offer_breaches
+    from replanner_uav.market.ledger import Ledger
+    from replanner_uav.market.rounds import Round, Session
+    ledger = Ledger(3, [0, 1, 2], 100.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    s = Session(0, set(range(3)), (1, 1, 1))
+    r = Round(1, 0, frozenset(range(3)))
+    r.sheets = {u: Bids(f'0:{3 + u}', u, ()) for u in range(3)}
+    r.sheets[1] = Bids('0:4', 1, (Offer(0, 0, 150.0),), ledger='made up')
+    never = lambda uav, contract: False       # noqa: E731
+    assert [(b.uav, b.offence) for b in offer_breaches(ledger, s, r, None, never)] == \
+        [(1, 'offered more money than it has')]
+    ledger.abandoned({0, 1})
+    assert offer_breaches(ledger, s, r, None, never) == []

@@ -296,11 +296,7 @@ NOT_CAUGHT = {
     'refused, naming another matching',
 }
 """Lies that are harmless rather than caught."""
-ESCAPES = {
-    # Its money only its own record tells, and it names none: it pays what it does not
-    # have, uncaught (docs/market.md, section 13, "Not yet built").
-    PAYS_ANYWAY + MADE_UP,
-}
+ESCAPES: set[str] = set()
 """Lies neither caught nor harmless yet: the state machine draws them, and every invariant
 must still hold."""
 MACHINE_LIES = set(LIES)

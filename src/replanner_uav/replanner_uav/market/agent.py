@@ -142,7 +142,8 @@ class MarketAgent:
     def lose(self, uavs, now: float, view: int | None = None) -> None:
         """The world's signed notice that ``uavs`` are lost (``view``: its count of UAVs not
         alive; by default one more per UAV not yet known lost). Awards to them come back;
-        the session moves to the new view, abandoning a round not yet matched."""
+        the session moves to the new view, abandoning a round not yet matched; the ledger
+        opens what this UAV may now never hear (docs/market.md, section 13)."""
         s = self.session
         if s is None:
             return
@@ -154,7 +155,10 @@ class MarketAgent:
         if new_view > s.view:
             s.view = new_view
             s.members -= lost
-            if not s.done and s.round.phase in UNMATCHED:
+            if s.done:
+                self.ledger.unfollowed(s.members - {self.uav}, min(s.members))
+            elif s.round.phase in UNMATCHED:
+                self.ledger.abandoned(s.round.members - {self.uav} - set(s.round.acks))
                 self.rounds.abandon(now)
         self.rounds.advance(now)
         self._drain(now)

@@ -369,8 +369,8 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
     contract it does not hold. ``shown`` (the members' records differ; None if they
     agree): (member, contract) -> its sheet shows a trade it came by the contract in; then
     only the contracts offered are checked, and a roll call's caller is excused what it
-    adopted (what a member offered since the last trade, and its money, only its own
-    record could tell)."""
+    adopted (what a member offered since the last trade only its own record could
+    tell)."""
     agreed = shown is None
 
     def unheld(uav: int, contract: int, adopting: bool = False) -> bool:
@@ -397,7 +397,9 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
                 found.append(Breach(bidder, 'offered a swap of a contract it does not hold',
                                     sheet.auction, (sheet,)))
                 break
-            if agreed and o.seller not in trust and not ledger.can_pay(bidder, o.price):
+            # Money is checked however records differ: a record that may have missed a
+            # receipt (its member abandoned that round) no longer tells the money at all.
+            if o.seller not in trust and not ledger.can_pay(bidder, o.price):
                 found.append(Breach(bidder, 'offered more money than it has', sheet.auction,
                                     (sheet,)))
                 break

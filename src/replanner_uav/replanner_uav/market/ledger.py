@@ -283,6 +283,24 @@ class Ledger:
             if award.winner == award.seller:
                 self.trusted.discard(award.contract)
 
+    def abandoned(self, sellers) -> None:
+        """This member abandoned a round at a view change: members that matched it before
+        the notice reached them may still trade in it, by answers this member may never
+        hear, so what those ``sellers`` were paid it cannot tell (a record that missed a
+        receipt must not take the seller's next bid for money it does not have)."""
+        self.capital.update(dict.fromkeys(sellers))
+
+    def unfollowed(self, members, caller: int) -> None:
+        """A view of a session this member had finished: it passes the view's rounds, so
+        it takes in none of their announcements and hears their trades only as they come
+        (nobody sends it a lost answer again). Each contract that may be nobody's may now
+        be the view's caller's, which adopts the orphans (section 8), and what the view's
+        sellers were paid it cannot tell."""
+        for contract, held in self.holders.items():
+            if NOBODY in held:
+                self.holders[contract] = held | {caller}
+        self.capital.update(dict.fromkeys(members))
+
     def _pay(self, uav: int, amount: float) -> None:
         if self.capital[uav] is not None:
             self.capital[uav] += amount
