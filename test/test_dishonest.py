@@ -995,3 +995,17 @@ def test_where_records_differ_a_bid_of_more_money_than_the_record_gives_convicts
         [(1, 'offered more money than it has')]
     ledger.abandoned({0, 1})
     assert offer_breaches(ledger, s, r, None, never) == []
+
+
+def test_a_uav_back_after_it_was_counted_lost_is_not_convicted_on_money():
+    """A UAV counted lost while alive keeps its money (a sale's proceeds, say) and may
+    come back: the ledger cannot tell that money, and no longer assumes the configured
+    capital for it (a bid of its proceeds would have convicted it); a UAV never seen
+    before has the configured capital."""
+    from replanner_uav.market.ledger import Ledger
+    ledger = Ledger(4, [0, 1, 2], 100.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    ledger.begin([0, 1, 2], [0, 1, 2], (1, 1, 1), None)
+    ledger.begin([0, 2], [0, 2], (1, 1, 1), None)                # 1 counted lost
+    ledger.begin([0, 1, 2, 3], [0, 1, 2, 3], (1, 1, 1), None)    # 1 back, 3 new
+    assert ledger.can_pay(1, 150.0) and not ledger.can_pay(3, 150.0)

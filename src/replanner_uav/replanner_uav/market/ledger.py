@@ -54,6 +54,8 @@ class Ledger:
         """Each UAV's money (None: the ledger cannot tell)."""
         self.live: set[int] | None = None
         """The live UAVs of the last session (None: none yet)."""
+        self.seen: set[int] = set()
+        """The UAVs live at some session since the deal."""
         self.sold: dict[int, Award] = {}
         """The trades of the current session, by each contract they moved: a loss of a
         party may leave the contract with nobody (see :meth:`_unsure`)."""
@@ -84,6 +86,7 @@ class Ledger:
                 self.holders[contract] = frozenset({uav})
             self.capital[uav] = self.start_capital
         self.live = set(shares)
+        self.seen = set(shares)
 
     def begin(self, members, live, remaining, visited) -> None:
         """A session opens (the world's tick): UAVs that joined hold nothing; the UAVs out
@@ -92,7 +95,10 @@ class Ledger:
         if self.live is not None:
             for uav in live - self.live:
                 self._forget(uav)           # joined since: it holds nothing
-                self.capital[uav] = self.start_capital
+                # A newcomer has the configured capital; one back after it was counted
+                # lost kept its money, or restarted with the capital: only it can tell.
+                self.capital[uav] = None if uav in self.seen else self.start_capital
+            self.seen = self.seen | live
         for uav in set(range(self.n_uavs)) - live:
             self._forget(uav)
         self.live = live
