@@ -998,14 +998,66 @@ def test_where_records_differ_a_bid_of_more_money_than_the_record_gives_convicts
 
 
 def test_a_uav_back_after_it_was_counted_lost_is_not_convicted_on_money():
-    """A UAV counted lost while alive keeps its money (a sale's proceeds, say) and may
-    come back: the ledger cannot tell that money, and no longer assumes the configured
-    capital for it (a bid of its proceeds would have convicted it); a UAV never seen
-    before has the configured capital."""
+    """A UAV counted lost while alive keeps its money (a sale's proceeds, here) and may
+    come back, or restart with the configured capital: the ledger gives it the more of the
+    two (it used to assume the capital, and a bid of its proceeds would have convicted
+    it); a UAV never seen before has the configured capital."""
+    from replanner_msgs_py.messages import Ack, Award
     from replanner_uav.market.ledger import Ledger
     ledger = Ledger(4, [0, 1, 2], 100.0)
     ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
     ledger.begin([0, 1, 2], [0, 1, 2], (1, 1, 1), None)
+    ledger.hear(Award('0:4', 1, 1, 0, 30.0))
+    ledger.hear(Ack('0:4', 0, 1, 1, 30.0, True))                 # 0 bought from 1
     ledger.begin([0, 2], [0, 2], (1, 1, 1), None)                # 1 counted lost
     ledger.begin([0, 1, 2, 3], [0, 1, 2, 3], (1, 1, 1), None)    # 1 back, 3 new
-    assert ledger.can_pay(1, 150.0) and not ledger.can_pay(3, 150.0)
+    assert ledger.can_pay(1, 130.0) and not ledger.can_pay(1, 131.0)
+    assert ledger.can_pay(3, 100.0) and not ledger.can_pay(3, 101.0)
+    assert not ledger.can_pay(0, 71.0)
+
+
+def _seller_alone_told_of_its_sale(n, pois, seed, config):
+    """A winner that accepts its award in the copy it sends the seller alone and sends
+    every other member a refusal naming an excuse nobody checks (``caught``); run until
+    every honest member's session ends, every delivery in order."""
+    from replanner_msgs_py.messages import Ack
+    from replanner_uav.market.conduct import CAUGHT_SELLER
+    bus = ScriptedBus()
+    agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
+    liar = agents[seed % n]
+    bus.forger = (liar.uav, lambda m, receiver: replace(
+        m, accepted=False, matching=CAUGHT_SELLER) if isinstance(m, Ack) and m.accepted
+        and receiver != m.auctioneer else m)
+    for agent in agents:
+        agent.begin(0, range(n), 0.0, [1] * pois)
+    honest = [a for a in agents if a is not liar]
+    for _ in range(LIMIT):
+        assert not honest_convicted(honest, {liar.uav}), honest_convicted(honest, {liar.uav})
+        if not any(a.active for a in honest):
+            break
+        told = [a for a in honest if liar.uav in a.session.lost]
+        if all(liar.uav in a.breaches for a in honest) and len(told) < len(honest):
+            honest[len(told)].lose([liar.uav], bus.now, view=1)
+        elif bus.inflight:
+            bus.deliver(0)
+        else:
+            bus.now += 1.0
+            for agent in agents:
+                agent.tick(bus.now)
+    while bus.inflight:         # the relays of the last round
+        bus.deliver(0)
+    assert not honest_convicted(honest, {liar.uav})
+    return liar, honest
+
+
+def test_a_seller_paid_by_an_acceptance_only_it_got_is_not_convicted_for_spending_it():
+    """Found by an independent tester, once money was checked where records differ: the
+    seller alone got the winner's acceptance, the others a refusal, so their records gave
+    the seller less money than it had, and its next bid of its proceeds convicted it (4 of
+    144 small cases). A bid sheet shows its sender's sales since its last sheet, as their
+    winners signed them: the others excuse that money, and catch the winner for signing
+    two answers."""
+    for n, pois, seed in [(3, 6, 0), (3, 8, 6), (3, 8, 7)]:
+        liar, honest = _seller_alone_told_of_its_sale(
+            n, pois, seed, replace(TOUR_ONLY, capital=47.000000049))
+        assert all(liar.uav in a.breaches for a in honest), (n, pois, seed)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from .schema import InputError, from_mapping
 
-SCHEMA_VERSION = 12
+SCHEMA_VERSION = 13
 MAX_BYTES = 256 * 1024
 """Largest payload decoded (a tick of 100 UAVs and 100 POIs takes a few kilobytes)."""
 MAX_DIGITS = 18
@@ -120,6 +120,10 @@ class Bids:
     its seller signed it, or the acceptance as the swap's winner signed it
     (docs/market.md, section 13). A member whose record missed that trade does not take
     the sender for a liar."""
+    received: tuple[str, ...] = ()
+    """The sender's sales since its last bid sheet: each the acceptance as its winner
+    signed it (docs/market.md, section 13). A member whose record missed that answer (it
+    heard another version, or none) does not take a bid of that money for a lie."""
 
     @property
     def sender(self) -> int:

@@ -158,7 +158,8 @@ class MarketAgent:
             if s.done:
                 self.ledger.unfollowed(s.members - {self.uav}, min(s.members))
             elif s.round.phase in UNMATCHED:
-                self.ledger.abandoned(s.round.members - {self.uav} - set(s.round.acks))
+                if self.uav in s.round.sheets:      # else nobody can match the round
+                    self.ledger.abandoned(s.round.members - {self.uav} - set(s.round.acks))
                 self.rounds.abandon(now)
         self.rounds.advance(now)
         self._drain(now)

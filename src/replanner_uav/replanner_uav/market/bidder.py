@@ -23,13 +23,14 @@ class Bidder:
         """This UAV's offers for the lots of every other seller of the round but those it
         ``caught`` breaking the rules (kept in ``r.offers`` for checking the awards), naming
         the digest of its ``ledger``, its unconfirmed purchases (``bought``) and how it came
-        by what it offers (its lots and its swaps' contracts, where it bought them)."""
+        by what it offers (its lots and its swaps' contracts, where it bought them), and its
+        sales since its last sheet."""
         offers = [self._offer(s, r, a, lot) for u, a in sorted(selling.items())
                   if u != self.terms.uav and u not in caught for lot in a.lots]
         offers = tuple(o for o in offers if o is not None)
         offered = {*r.lots, *(o.swap for o in offers if o.swap is not None)}
         return Bids(auction, self.terms.uav, offers, r.view, ledger, heard, r.answered,
-                    tuple(bought), self.holdings.shown(offered))
+                    tuple(bought), self.holdings.shown(offered), self.holdings.shown_sales())
 
     def _offer(self, s: Session, r: Round, a: Announce, lot: Lot) -> Offer | None:
         """This UAV's offer for an announced lot; None if it cannot or would not buy it."""

@@ -294,7 +294,8 @@ class Judge:
         r.agreed = all(sheet.ledger == mine for sheet in r.sheets.values())
         adopter = self._adopter(s, r)
         self._convict(offer_breaches(r.record, s, r, adopter,
-                                     None if r.agreed else shown_in(self, r)))
+                                     None if r.agreed else shown_in(self, r),
+                                     received_in(self, r)))
         for uav, a in sorted(r.announces.items()):
             s.offered.setdefault(uav, set()).update(lot.contract for lot in a.lots)
             adopting = uav == adopter and a.trust
@@ -361,7 +362,7 @@ def matching_digest(matched: dict) -> str:
 
 
 def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
-                   shown=None) -> list[Breach]:
+                   shown=None, received=None) -> list[Breach]:
     """With every announcement and bid sheet of the round in: a member that offers a
     contract the ledger does not give it (``adopter``: the caller of the roll call that
     opened this view, in its first round, may take what may be nobody's), offers one
@@ -370,7 +371,8 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
     agree): (member, contract) -> its sheet shows a trade it came by the contract in; then
     only the contracts offered are checked, and a roll call's caller is excused what it
     adopted (what a member offered since the last trade only its own record could
-    tell)."""
+    tell). ``received``: member -> the money its sheet shows it was paid that the ledger
+    may not count (:func:`received_in`)."""
     agreed = shown is None
 
     def unheld(uav: int, contract: int, adopting: bool = False) -> bool:
@@ -399,7 +401,8 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
                 break
             # Money is checked however records differ: a record that may have missed a
             # receipt (its member abandoned that round) no longer tells the money at all.
-            if o.seller not in trust and not ledger.can_pay(bidder, o.price):
+            paid = (received or {}).get(bidder, 0.0)
+            if o.seller not in trust and not ledger.can_pay(bidder, o.price - paid):
                 found.append(Breach(bidder, 'offered more money than it has', sheet.auction,
                                     (sheet,)))
                 break
@@ -494,6 +497,27 @@ def shown_in(judge: Judge, r: Round):
                    or isinstance(m, Award) and _gave(m, uav, contract) and voided(m, uav)
                    for m in messages)
     return shown
+
+
+def received_in(judge: Judge, r: Round) -> dict[int, float]:
+    """Member -> what the sales its sheet of the round shows (``Bids.received``) paid it,
+    of those whose acceptance ``judge``'s UAV had not heard: a winner may have sent the
+    seller alone its acceptance, and the others another answer. Each acceptance shown is
+    compared with the answer the judge holds for its slot (a winner that signed two is
+    caught) and goes into the ledger (which then forgets the money of both parties)."""
+    paid = {}
+    for uav, sheet in sorted(r.sheets.items()):
+        for text in sheet.received:
+            m = judge.unwrap(text, judge.dropped, 'sale shown in a bid sheet')
+            if not isinstance(m, Ack) or not m.accepted or m.auctioneer != uav \
+                    or m.winner == uav:
+                continue
+            known = judge.heard.get(slot(m))
+            judge.note(m, text)
+            judge.ledger.hear(m)
+            if known is None or known[0] != m:
+                paid[uav] = paid.get(uav, 0.0) + m.price
+    return paid
 
 
 def _shows(m: Message | None, uav: int, contract: int) -> bool:

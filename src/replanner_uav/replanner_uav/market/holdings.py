@@ -46,6 +46,9 @@ class Holdings:
         """Payments it made as a winner, by auction."""
         self.received: dict[str, float] = {}
         """Payments it received as a seller, by auction."""
+        self.receipts: dict[str, str] = {}
+        """Auction -> the acceptance, as its winner signed it, of each sale it was paid
+        for since its last bid sheet (which shows them: docs/market.md, section 13)."""
         self.unconfirmed: dict[str, tuple[Award, str]] = {}
         """Its purchases not yet confirmed, by auction, each with the award's wire text as
         its seller signed it: held like its own, until the next round whose every bid
@@ -111,6 +114,7 @@ class Holdings:
         self.escrow.clear()
         self.unconfirmed.clear()
         self.proofs.clear()
+        self.receipts.clear()
 
     # -- the handshake (docs/market.md, section 7) ------------------------------------------
 
@@ -135,6 +139,8 @@ class Holdings:
             return
         self.capital += award.price
         self.received[award.auction] = award.price
+        if wire and award.price > 0:
+            self.receipts[award.auction] = wire
         self._tour_without(poi)
         if award.swap is not None:
             self._own(award.swap, swap_poi)
@@ -169,6 +175,13 @@ class Holdings:
             self._own(award.swap, swap_poi)
             self.proofs[award.swap] = tuple(dict.fromkeys((wire, *versions)))
         return award
+
+    def shown_sales(self) -> tuple[str, ...]:
+        """The acceptances of its sales since its last bid sheet, for the next (see
+        ``receipts``)."""
+        shown = tuple(sorted(self.receipts.values()))
+        self.receipts.clear()
+        return shown
 
     def shown(self, contracts) -> tuple[str, ...]:
         """How it came by ``contracts`` (see ``proofs``): what it offers this round, held

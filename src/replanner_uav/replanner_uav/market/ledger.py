@@ -96,8 +96,10 @@ class Ledger:
             for uav in live - self.live:
                 self._forget(uav)           # joined since: it holds nothing
                 # A newcomer has the configured capital; one back after it was counted
-                # lost kept its money, or restarted with the capital: only it can tell.
-                self.capital[uav] = None if uav in self.seen else self.start_capital
+                # lost kept its money, or restarted with the capital: at most the more.
+                old = self.capital[uav]
+                self.capital[uav] = self.start_capital if uav not in self.seen else \
+                    None if old is None else max(old, self.start_capital)
             self.seen = self.seen | live
         for uav in set(range(self.n_uavs)) - live:
             self._forget(uav)
