@@ -1018,35 +1018,21 @@ def test_a_uav_back_after_it_was_counted_lost_is_not_convicted_on_money():
 
 def _seller_alone_told_of_its_sale(n, pois, seed, config):
     """A winner that accepts its award in the copy it sends the seller alone and sends
-    every other member a refusal naming an excuse nobody checks (``caught``); run until
-    every honest member's session ends, every delivery in order."""
+    every other member a refusal naming an excuse nobody checks (``caught``), every
+    delivery in order (then the relays of the last round)."""
     from replanner_msgs_py.messages import Ack
     from replanner_uav.market.conduct import CAUGHT_SELLER
-    bus = ScriptedBus()
-    agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
-    liar = agents[seed % n]
-    bus.forger = (liar.uav, lambda m, receiver: replace(
-        m, accepted=False, matching=CAUGHT_SELLER) if isinstance(m, Ack) and m.accepted
-        and receiver != m.auctioneer else m)
-    for agent in agents:
-        agent.begin(0, range(n), 0.0, [1] * pois)
-    honest = [a for a in agents if a is not liar]
-    for _ in range(LIMIT):
-        assert not honest_convicted(honest, {liar.uav}), honest_convicted(honest, {liar.uav})
-        if not any(a.active for a in honest):
-            break
-        told = [a for a in honest if liar.uav in a.session.lost]
-        if all(liar.uav in a.breaches for a in honest) and len(told) < len(honest):
-            honest[len(told)].lose([liar.uav], bus.now, view=1)
-        elif bus.inflight:
-            bus.deliver(0)
-        else:
-            bus.now += 1.0
-            for agent in agents:
-                agent.tick(bus.now)
-    while bus.inflight:         # the relays of the last round
-        bus.deliver(0)
-    assert not honest_convicted(honest, {liar.uav})
+
+    def forge(m, receiver):
+        if isinstance(m, Ack) and m.accepted and receiver != m.auctioneer:
+            return replace(m, accepted=False, matching=CAUGHT_SELLER)
+        return m
+    lie = 'accepted for the seller alone, refusing as if it had caught it'
+    agents, liar, honest = run_with_liar(lie, n, pois, seed, config,
+                                         lies={lie: lambda liar, agents: forge})
+    while liar.bus.inflight:        # the relays of the last round
+        liar.bus.deliver(0)
+    assert not honest_convicted(honest, {liar.uav}), honest_convicted(honest, {liar.uav})
     return liar, honest
 
 
