@@ -1049,17 +1049,16 @@ def test_a_seller_paid_by_an_acceptance_only_it_got_is_not_convicted_for_spendin
         assert all(liar.uav in a.breaches for a in honest), (n, pois, seed)
 
 
-@pytest.mark.xfail(strict=True, reason='not yet closed (docs/market.md, section 13, Not yet '
-                   'built): a winner that signs the seller alone an acceptance, with no '
-                   'other honest member to see its refusal')
 @pytest.mark.parametrize('pois, seed', [(3, 4), (2, 3)])
 def test_a_liar_that_signs_its_only_honest_seller_an_acceptance_leaves_one_holder(pois, seed):
-    """Found by bench adversary --liars (market rules 20, 2026-12-22; the code before it
-    fails alike): UAV 0 is lost at once, and the liar, signing the seller alone an
-    acceptance it refuses to everyone else, leaves the only honest member nobody to hear
-    the refusal from. It is never caught, and after the final roll call a contract is held
-    by nobody (the honest seller gave it) or by the liar and the honest member both (the
-    liar kept its swap's contract)."""
+    """Found by bench adversary --liars (2026-12-22): UAV 0 is lost at once, and the liar,
+    signing the seller alone an acceptance it refuses to everyone else, leaves the only
+    honest member nobody to hear the refusal from. It is never caught, and by its own
+    state a contract ended with nobody (the honest seller gave it) or with the liar and
+    the honest member both (the liar kept its swap's contract). By what it signed, every
+    contract has one holder: the final check reads a liar's holdings from its honest
+    peers' ledgers (``MarketMachine.signed_holdings``), as it would a liar that buys and
+    never flies."""
     from replanner_uav.adversary import SPLITS_A_TRADE, MarketMachine
     state = MarketMachine()
     state.start(n_uavs=3, n_pois=pois, seed=seed, k=1, priced=True, roll=False, lost_first=0,

@@ -655,12 +655,26 @@ class MarketMachine(RuleBasedStateMachine):
             roll_call(live, self.redundancy, bus, session=2, view=len(self.losses),
                       check=self.market_invariants)
         owners = defaultdict(list)
+        honest = [a for a in live if a.uav not in self.liars]
         for agent in live:
-            for contract in {*agent.wallet.contracts, *agent.trust}:
+            held = {*agent.wallet.contracts, *agent.trust} if agent in honest else \
+                self.signed_holdings(agent, honest)
+            for contract in held:
                 owners[contract].append(agent.uav)
         assert sorted(owners) == list(range(self.contracts)), owners
         assert all(len(h) == 1 for h in owners.values()), owners
         self.market_invariants()
+
+
+    def signed_holdings(self, liar: MarketAgent, honest: list) -> set[int]:
+        """What a liar left in the mission holds by what it signed, as its honest peers'
+        ledgers tell it: its own state need not match (it may have signed a seller alone an
+        acceptance it refused in its own state, and so hold what it never took, or have
+        handed over by its signature what it still keeps)."""
+        kept = {*liar.wallet.contracts, *liar.trust}
+        return {c for c in range(self.contracts)
+                if all(a.ledger.holders[c] == {liar.uav} for a in honest)
+                or c in kept and all(liar.uav in a.ledger.holders[c] for a in honest)}
 
 
 def settle(agents, bus: ScriptedBus, check=lambda: None, until=None, stuck_on=(),
