@@ -1065,3 +1065,83 @@ def test_a_liar_that_signs_its_only_honest_seller_an_acceptance_leaves_one_holde
                 told_first=set(), blind=set(), capital=None, liar=(1, SPLITS_A_TRADE))
     state.market_invariants()
     state.teardown()
+
+
+def _sessions(bus, agents, sessions, n, pois, before=lambda s: None):
+    """Each session in turn, every delivery in order, clocks running while nothing flies."""
+    for s in sessions:
+        before(s)
+        for agent in agents:
+            agent.begin(s, range(n), bus.now, [1] * pois)
+        for _ in range(LIMIT):
+            if not any(a.active for a in agents):
+                break
+            if bus.inflight:
+                bus.deliver(0)
+            else:
+                bus.now += 1.0
+                for agent in agents:
+                    agent.tick(bus.now)
+        bus.flush()
+
+
+def test_a_replayed_old_receipt_pays_for_nothing():
+    """Found by an independent tester: from session 2 a liar shows in every sheet the
+    genuine acceptances of its sales of session 0, which no member keeps any longer, and
+    bids its money and most of those prices again: each round credited them anew, and it
+    paid money it did not have, uncaught. Only acceptances of the sessions a member keeps
+    count, each once: the liar is caught bidding more than it has."""
+    from replanner_msgs_py.messages import Ack, Bids, Envelope, encode, parse_auction
+    n, pois, seed = 3, 4, 3
+    bus = ScriptedBus()
+    agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+    liar = agents[seed % n]
+    old: list = []
+
+    def forge(m, receiver):
+        if isinstance(m, Bids) and parse_auction(m.auction)[0] >= 2:
+            return replace(m, received=m.received + tuple(encode(Envelope(0, 0, a)) for a in old))
+        return m
+
+    def before(session):
+        if session == 1:
+            old[:] = [m for m in bus.history if isinstance(m, Ack) and m.accepted
+                      and m.auctioneer == liar.uav and m.winner != liar.uav and m.price > 0]
+        if session == 2:
+            extra, held = sum(a.price for a in old), liar.holdings
+            held.can_take = lambda award, poi: not held.holds_poi(poi) \
+                and (award.swap is None or award.swap in held.contracts)
+            liar.rounds.bidder._affordable = lambda price: round(held.capital + 0.9 * extra, 6)
+    bus.forger = (liar.uav, forge)
+    _sessions(bus, agents, range(4), n, pois, before)
+    honest = [a for a in agents if a is not liar]
+    assert old and all(liar.uav in a.breaches for a in honest)
+    assert {a.breaches[liar.uav].offence for a in honest} == {'offered more money than it has'}
+    assert honest_convicted(honest, {liar.uav}) == []
+
+
+@pytest.mark.parametrize('n, pois, seed', [(3, 4, 5), (4, 6, 0)])
+def test_an_award_of_a_session_forgotten_gets_no_new_answer(n, pois, seed):
+    """Found by an independent tester: a winner in session 2 had forgotten its session-0
+    answers, and answered a late copy (or a replay) of a session-0 award it had accepted
+    with a new refusal; a member a session behind still held the acceptance, and convicted
+    the honest winner of signing two answers. Such an award now gets no answer."""
+    from replanner_msgs_py.messages import Ack, Award, parse_auction
+    bus = ScriptedBus()
+    agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
+    _sessions(bus, agents, (0, 1), n, pois)
+    ack = next(m for m in bus.history if isinstance(m, Ack) and m.accepted
+               and parse_auction(m.auction)[0] == 0 and m.winner != m.auctioneer)
+    winner = agents[ack.winner]
+    award = next(m for m in bus.history if isinstance(m, Award) and m.auction == ack.auction
+                 and m.winner == winner.uav)
+    lagging = [a for a in agents if a.uav != winner.uav][1:]
+    for agent in agents:
+        if agent not in lagging:
+            agent.begin(2, range(n), bus.now, [1] * pois)
+    winner.on_message(award, bus.now)
+    answers = [m for _, m in bus.inflight if isinstance(m, Ack) and m.auction == ack.auction]
+    while bus.inflight:
+        bus.deliver(0)
+    assert answers == [] and honest_convicted(agents, set()) == []
+    assert winner.dropped['award of a session this UAV no longer keeps'] == 1

@@ -504,14 +504,19 @@ def received_in(judge: Judge, r: Round) -> dict[int, float]:
     of those whose acceptance ``judge``'s UAV had not heard: a winner may have sent the
     seller alone its acceptance, and the others another answer. Each acceptance shown is
     compared with the answer the judge holds for its slot (a winner that signed two is
-    caught) and goes into the ledger (which then forgets the money of both parties)."""
+    caught) and goes into the ledger (which then forgets the money of both parties). Only
+    once each, and only of the sessions the judge keeps: it would take a replay of an
+    older one for new."""
     paid = {}
     for uav, sheet in sorted(r.sheets.items()):
+        counted = set()
         for text in sheet.received:
             m = judge.unwrap(text, judge.dropped, 'sale shown in a bid sheet')
             if not isinstance(m, Ack) or not m.accepted or m.auctioneer != uav \
-                    or m.winner == uav:
+                    or m.winner == uav or slot(m) in counted \
+                    or parse_auction(m.auction)[0] < judge.since:
                 continue
+            counted.add(slot(m))
             known = judge.heard.get(slot(m))
             judge.note(m, text)
             judge.ledger.hear(m)

@@ -131,9 +131,13 @@ class Handshake:
 
     def answer_late(self, m: Award, now: float) -> None:
         """An award to this UAV for a round it will never match (over, or abandoned): its
-        answer again, or a refusal."""
+        answer again, or a refusal; none to an award of a session its journal forgot (a
+        late copy, or a replay): it may have accepted it then, and a refusal now would be
+        a second answer for one slot, which a member a session behind still compares."""
         ack = self.journal.get((m.auction, Ack))
         if ack is not None:
             self.journal.again(ack, now)
+        elif self.journal.forgot(m.auction):
+            self.dropped['award of a session this UAV no longer keeps'] += 1
         else:
             self.refuse(m)

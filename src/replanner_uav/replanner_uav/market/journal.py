@@ -23,6 +23,8 @@ class Journal:
         self.sent: dict[tuple[str, type], Message] = {}
         self._again: dict[tuple[str, type], float] = {}
         self.resent = 0
+        self.since = 0
+        """The oldest session it keeps: what it sent in an older one is gone."""
 
     def __getitem__(self, key: tuple[str, type]) -> Message:
         return self.sent[key]
@@ -53,7 +55,13 @@ class Journal:
         self.resent += 1
         self.publish(message)
 
+    def forgot(self, auction: str) -> bool:
+        """What it sent about ``auction`` may be gone (its session is forgotten)."""
+        return parse_auction(auction)[0] < self.since
+
     def forget_before(self, session: int) -> None:
+        self.since = max(self.since, session)
+
         def recent(key) -> bool:
             return parse_auction(key[0])[0] >= session
         self.sent = {k: m for k, m in self.sent.items() if recent(k)}
