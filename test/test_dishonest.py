@@ -1069,19 +1069,12 @@ def test_a_liar_that_signs_its_only_honest_seller_an_acceptance_leaves_one_holde
 
 def _sessions(bus, agents, sessions, n, pois, before=lambda s: None):
     """Each session in turn, every delivery in order, clocks running while nothing flies."""
+    from replanner_uav.adversary import settle
     for s in sessions:
         before(s)
         for agent in agents:
             agent.begin(s, range(n), bus.now, [1] * pois)
-        for _ in range(LIMIT):
-            if not any(a.active for a in agents):
-                break
-            if bus.inflight:
-                bus.deliver(0)
-            else:
-                bus.now += 1.0
-                for agent in agents:
-                    agent.tick(bus.now)
+        settle(agents, bus)
         bus.flush()
 
 
