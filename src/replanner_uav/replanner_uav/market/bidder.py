@@ -30,7 +30,7 @@ class Bidder:
         offers = tuple(o for o in offers if o is not None)
         offered = {*r.lots, *(o.swap for o in offers if o.swap is not None)}
         return Bids(auction, self.terms.uav, offers, r.view, ledger, heard, r.answered,
-                    tuple(bought), self.holdings.shown(offered), self.holdings.shown_sales())
+                    tuple(bought), self.holdings.shown(offered), self.holdings.take_receipts())
 
     def _offer(self, s: Session, r: Round, a: Announce, lot: Lot) -> Offer | None:
         """This UAV's offer for an announced lot; None if it cannot or would not buy it."""

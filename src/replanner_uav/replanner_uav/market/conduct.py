@@ -373,7 +373,7 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
     adopted (what a member offered since the last trade only its own record could
     tell). ``received``: member -> the money its sheet shows it was paid that the ledger
     may not count (:func:`received_in`)."""
-    agreed = shown is None
+    agreed, received = shown is None, received or {}
 
     def unheld(uav: int, contract: int, adopting: bool = False) -> bool:
         if ledger.may_hold(uav, contract, adopting) or agreed:
@@ -399,9 +399,9 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
                 found.append(Breach(bidder, 'offered a swap of a contract it does not hold',
                                     sheet.auction, (sheet,)))
                 break
-            # Money is checked however records differ: a record that may have missed a
-            # receipt (its member abandoned that round) no longer tells the money at all.
-            paid = (received or {}).get(bidder, 0.0)
+            # Money is checked however records differ: what the record may have missed
+            # the sheet shows (``received``), or the record no longer tells (None).
+            paid = received.get(bidder, 0.0)
             if o.seller not in trust and not ledger.can_pay(bidder, o.price - paid):
                 found.append(Breach(bidder, 'offered more money than it has', sheet.auction,
                                     (sheet,)))
@@ -512,12 +512,12 @@ def received_in(judge: Judge, r: Round) -> dict[int, float]:
         counted = set()
         for text in sheet.received:
             m = judge.unwrap(text, judge.dropped, 'sale shown in a bid sheet')
-            if not isinstance(m, Ack) or not m.accepted or m.auctioneer != uav \
-                    or m.winner == uav or slot(m) in counted \
-                    or parse_auction(m.auction)[0] < judge.since:
+            key = slot(m) if isinstance(m, Ack) else None
+            if key is None or not m.accepted or m.auctioneer != uav or m.winner == uav \
+                    or key in counted or parse_auction(m.auction)[0] < judge.since:
                 continue
-            counted.add(slot(m))
-            known = judge.heard.get(slot(m))
+            counted.add(key)
+            known = judge.heard.get(key)
             judge.note(m, text)
             judge.ledger.hear(m)
             if known is None or known[0] != m:

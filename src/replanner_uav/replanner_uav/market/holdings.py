@@ -176,9 +176,9 @@ class Holdings:
             self.proofs[award.swap] = tuple(dict.fromkeys((wire, *versions)))
         return award
 
-    def shown_sales(self) -> tuple[str, ...]:
-        """The acceptances of its sales since its last bid sheet, for the next (see
-        ``receipts``)."""
+    def take_receipts(self) -> tuple[str, ...]:
+        """The acceptances of its sales since its last bid sheet, handed to the sheet being
+        made (see ``receipts``), which shows each once."""
         shown = tuple(sorted(self.receipts.values()))
         self.receipts.clear()
         return shown
