@@ -1138,3 +1138,24 @@ def test_an_award_of_a_session_forgotten_gets_no_new_answer(n, pois, seed):
         bus.deliver(0)
     assert answers == [] and honest_convicted(agents, set()) == []
     assert winner.dropped['award of a session this UAV no longer keeps'] == 1
+
+
+def test_a_round_abandoned_before_any_sheet_forgets_no_money():
+    """Found by an independent tester: a loss told to every member while all were still
+    announcing their first round (no sheet sent, so nobody could match that round) made
+    each forget every member's money for the mission, and a liar then bid money it did
+    not have, uncaught. A member forgets money at an abandoned round only once it sent
+    its sheet: here the liar is caught."""
+    from replanner_uav.adversary import PAYS_ANYWAY, MarketMachine
+    state = MarketMachine()
+    state.start(n_uavs=4, n_pois=6, seed=2, k=1, priced=False, roll=False, lost_first=None,
+                told_first=set(), blind=set(), capital=47.000000049, liar=(0, PAYS_ANYWAY))
+    state.crash(u=3)
+    for uav in (0, 1, 2):
+        state.tell(who=uav, jump=True)
+    assert all(v is not None for a in state.agents[1:3] for v in a.ledger.capital.values())
+    for _ in range(30):
+        state.flow(n=300)
+    state.market_invariants()
+    assert all(a.breaches.get(0) and a.breaches[0].offence == 'offered more money than it has'
+               for a in state.agents[1:3])
