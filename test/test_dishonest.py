@@ -6,26 +6,41 @@ from dataclasses import replace
 
 import pytest
 
-from replanner_uav.adversary import (ACCEPTS_FOR_THE_SELLER, EQUIVOCATES, ESCAPES, LIES, NOT_CAUGHT, TOUR_ONLY, ScriptedBus,
-                                     make_market, offence)
+from replanner_uav.adversary import (ACCEPTS_FOR_THE_SELLER, EQUIVOCATES, ESCAPES, LIES, NOT_CAUGHT,
+                                     SPLITS_A_TRADE, SWAPS_TWICE, TOUR_ONLY, ScriptedBus, make_market,
+                                     offence)
 from replanner_uav.invariants import honest_convicted, money_problems
 from replanner_uav.config import MarketConfig
+from replanner_uav.market.acceptances import TWICE
 from replanner_uav.invariants import double_holdings, two_trades_in_a_round
 
 PRICED = MarketConfig(offer_timeout=5.0, retry_interval=1.0)
 LIMIT = 200_000
 
 
-BEHAVIOURS = {lie: how for lie, how in LIES.items() if not lie.startswith(ACCEPTS_FOR_THE_SELLER)}
+SWAPPING = replace(PRICED, capital=3.14)
+"""Contracts rebalanced with capitals too small for a sale to clear: swaps do."""
+LIE_CONFIGS = {'offered a contract again before a trade': PRICED}
+"""The lies that show only where prices are set."""
+BEHAVIOURS = {lie: how for lie, how in LIES.items()
+              if not lie.startswith(ACCEPTS_FOR_THE_SELLER) and lie != TWICE}
 """The lies every honest member catches alike (same breach, same evidence); the seller
-of an award whose acceptance only it got catches that liar otherwise than the rest."""
+of an award whose acceptance only it got catches that liar otherwise than the rest, and a
+winner that accepts two awards of a round in what it signs, and neither in its own state,
+is caught for that or for what it then offers, whichever shows first."""
+
+
+STALLED = 20
+"""Clock steps with nothing in flight and every honest member waiting for the liar alone,
+after which the world counts it lost: a member silent in the market stalls it
+(docs/market.md, section 12), as the adversary's state machine also has it."""
 
 
 def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES):
     """The liar among honest members on a bus that delivers everything, oldest first. Once
-    every honest member caught it (and told the world), the world counts it lost: its
-    signed notice reaches one honest member per step, the lowest first (each learns at its
-    own time), as the world's ticks would."""
+    every honest member caught it (and told the world), or it stalled them (``STALLED``),
+    the world counts it lost: its signed notice reaches one honest member per step, the
+    lowest first (each learns at its own time), as the world's ticks would."""
     bus = ScriptedBus()
     agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
     liar = agents[seed % n]
@@ -35,10 +50,15 @@ def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES):
         agent.begin(0, range(n), 0.0, [1] * pois)
     honest = [a for a in agents if a is not liar]
     told: list = []
+    stalled = 0
     for _ in range(limit):
         if not any(a.active for a in honest):
             break
-        if len(told) < len(honest) and all(liar.uav in a.breaches for a in honest):
+        if not bus.inflight and stalled <= STALLED:
+            stalled = stalled + 1 if all(a.rounds.waiting_for() <= {liar.uav}
+                                         for a in honest if a.active) else 0
+        if len(told) < len(honest) and (stalled > STALLED
+                                        or all(liar.uav in a.breaches for a in honest)):
             agent = honest[len(told)]
             agent.lose([liar.uav], bus.now, view=1)
             told.append(agent.uav)
@@ -151,12 +171,14 @@ def test_a_purchase_is_confirmed_by_the_next_sheets_and_voided_by_another_versio
         assert purchases.named() == (text,) and contract in buyer.wallet.contracts
     buy()
     purchases.sheets_in({other.uav: sheet()})
+    purchases.confirm(buyer.session, {other.uav: sheet()})
     assert buyer.wallet.unconfirmed == {} and contract in buyer.wallet.contracts
     assert buyer.wallet.capital == capital - 1.5 and not purchases.voided
     buyer.wallet.contracts.pop(contract)
     buyer.wallet.capital = capital
     buy()
     purchases.sheets_in({other.uav: sheet(other.rounds.judge.text_of(theirs))})
+    purchases.confirm(buyer.session, {})
     assert contract not in buyer.wallet.contracts and buyer.wallet.capital == capital
     assert buyer.wallet.unconfirmed == {} and purchases.voided == {contract}
     assert (seller.uav in buyer.breaches) == noted
@@ -179,11 +201,33 @@ def test_a_sheet_naming_a_purchase_that_is_not_its_senders_voids_nothing():
                          'verify'] == 1
 
 
+def nothing_lost_for_the_honest(honest, pois, certain=True):
+    """Every contract not the liar's is held once by the honest members, and every ledger
+    names its holder; it is the only one a ledger names (with ``certain``: what the liar
+    signed leaves none open), unless the world left the liar out mid-trade (a seller whose
+    winner is lost may have taken the contract back before it heard the answer: the ledger
+    keeps both possible). Money moves only between honest
+    members once the liar is out, and the session's rounds are within the bound a stage's
+    trades imply, whatever the liar."""
+    held = [(c, a.uav) for a in honest for c in {*a.wallet.contracts, *a.trust, *a.escrow}]
+    holder = dict(held)
+    assert len(holder) == len(held)
+    assert all(holder[c] in a.ledger.holders[c] for a in honest for c in holder)
+    if certain and all(a.session.view == 0 for a in honest):
+        assert all(len(a.ledger.holders[c]) == 1 for a in honest for c in holder)
+    assert not any(a.escrow for a in honest)
+    assert all(a.wallet.capital >= 0 for a in honest)
+    trades = sum(a.trades + a.placements for a in honest)
+    contracts = pois
+    rounds = max(a.rounds.played for a in honest)
+    assert rounds <= 2 * (trades + 1) * (contracts + 1), (rounds, trades)
+
+
 @pytest.mark.parametrize('behaviour', sorted(BEHAVIOURS))
 def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
     caught = 0
     for n, pois, seed in CASES:
-        config = PRICED if behaviour == 'offered a contract again before a trade' else TOUR_ONLY
+        config = LIE_CONFIGS.get(behaviour, TOUR_ONLY)
         agents, liar, honest = run_with_liar(behaviour, n, pois, seed, config)
         assert not any(a.active for a in honest), [a.progress for a in honest]
         verdicts = {a.uav: a.breaches.get(liar.uav) for a in honest}
@@ -198,27 +242,40 @@ def test_every_honest_member_catches_the_liar_and_loses_nothing(behaviour):
             evidence = {b.evidence for b in verdicts.values()}
             assert len(evidence) == 1 and all(m.sender == liar.uav or m.sender in verdicts
                                               for m in next(iter(evidence)))
-        # Nothing lost for the honest: every contract not the liar's is held once by them,
-        # and every ledger names its holder; it is the only one a ledger names, unless the
-        # world left the liar out mid-trade (a seller whose winner is lost may have taken
-        # the contract back before it heard the answer: the ledger keeps both possible).
-        held = [(c, a.uav) for a in honest for c in {*a.wallet.contracts, *a.trust, *a.escrow}]
-        holder = dict(held)
-        assert len(holder) == len(held)
-        assert all(holder[c] in a.ledger.holders[c] for a in honest for c in holder)
-        if all(a.session.view == 0 for a in honest):
-            assert all(len(a.ledger.holders[c]) == 1 for a in honest for c in holder)
-        assert not any(a.escrow for a in honest)
-        # Money only moves between honest members once the liar is out.
-        assert all(a.wallet.capital >= 0 for a in honest)
-        # The session's rounds: within the bound a stage's trades imply, whatever the liar.
-        trades = sum(a.trades + a.placements for a in honest)
-        contracts = pois
-        rounds = max(a.rounds.played for a in honest)
-        assert rounds <= 2 * (trades + 1) * (contracts + 1), (rounds, trades)
+        nothing_lost_for_the_honest(honest, pois)
     if behaviour in NOT_CAUGHT | ESCAPES:
         return
     assert caught >= len(CASES) // 2, caught
+
+
+@pytest.mark.parametrize('lie', [SWAPS_TWICE, TWICE, SPLITS_A_TRADE])
+def test_a_contract_a_liar_gives_twice_in_one_round_stays_with_one_holder(lie):
+    """Found by an independent tester (2026-12-22, seeds 1, 3 and 8 of 3 UAVs and 4 POIs,
+    capital 3.14): a liar offers one contract of its own as a swap to two sellers of a
+    round and signs each an acceptance (the seller alone, or everyone), so both honest
+    sellers took it; or (found since) it signs a seller alone an acceptance of a swap and
+    sells the contract it gave to another member in the same round. A swap taken is shown
+    in its seller's bid sheets while it holds the contract (``Bids.received``); at the next
+    sheets, a seller whose winner signed another acceptance of the round voids its swap, a
+    buyer whose seller signed one voids its purchase, and every member catches a winner
+    that signed two. After every delivery no contract is held twice among the honest; the
+    liar is caught by every honest member or by none (once the relays of the last round
+    are in), and the honest lose nothing (the ledgers keep open what the liar's answers
+    leave open)."""
+    voids = caught = 0
+    for (n, pois, seed), config in [((3, 4, s), SWAPPING) for s in range(10)] + \
+            [(case, config) for case in CASES for config in (SWAPPING, PRICED)]:
+        agents, liar, honest = run_with_liar(lie, n, pois, seed, config)
+        assert not any(a.active for a in honest), [a.progress for a in honest]
+        while liar.bus.inflight:        # the relays of the last round
+            liar.bus.deliver(0)
+        assert all(set(a.breaches) <= {liar.uav} for a in honest)
+        found = [a.breaches.get(liar.uav) for a in honest]
+        assert all(found) or not any(found), found
+        caught += all(found)
+        voids += sum(e.endswith(' is void') for a in honest for _, e in a.events)
+        nothing_lost_for_the_honest(honest, pois, certain=False)
+    assert voids >= 5 and caught >= 10, (voids, caught)
 
 
 def test_an_honest_bid_of_all_its_capital_is_one_it_can_pay():
@@ -610,7 +667,9 @@ def test_two_versions_of_an_award_to_the_same_winner_leave_its_purchase_standing
         judge.note(version)
         buyer.rounds.purchases.proven()
     assert seller.uav in buyer.breaches and not buyer.rounds.purchases.voided
-    buyer.rounds.purchases.sheets_in({other.uav: Bids(f'0:{3 + other.uav}', other.uav, ())})
+    sheets = {other.uav: Bids(f'0:{3 + other.uav}', other.uav, ())}
+    buyer.rounds.purchases.sheets_in(sheets)
+    buyer.rounds.purchases.confirm(buyer.session, sheets)
     assert contract in buyer.wallet.contracts and buyer.wallet.unconfirmed == {}
 
 
@@ -1159,3 +1218,27 @@ def test_a_round_abandoned_before_any_sheet_forgets_no_money():
     state.market_invariants()
     assert all(a.breaches.get(0) and a.breaches[0].offence == 'offered more money than it has'
                for a in state.agents[1:3])
+
+
+def test_an_implied_announcement_convicts_nobody():
+    """Found while testing a winner that signs acceptances of awards its matching leaves
+    out (naming another matching), to everyone: the seller settled the sale, and the
+    announcement every member implied for it next (its full one: it was in no trade of
+    the matching) still named the contract sold, which the record gave the winner; every
+    member convicted that honest seller of offering what it does not hold. An implied
+    announcement is signed by nobody: it is no evidence (its lots were checked when it was
+    sent, and a lot its seller no longer holds gets no award)."""
+    from replanner_msgs_py.messages import Announce, Bids, Lot
+    from replanner_uav.market.conduct import offer_breaches
+    from replanner_uav.market.ledger import Ledger
+    from replanner_uav.market.rounds import Round, Session
+    ledger = Ledger(3, [0, 1, 2], 100.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    s = Session(0, set(range(3)), (1, 1, 1))
+    r = Round(1, 0, frozenset(range(3)))
+    told = Announce('0:4', 0, 4, 1, (Lot(1, 1), Lot(2, 2)))        # 2 went to UAV 2
+    r.announces = {1: told}
+    r.sheets = {u: Bids(f'0:{3 + u}', u, ()) for u in range(3)}
+    assert [b.uav for b in offer_breaches(ledger, s, r, None)] == [1]
+    r.implied = {1: told}
+    assert offer_breaches(ledger, s, r, None) == []

@@ -22,14 +22,15 @@ from hypothesis import strategies as st
 from hypothesis.stateful import (RuleBasedStateMachine, initialize, invariant, precondition,
                                  rule)
 
-from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Lot, Message, Nudge, auction_id,
-                                        is_for)
+from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Lot, Message, Nudge, Offer,
+                                        auction_id, is_for)
 from replanner_world.reward import RewardConfig
 
 from .config import MarketConfig
 from .invariants import (double_holdings, honest_convicted, money_problems, stale_implied,
                          two_trades_in_a_round, unconfirmed_beyond_one)
 from .market import Holdings, LocalBus, MarketAgent, initial_deal
+from .market.acceptances import TWICE
 from .market.conduct import EQUIVOCATED, REFUSED_UNHELD
 from .qtable import Legs
 from .tour import CostModel, Tour, TourValuer
@@ -149,6 +150,28 @@ def accepts_for_the_seller_only(matching: str | None):
             if isinstance(m, Ack) and not m.accepted and receiver == m.auctioneer:
                 return replace(m, accepted=True, matching=m.matching if matching is None
                                else matching)
+            return m
+        return lie
+    return lies
+
+
+def swaps_one_contract_twice(to_all: bool):
+    """Its rebalancing sheets offer every other seller's lot a swap of one contract of its
+    own and all its money on top, saying it then finishes at once, and it accepts every award to it, which it
+    refuses in its own state: in the copy to the seller only (``to_all`` False), or to
+    everyone. Two sellers of a round may so each take that contract (section 7)."""
+    def lies(liar, agents):
+        def lie(m, receiver):
+            own = sorted(liar.wallet.contracts)
+            s = liar.session
+            if isinstance(m, Bids) and own and s and s.stage == 1 and s.round.sheets:
+                poi, price = liar.contract_pois[own[0]], liar.rounds.bidder._affordable(1e9)
+                return replace(m, offers=tuple(
+                    Offer(u, lot.contract, price, own[0], 1.0, 1.0)
+                    for u, a in sorted(s.round.announces.items()) if u != liar.uav
+                    and not a.trust for lot in a.lots if lot.poi != poi))
+            if isinstance(m, Ack) and not m.accepted and (to_all or receiver == m.auctioneer):
+                return replace(m, accepted=True, matching='not the matching')
             return m
         return lie
     return lies
@@ -275,6 +298,9 @@ ACCEPTS_FOR_THE_SELLER = 'signed, for its seller only, an acceptance of an award
 SPLITS_A_TRADE = ACCEPTS_FOR_THE_SELLER + ', naming another matching'
 LIES[ACCEPTS_FOR_THE_SELLER] = accepts_for_the_seller_only(None)
 LIES[SPLITS_A_TRADE] = accepts_for_the_seller_only('not the matching')
+SWAPS_TWICE = ACCEPTS_FOR_THE_SELLER + ', giving one contract in two swaps'
+LIES[SWAPS_TWICE] = swaps_one_contract_twice(to_all=False)
+LIES[TWICE] = swaps_one_contract_twice(to_all=True)
 """What a lying member does, by name: each returns how it alters what it sends
 (``forge(message, receiver)``), or None if it changes its own conduct."""
 OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES, SELLS_TWICE: EQUIVOCATES,

@@ -32,14 +32,22 @@ def live_markets(agents, dead, alive) -> list:
 
 
 def double_holdings(markets) -> list[str]:
-    """Contracts two UAVs hold. The unconfirmed purchases of one auction are one holding:
-    a seller that signed two awards of a lot made two members accept, and the next round's
-    bid sheets void every one of them but, at most, one (docs/market.md, section 7)."""
+    """Contracts two UAVs hold. What one member gave in one round, as a seller not yet
+    confirmed or as the winner of a swap, is one holding: a liar that signed two awards of
+    a lot, or accepted an award and sold the contract it gave, or gave one contract in two
+    swaps, made two honest members take it, and the next bid sheets void every one of
+    those trades but, at most, one (docs/market.md, section 7)."""
     owners = defaultdict(dict)
     for market in markets:
-        bought = {a.contract: auction for auction, (a, _) in market.wallet.unconfirmed.items()}
+        def traded(auction, party):     # what ``party`` gave in a round
+            session, turn = parse_auction(auction)
+            return 'from', party, session, turn // market.n_uavs
+        bought = {a.contract: traded(auction, a.seller)
+                  for auction, (a, _) in market.wallet.unconfirmed.items()}
+        bought.update({c: traded(a.auction, a.winner)
+                       for c, (a, _) in market.wallet.taken.items() if a.swap == c})
         for contract in {*market.wallet.contracts, *market.trust}:
-            holding = ('bought', bought[contract]) if contract in bought else market.uav
+            holding = bought.get(contract, market.uav)
             owners[contract].setdefault(holding, []).append(market.uav)
     return [f'contract {c} held by UAVs {sorted(u for us in h.values() for u in us)}'
             for c, h in sorted(owners.items()) if len(h) > 1]

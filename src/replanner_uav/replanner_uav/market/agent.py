@@ -314,9 +314,10 @@ class MarketAgent:
         if slot == self.uav:
             self.journal.send(Announce(m.auction, session, index * self.n_uavs + slot,
                                        self.uav, view=view))
-            # Its unconfirmed purchases too: the peer's sheets confirm its own by them.
+            # Its unconfirmed trades too: the peer's sheets confirm its own by them.
             self.journal.send(Bids(m.auction, self.uav, (), view,
-                                   bought=self.rounds.purchases.named()))
+                                   bought=self.rounds.purchases.named(),
+                                   received=self.holdings.shown_receipts()))
         elif slot == m.uav and s.roll and index == self.terms.first_round(view):
             self.journal.send(Claim(m.auction, self.uav, slot, self.holdings.answers_for(),
                                     view))

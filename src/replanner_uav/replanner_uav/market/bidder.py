@@ -23,8 +23,9 @@ class Bidder:
         """This UAV's offers for the lots of every other seller of the round but those it
         ``caught`` breaking the rules (kept in ``r.offers`` for checking the awards), naming
         the digest of its ``ledger``, its unconfirmed purchases (``bought``) and how it came
-        by what it offers (its lots and its swaps' contracts, where it bought them), and its
-        sales since its last sheet."""
+        by what it offers (its lots and its swaps' contracts, where it bought them), and the
+        acceptances of its sales since its last sheet and of its swaps not yet confirmed
+        (:meth:`Holdings.shown_receipts`)."""
         offers = [self._offer(s, r, a, lot) for u, a in sorted(selling.items())
                   if u != self.terms.uav and u not in caught for lot in a.lots]
         offers = tuple(o for o in offers if o is not None)

@@ -13,6 +13,7 @@ from replanner_msgs_py.messages import (TYPE_NAMES, Ack, Announce, Award, Bids, 
                                         parse_auction, slot)
 from replanner_msgs_py.schema import InputError
 
+from .acceptances import Acceptances
 from .checks import Terms, form_problem, message_problem
 from .handshake import answers
 from .journal import Journal
@@ -78,6 +79,8 @@ class Judge:
         """The first two versions of each slot in ``equivocated``, as signed."""
         self.since = 0
         """The oldest session whose messages this UAV keeps (and compares)."""
+        self.acceptances = Acceptances(terms.n_uavs)
+        """The acceptances of the slots in ``heard``, by winner and round."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -93,8 +96,13 @@ class Judge:
         if key not in self.heard and not self._room(message.sender, key):
             return
         known, known_wire = self.heard.setdefault(key, (message, wire))
-        if known == message:
-            return
+        if known != message:
+            self._two_versions(key, known, known_wire, message, wire)
+        if isinstance(message, Ack) and message.accepted:
+            self._accepted(message, wire)
+
+    def _two_versions(self, key: tuple, known: Message, known_wire: str, message: Message,
+                      wire: str) -> None:
         relayed = key in self.equivocated
         self.equivocated.setdefault(key, set()).update(
             getattr(m, 'winner', None) for m in (known, message))
@@ -105,6 +113,18 @@ class Judge:
         session, turn = parse_auction(message.auction)
         self.versions[key] = (self._text(known, known_wire), self._text(message, wire))
         self._relay(session, turn // self.terms.n_uavs, self.versions[key])
+
+    def _accepted(self, ack: Ack, wire: str) -> None:
+        """An acceptance (whatever else its winner signed for its slot): a second of its
+        winner's in the round convicts it, and this UAV relays both (the sellers void the
+        swaps they took by them: section 7)."""
+        breach = self.acceptances.add(ack, wire)
+        if breach is not None:
+            self._convict([breach])
+            texts = [self._text(m, w) for m, w in
+                     (*self.acceptances.others(ack.winner, ack.auction), (ack, wire))]
+            session, turn = parse_auction(ack.auction)
+            self._relay(session, turn // self.terms.n_uavs, texts)
 
     def _room(self, sender: int, key: tuple) -> bool:
         """Room for a new slot of ``sender``'s: each member's slots are bounded; when its
@@ -118,6 +138,7 @@ class Judge:
                 return False
             heapq.heappop(kept)
             del self.heard[farthest[2]]
+            self.acceptances.drop(farthest[2])
         heapq.heappush(kept, (-where[0], -where[1], key))
         return True
 
@@ -133,25 +154,8 @@ class Judge:
                     self.ledger.hear(relayed)
 
     def unwrap(self, text: str, dropped, what: str) -> Message | None:
-        """A message another member passes on as its sender signed it: verified against the
-        roster (``verify``, None in a swarm that does not sign), of this mission
-        (``epoch``), with the checks any message gets; None (dropped and counted, as
-        ``what``) otherwise. A relay inside one is not checked further."""
-        try:
-            envelope = decode(text, self.verify)
-        except InputError:
-            dropped[f'{what} message that does not decode or verify'] += 1
-            return None
-        message = envelope.message
-        if envelope.signed and self.epoch is not None and envelope.epoch != self.epoch:
-            dropped[f'{what} message of another mission'] += 1
-            return None
-        problem = '' if isinstance(message, Evidence) else \
-            message_problem(self.terms, message) or form_problem(self.terms, message)
-        if problem:
-            dropped[f'{what} {problem}'] += 1
-            return None
-        return message
+        """A message another member passes on (:func:`unwrap`), by this UAV's roster."""
+        return unwrap(self.terms, self.verify, self.epoch, text, dropped, what)
 
     def relay_round(self, session: int, index: int, kinds) -> None:
         """Relay, as signed, the messages of ``kinds`` of round ``index`` this UAV heard
@@ -192,6 +196,7 @@ class Judge:
         self.equivocated = {k: w for k, w in self.equivocated.items()
                             if parse_auction(k[1])[0] >= session}
         self.versions = {k: v for k, v in self.versions.items() if k in self.equivocated}
+        self.acceptances.forget_before(session)
         for sender, kept in self.slots.items():
             self.slots[sender] = [k for k in kept if -k[0] >= session]
             heapq.heapify(self.slots[sender])
@@ -225,21 +230,19 @@ class Judge:
         waiting = {Phase.COLLECT: 'bids', Phase.AWARDS: 'award'}.get(r.phase, '')
         return waiting, self.decided.get((s.id, r.index, waiting), '')
 
-    @staticmethod
-    def answered(previous: Round | None, r: Round) -> str:
-        """The digest of the answers to the last round's awards, which this UAV's sheet
-        names ('' in a view's first round)."""
-        if previous is None or previous.view != r.view or previous.matched is None:
-            return ''
-        return heard_digest({u: a for u, a in previous.acks.items() if u in previous.awarding})
-
     def nudged(self, m, session: int, index: int) -> None:
         """A member waits for this UAV's sheet or award of a round, having decided it on
         messages whose digest it names: if this UAV decided that part otherwise, relay
-        what it decided by (it waits for what this UAV will never send)."""
+        what it decided by (it waits for what this UAV will never send): the round's
+        announcements and the last round's answers, or the round's sheets."""
         mine = self.decided.get((session, index, m.waiting))
-        if mine is not None and mine != m.heard:
-            self.relay_round(session, index, (Announce,) if m.waiting == 'bids' else (Bids,))
+        if mine is not None and mine != m.heard and m.waiting == 'bids':
+            self.relay_round(session, index, (Announce,))
+            # and the answers the implied announcements follow from (a winner may have
+            # signed two: then the members tell two rounds with and without a trade)
+            self.relay_round(session, index - 1, (Award, Ack))
+        elif mine is not None and mine != m.heard:
+            self.relay_round(session, index, (Bids,))
 
     def matched(self, s: Session, r: Round) -> None:
         """This UAV matched the round: the digest its answers name, kept to compare with
@@ -339,9 +342,40 @@ class Judge:
                                            f'{breach.auction}); trading without it'))
 
 
+def unwrap(terms: Terms, verify, epoch: int | None, text: str, dropped,
+       what: str) -> Message | None:
+    """A message another member passes on as its sender signed it: verified against the
+    roster (``verify``, None in a swarm that does not sign), of this mission (``epoch``),
+    with the checks any message gets; None (dropped and counted, as ``what``) otherwise.
+    A relay inside one is not checked further."""
+    try:
+        envelope = decode(text, verify)
+    except InputError:
+        dropped[f'{what} message that does not decode or verify'] += 1
+        return None
+    message = envelope.message
+    if envelope.signed and epoch is not None and envelope.epoch != epoch:
+        dropped[f'{what} message of another mission'] += 1
+        return None
+    problem = '' if isinstance(message, Evidence) else \
+        message_problem(terms, message) or form_problem(terms, message)
+    if problem:
+        dropped[f'{what} {problem}'] += 1
+        return None
+    return message
+
+
 def heard_digest(messages: dict) -> str:
     """What a member names of the messages of a round it decided by (sender -> message)."""
     return digest(sorted(messages.items()))
+
+
+def answers_digest(previous: Round | None, r: Round) -> str:
+    """The digest of the answers to the last round's awards, which a member's sheet names
+    ('' in a view's first round)."""
+    if previous is None or previous.view != r.view or previous.matched is None:
+        return ''
+    return heard_digest({u: a for u, a in previous.acks.items() if u in previous.awarding})
 
 
 def digest(items) -> str:
@@ -383,6 +417,8 @@ def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,
         return not (adopting or ledger.adopted.get(contract) == uav or shown(uav, contract))
     found = []
     for uav, a in sorted(r.announces.items()):
+        if uav in r.implied:
+            continue    # signed by nobody: a sale its matching left out may have moved a lot
         for lot in a.lots:
             if unheld(uav, lot.contract, adopting=uav == adopter and a.trust):
                 found.append(Breach(uav, 'offered a contract it does not hold', a.auction,
@@ -478,13 +514,18 @@ def shown_in(judge: Judge, r: Round):
     shown is compared with the one the judge holds for its slot (a winner that signed two
     answers is caught); or an award to the member of a swap that gave the contract away,
     another version of which names another winner (the member voided that purchase, and
-    has the contract back: section 7)."""
+    has the contract back: section 7); or an acceptance, signed by its winner, of the
+    member's sale of it, when that winner accepted another award of the round (the member
+    voided the swap it took, and has the contract back)."""
     def refused(award: Award) -> bool:      # a winner answers an auction once
         known = judge.heard.get((TYPE_NAMES[Ack], award.auction, award.winner))
         return known is not None and not known[0].accepted
 
     def voided(award: Award, uav: int) -> bool:    # another version names another winner
         return bool(judge.equivocated.get(slot(award), set()) - {uav, award.seller, None})
+
+    def twice(ack: Ack) -> bool:        # its winner accepted another award of the round
+        return bool(judge.acceptances.others(ack.winner, ack.auction))
 
     def shown(uav: int, contract: int) -> bool:
         messages = []
@@ -495,6 +536,7 @@ def shown_in(judge: Judge, r: Round):
                 messages.append(m)
         return any(_shows(m, uav, contract) and not (isinstance(m, Award) and refused(m))
                    or isinstance(m, Award) and _gave(m, uav, contract) and voided(m, uav)
+                   or isinstance(m, Ack) and _sold(m, uav, contract) and twice(m)
                    for m in messages)
     return shown
 
@@ -520,8 +562,10 @@ def received_in(judge: Judge, r: Round) -> dict[int, float]:
             known = judge.heard.get(key)
             judge.note(m, text)
             judge.ledger.hear(m)
-            if known is None or known[0] != m:
-                paid[uav] = paid.get(uav, 0.0) + m.price
+            # Its own answers the judge's UAV knows; a price the seller paid on top of a
+            # swap, a record that missed it counts in its favour.
+            if (known is None or known[0] != m) and m.winner != judge.terms.uav:
+                paid[uav] = paid.get(uav, 0.0) + max(m.price, 0.0)
     return paid
 
 
@@ -533,6 +577,13 @@ def _shows(m: Message | None, uav: int, contract: int) -> bool:
     if isinstance(m, Ack) and m.auctioneer == uav and m.winner != uav:
         return m.swap == contract if m.accepted else m.contract == contract
     return False
+
+
+def _sold(ack: Ack, uav: int, contract: int) -> bool:
+    """In ``ack`` (signed by another member), ``uav``'s sale of ``contract`` was accepted:
+    it has it back if it voided the swap it took by it."""
+    return ack.accepted and (ack.auctioneer, ack.contract) == (uav, contract) \
+        and ack.winner != uav
 
 
 def _gave(award: Award, uav: int, contract: int) -> bool:

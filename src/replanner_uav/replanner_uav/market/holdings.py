@@ -53,6 +53,19 @@ class Holdings:
         """Its purchases not yet confirmed, by auction, each with the award's wire text as
         its seller signed it: held like its own, until the next round whose every bid
         sheet it has seen confirms or voids them (docs/market.md, section 7)."""
+        self.intakes: dict[str, tuple[Award, str]] = {}
+        """Its swaps not yet confirmed (the contracts it took as a seller), by auction, each
+        with the acceptance as its winner signed it: held like its own, until the next
+        round whose every bid sheet it has seen confirms or voids them (section 7)."""
+        self.taken: dict[int, tuple[Award, str]] = {}
+        """Contract -> the award of the swap it took the contract in, with the acceptance as
+        its winner signed it: its bid sheets show that while it holds the contract (a member
+        that bought the contract from that winner in the same round voids its purchase by
+        it: section 7)."""
+        self.reclaimed: dict[int, tuple[str, ...]] = {}
+        """Contract -> the acceptances, as their winner signed them, that voided the swap
+        it had sold it in: its bid sheets show them while it holds the contract (a member
+        that never saw them would take the winner for its holder, and might buy it)."""
         self.proofs: dict[int, tuple[str, ...]] = {}
         """Contract -> the signed messages that show how it came by it or kept it, where
         it bought it, took it in a swap, had its award of it refused, or had it back from a
@@ -113,6 +126,9 @@ class Holdings:
         self.trust.clear()
         self.escrow.clear()
         self.unconfirmed.clear()
+        self.intakes.clear()
+        self.taken.clear()
+        self.reclaimed.clear()
         self.proofs.clear()
         self.receipts.clear()
 
@@ -135,6 +151,7 @@ class Holdings:
         contract comes in (a placement in trust is for nothing; ``wire``: the acceptance
         as its winner signed it)."""
         poi = self.escrow.pop(award.contract)
+        self.taken.pop(award.contract, None)
         if award.trust:
             return
         self.capital += award.price
@@ -145,6 +162,8 @@ class Holdings:
         if award.swap is not None:
             self._own(award.swap, swap_poi)
             self.proofs[award.swap] = (wire,)
+            self.intakes[award.auction] = (award, wire)
+            self.taken[award.swap] = (award, wire)
 
     def buy(self, award: Award, poi: int, quote, bid: bool, wire: str = '') -> None:
         """It accepted an award: it takes the contract (where it bid for it), pays, and
@@ -176,10 +195,39 @@ class Holdings:
             self.proofs[award.swap] = tuple(dict.fromkeys((wire, *versions)))
         return award
 
+    def void_intake(self, auction: str, poi: int, versions=()) -> Award:
+        """An unconfirmed swap whose winner signed another member an acceptance of the same
+        round, which may give that member the same contract: undone as if refused. The
+        swap's contract goes, the contract sold and the price come back (``poi``: the
+        contract sold's; ``versions``: the winner's acceptances that show why)."""
+        award, wire = self.intakes.pop(auction)
+        swap_poi = self.contracts.pop(award.swap, None)
+        if swap_poi is not None:
+            self._tour_without(swap_poi)
+        self.proofs.pop(award.swap, None)
+        self.taken.pop(award.swap, None)
+        self._own(award.contract, poi)
+        self.proofs[award.contract] = self.reclaimed[award.contract] = \
+            tuple(dict.fromkeys((wire, *versions)))
+        self.capital -= award.price
+        self.received.pop(auction, None)
+        self.receipts.pop(auction, None)
+        return award
+
+    def shown_receipts(self) -> tuple[str, ...]:
+        """The acceptances a bid sheet shows: of its sales since its last sheet (see
+        ``receipts``), and, while it holds the contract, of the swap it took it in (see
+        ``taken``) and of those that voided the swap it had sold it in (``reclaimed``)."""
+        held = self.answers_for()
+        return tuple(sorted({*self.receipts.values(),
+                             *(wire for c, (_, wire) in self.taken.items() if c in held and wire),
+                             *(t for c, texts in self.reclaimed.items() if c in held
+                               for t in texts)}))
+
     def take_receipts(self) -> tuple[str, ...]:
-        """The acceptances of its sales since its last bid sheet, handed to the sheet being
-        made (see ``receipts``), which shows each once."""
-        shown = tuple(sorted(self.receipts.values()))
+        """What the bid sheet being made shows (:meth:`shown_receipts`); the sales are then
+        shown, and the next sheet shows them no more."""
+        shown = self.shown_receipts()
         self.receipts.clear()
         return shown
 

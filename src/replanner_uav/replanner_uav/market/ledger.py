@@ -13,9 +13,9 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 
-from replanner_msgs_py.messages import Ack, Award, Message, parse_auction
+from replanner_msgs_py.messages import Ack, Award, Message
 
-from .handshake import answers
+from .trades import Trades
 
 NOBODY = -1
 """A possible "holder" of a contract that may be held by no live UAV (an orphan)."""
@@ -61,18 +61,8 @@ class Ledger:
         party may leave the contract with nobody (see :meth:`_unsure`)."""
         self.lost: set[int] = set()
         """UAVs the world counted lost during the current session."""
-        self.awards: dict[str, list[Award]] = {}
-        self.acks: dict[str, list[Ack]] = {}
-        """The awards and answers heard in the latest sessions, by auction (every version
-        a seller signed): a trade is entered once both are heard, in whatever order,
-        however late."""
-        self.traded: dict[str, list[Award]] = {}
-        """The trades entered for each auction of the latest sessions (two: a seller
-        signed two awards of one lot, and both winners accepted)."""
-        self.since = 0
-        """The oldest session whose awards and answers the ledger keeps: one of an older
-        session it entered then, or never will (a replay of an old trade would enter it
-        again)."""
+        self.trades = Trades(self)
+        """The awards and answers heard, entered here once both halves are in."""
         self.breaches: dict[int, Breach] = {}
         """The members caught, with the first breach found (they are out for the mission)."""
 
@@ -195,81 +185,28 @@ class Ledger:
             self.trusted.add(contract)
 
     def hear(self, message: Award | Ack) -> None:
-        """An award or an answer (heard, sent, or relayed): the trade is entered once both
-        are in. Never one a member makes with itself (any trade but that needs the
-        winner's signed consent, which an honest winner gives only to the award its
-        matching gives it). A seller that signed two awards of one lot may have sold it
-        twice; each winner pays once for an auction, however many versions it answers."""
-        if parse_auction(message.auction)[0] < self.since:
-            return
-        kept = (self.awards if isinstance(message, Award) else self.acks).setdefault(
-            message.auction, [])
-        if message in kept:
-            return
-        kept.append(message)
-        if isinstance(message, Award):
-            self._two_awards(message.auction)
-        for award in self.awards.get(message.auction, ()):
-            for ack in self.acks.get(message.auction, ()):
-                if ack.accepted and answers(ack, award) and award.winner != award.seller:
-                    self._enter(award)
-        answers_given = {(a.winner, a.accepted) for a in self.acks.get(message.auction, ())}
-        if any((winner, not accepted) in answers_given for winner, accepted in answers_given):
-            self._either(message.auction)
-
-    def _two_awards(self, auction: str) -> None:
-        """A seller signed two awards of one lot to other members: each winner may have
-        bought it and may have voided its purchase since (docs/market.md, section 7), so
-        the lot may be any party's or nobody's, and each party's money is unknown."""
-        versions = [a for a in self.awards[auction] if a.winner not in (None, a.seller)]
-        if len({a.winner for a in versions}) < 2:
-            return      # a winner answers an auction once, whatever the versions
-        self._open(versions)
-        for award in versions:
-            for contract in (award.contract, award.swap):
-                if contract is not None:
-                    self.holders[contract] |= {NOBODY}
-            self.capital[award.winner] = None
-
-    def _either(self, auction: str) -> None:
-        """A winner signed both an acceptance and a refusal of one award: the seller may
-        have taken the contract back (it heard the refusal) or not, so the money of both
-        is unknown too."""
-        for award in self.awards.get(auction, ()):
-            if award.winner is not None:
-                self._open([award])
-                self.capital[award.winner] = None
-
-    def _enter(self, award: Award) -> None:
-        """An accepted award: its trade, once per winner. A second accepted version (its
-        seller signed two awards of one lot): each winner took the contract and paid."""
-        entered = self.traded.setdefault(award.auction, [])
-        if any(a.winner == award.winner for a in entered):
-            return
-        entered.append(award)
-        if len(entered) == 1:
-            self._trade(award)
-            return
-        self._open(entered)
-        if not award.trust:
-            self._pay(award.winner, -award.price)
-
-    def _open(self, awards: list[Award]) -> None:
-        """Every party to ``awards`` may hold each contract they move (what a seller took
-        back, kept or was paid, it alone knows)."""
-        parties = {u for a in awards for u in (a.winner, a.seller)}
-        for contract in {c for a in awards for c in (a.contract, a.swap) if c is not None}:
-            self.holders[contract] = self.holders[contract] | parties
-        for award in awards:
-            self.capital[award.seller] = None
+        """An award or an answer (heard, sent, shown or relayed): see :class:`Trades`."""
+        self.trades.hear(message)
 
     def forget_before(self, session: int) -> None:
-        self.since = max(self.since, session)
-        for kept in (self.awards, self.acks, self.traded):
-            for auction in [a for a in kept if parse_auction(a)[0] < session]:
-                del kept[auction]
+        self.trades.forget_before(session)
 
-    def _trade(self, award: Award) -> None:
+    def open(self, awards: list[Award], winners: bool = False, orphans: bool = False) -> None:
+        """Every party to ``awards`` may hold each contract they move (what a seller took
+        back, kept or was paid, it alone knows), and so may nobody, with ``orphans``; the
+        sellers' money, and with ``winners`` the winners', is unknown. A party's loss then
+        only makes nobody a possible holder too (no trade of them narrows it)."""
+        parties = {u for a in awards for u in (a.winner, a.seller)} | \
+            ({NOBODY} if orphans else set())
+        for contract in {c for a in awards for c in (a.contract, a.swap) if c is not None}:
+            self.holders[contract] = self.holders[contract] | parties
+            self.sold.pop(contract, None)
+        for award in awards:
+            self.capital[award.seller] = None
+            if winners:
+                self.capital[award.winner] = None
+
+    def trade(self, award: Award) -> None:
         """An accepted award moves the contract (and the swap's) and the price."""
         self.holders[award.contract] = frozenset({award.winner})
         self.trusted.discard(award.contract)
@@ -278,8 +215,8 @@ class Ledger:
             self.holders[award.swap] = frozenset({award.seller})
             self.sold[award.swap] = award
         if not award.trust:
-            self._pay(award.winner, -award.price)
-            self._pay(award.seller, award.price)
+            self.pay(award.winner, -award.price)
+            self.pay(award.seller, award.price)
         for contract in (award.contract, award.swap):
             if contract is not None:
                 self._unsure(contract)
@@ -309,7 +246,7 @@ class Ledger:
                 self.holders[contract] = held | {caller}
         self.capital.update(dict.fromkeys(members))
 
-    def _pay(self, uav: int, amount: float) -> None:
+    def pay(self, uav: int, amount: float) -> None:
         if self.capital[uav] is not None:
             self.capital[uav] += amount
 

@@ -9,7 +9,7 @@ from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Message, auc
 
 from .bidder import Bidder
 from .checks import Terms
-from .conduct import CAUGHT_SELLER, NOT_THE_SELLERS, REFUSED_UNHELD, SOLD, Judge
+from .conduct import CAUGHT_SELLER, NOT_THE_SELLERS, REFUSED_UNHELD, SOLD, Judge, answers_digest
 from .handshake import Handshake
 from .holdings import Holdings
 from .intake import Intake
@@ -91,7 +91,6 @@ class Rounds:
     def restart(self, now: float) -> None:
         s = self.session
         s.stage, s.converged = 0, False
-        s.moves.clear()
         s.clear_offers(anew=True)
         self.holdings.valuer.settle()
         self.open(now)
@@ -170,7 +169,7 @@ class Rounds:
         if index - self.terms.first_round(s.view) >= self.config.max_rounds:
             self._end_session(converged=False, now=now)
             return
-        s.round.answered = self.judge.answered(previous, s.round)
+        s.round.answered = answers_digest(previous, s.round)
         s.round.implied = implied(previous, s.round, s, self.n_uavs)
         s.round.announces.update(s.round.implied)
         self._set_phase(Phase.ANNOUNCE, now)
@@ -224,7 +223,6 @@ class Rounds:
         s = self.session
         if s.stage == 0 and self.config.rebalance_price > 0:
             s.stage = 1
-            s.moves.clear()
             s.clear_offers(anew=True)
             self.holdings.valuer.rebalance()
             self._start_round(s.round.index + 1, now)
@@ -238,6 +236,7 @@ class Rounds:
         self.purchases.sheets_in(r.sheets)
         self.judge.sheets_in(self.session, r)
         self.judge.offers(self.session, r)
+        self.purchases.confirm(self.session, r.sheets)
         r.awarding = awarding_sellers(r, self.config.min_gain)
         if self.uav in sales(r):
             offers = self.seller.offers(r, self.session.stage, self.judge.caught, self.dropped)
@@ -283,7 +282,7 @@ class Rounds:
         purchase of a round it sold in (``sold``: the acceptance, shown as signed)."""
         r = self.session.round
         excuse = CAUGHT_SELLER if award.seller in self.judge.caught else \
-            VOIDED if award.swap in self.purchases.voided else \
+            VOIDED if self.purchases.cannot_honour(award, self.session) else \
             NOT_THE_SELLERS if not self.judge.may_sell(self.session, r, award) else \
             SOLD if sold is not None else ''
         if excuse == NOT_THE_SELLERS:

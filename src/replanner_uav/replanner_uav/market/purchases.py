@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from replanner_msgs_py.messages import Award, Bids, slot
+from replanner_msgs_py.messages import Ack, Award, Bids, parse_auction, slot
 
 from .checks import Terms
 from .conduct import Judge
@@ -28,7 +28,8 @@ from .ledger import Ledger
 
 VOIDED = 'voided'
 """What a refusal names for the matching when the swap it offered gives a contract whose
-purchase this UAV voided since (its offers were made before it knew)."""
+purchase this UAV voided since, or when it voided a swap it took at the round's sheets
+(its offers were made before it knew)."""
 
 
 class Purchases:
@@ -45,6 +46,10 @@ class Purchases:
         self.voided: set[int] = set()
         """Contracts whose purchase this UAV voided (a swap of one it offered is refused,
         naming why)."""
+        self.short: tuple[int, int] | None = None
+        """(session, round) at whose sheets this UAV last voided a swap it took: its offers
+        of that round were made with the swap's contract and the price, which it no
+        longer has (it refuses the round's awards to it, naming why)."""
 
     def named(self) -> tuple[str, ...]:
         """What this UAV's bid sheet names: its unconfirmed purchases, as signed."""
@@ -52,7 +57,7 @@ class Purchases:
 
     def sheets_in(self, sheets: dict[int, Bids]) -> None:
         """Every bid sheet of a round is in: another member's purchase of a lot this UAV
-        bought in a version of its own award voids this UAV's; the others are confirmed."""
+        bought in a version of its own award voids this UAV's."""
         own = self.holdings.unconfirmed
         for bidder, sheet in sorted(sheets.items()):
             if bidder == self.terms.uav:
@@ -64,7 +69,6 @@ class Purchases:
                 if mine is not None and mine[0] != award:
                     self._void(award.auction, (text,))
         self.proven()
-        own.clear()
 
     def proven(self) -> None:
         """Void every unconfirmed purchase whose seller this UAV holds another signed award
@@ -75,6 +79,53 @@ class Purchases:
             named = self.judge.equivocated.get(slot(award), set())
             if named - {self.terms.uav, award.seller, None}:
                 self._void(auction, self.judge.versions.get(slot(award), ()))
+
+    def confirm(self, s, sheets: dict[int, Bids]) -> None:
+        """Every bid sheet of a round is in, and checked (their acceptances noted): a trade
+        of this UAV's is void if its other party signed an acceptance of another award of
+        that round (an honest member trades once a round), heard, relayed or shown in a
+        sheet (``Bids.received``): a purchase, whose seller so gave away what it sold, or
+        may have; a swap it took as a seller, whose winner so may have given the swap's
+        contract twice. The others are confirmed."""
+        for auction, (award, _) in sorted(self.holdings.unconfirmed.items()):
+            others = self._accepted_too(award.seller, award.auction, sheets)
+            if others:
+                self._void(auction, others, 'accepted an award in the round it sold contract '
+                                            '{} in')
+        for auction, (award, _) in sorted(self.holdings.intakes.items()):
+            others = self._accepted_too(award.winner, auction, sheets)
+            if others:
+                self.holdings.void_intake(auction, self.terms.contract_pois[award.contract],
+                                          others)
+                self.voided.add(award.swap)
+                self.short = (s.id, s.round.index)
+                self.judge.events.append(('warning', f'UAV {award.winner} accepted two awards '
+                                                     f'in one round (auction {auction}); '
+                                                     'the swap this UAV took is void'))
+        self.holdings.unconfirmed.clear()
+        self.holdings.intakes.clear()
+
+    def _accepted_too(self, uav: int, auction: str, sheets: dict[int, Bids]) -> tuple[str, ...]:
+        """The acceptances ``uav`` signed of the round of ``auction``, but of it, as signed:
+        those this UAV's judge keeps, and those the sheets show of a session it no longer
+        keeps."""
+        kept = self.judge.acceptances
+        found = [self.judge.text_of(m) for m, _ in kept.others(uav, auction)]
+        if parse_auction(auction)[0] >= self.judge.since:
+            return tuple(found)
+        its_round = kept.round_of(uav, auction)
+        for text in (text for sheet in sheets.values() for text in sheet.received):
+            m = self.judge.unwrap(text, self.dropped, 'sale shown in a bid sheet')
+            if isinstance(m, Ack) and m.accepted and m.auction != auction \
+                    and kept.round_of(m.winner, m.auction) == its_round:
+                found.append(text)
+        return tuple(dict.fromkeys(found))
+
+    def cannot_honour(self, award: Award, s) -> bool:
+        """An award to this UAV it refuses naming why (``VOIDED``): of a swap of a contract
+        it voided since it offered it, or of a round at whose sheets it voided a swap it
+        took (either since the others may not know yet)."""
+        return award.swap in self.voided or self.short == (s.id, s.round.index)
 
     def _named_by(self, sheet: Bids) -> list[tuple[Award, str]]:
         """The purchases a sheet names, with their texts: awards to its sender by another
@@ -92,11 +143,11 @@ class Purchases:
             found.append((award, text))
         return found
 
-    def _void(self, auction: str, versions) -> None:
+    def _void(self, auction: str, versions, why: str = 'awarded contract {} twice') -> None:
         award = self.holdings.unconfirmed[auction][0]
         swap_poi = None if award.swap is None else self.terms.contract_pois[award.swap]
         self.holdings.void(auction, swap_poi, versions)
         self.voided.add(award.contract)
-        self.judge.events.append(('warning', f'UAV {award.seller} awarded contract '
-                                             f'{award.contract} twice (auction {auction}); '
-                                             'this UAV\'s purchase of it is void'))
+        self.judge.events.append(('warning', f'UAV {award.seller} {why.format(award.contract)} '
+                                             f'(auction {auction}); this UAV\'s purchase of it '
+                                             'is void'))

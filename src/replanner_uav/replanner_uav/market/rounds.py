@@ -124,13 +124,15 @@ class Session:
 
     def clear_offers(self, anew: bool = False) -> None:
         """A trade, or (``anew``) a new stage or view: every member may offer everything
-        again; and in a new stage or view, nobody's full announcement is known yet."""
+        again; and in a new stage or view, nobody's full announcement is known yet, and
+        no contract has moved yet."""
         self.tested.clear()
         self.offered.clear()
         self.fresh = None
         if anew:
             self.full.clear()
             self.entrusted.clear()
+            self.moves.clear()
 
     def note_trades(self, r: Round) -> None:
         """The round's matched trades that happened (accepted, or placed with the seller
