@@ -121,9 +121,12 @@ class Bids:
     (docs/market.md, section 13). A member whose record missed that trade does not take
     the sender for a liar."""
     received: tuple[str, ...] = ()
-    """The sender's sales since its last bid sheet: each the acceptance as its winner
-    signed it (docs/market.md, section 13). A member whose record missed that answer (it
-    heard another version, or none) does not take a bid of that money for a lie."""
+    """The sender's sales since its last bid sheet, and the swaps whose contracts it holds
+    (with, for one it voided, the winner's two acceptances of the round): each the
+    acceptance as its winner signed it (docs/market.md, sections 7 and 13). A member whose
+    record missed that answer (it heard another version, or none) does not take a bid of
+    that money for a lie, and one that bought from that winner in that round voids its
+    purchase."""
 
     @property
     def sender(self) -> int:

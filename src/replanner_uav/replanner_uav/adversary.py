@@ -301,6 +301,9 @@ LIES[SPLITS_A_TRADE] = accepts_for_the_seller_only('not the matching')
 SWAPS_TWICE = ACCEPTS_FOR_THE_SELLER + ', giving one contract in two swaps'
 LIES[SWAPS_TWICE] = swaps_one_contract_twice(to_all=False)
 LIES[TWICE] = swaps_one_contract_twice(to_all=True)
+SELLS_FOR_THE_IMPLIED = {SPLITS_A_TRADE, SWAPS_TWICE, TWICE}
+"""Lies whose acceptances name another matching than their seller's: it takes them as
+they say, and sells what every member implies it still offers (section 4)."""
 """What a lying member does, by name: each returns how it alters what it sends
 (``forge(message, receiver)``), or None if it changes its own conduct."""
 OFFENCES = {EQUIVOCATES_SHEETS: EQUIVOCATES, SELLS_TWICE: EQUIVOCATES,
@@ -623,8 +626,8 @@ class MarketMachine(RuleBasedStateMachine):
         found = double_holdings(honest) + money_problems(self.agents, self.capital, self.liars) \
             + two_trades_in_a_round(self.agents) + unconfirmed_beyond_one(self.honest()) \
             + honest_convicted(self.honest(), self.liars)
-        if self.lie != SPLITS_A_TRADE:
-            # I5, but where a liar's seller took a sale the others heard refused (their
+        if self.lie not in SELLS_FOR_THE_IMPLIED:
+            # I5, but where a liar's seller took a sale its matching left out (the
             # implied announcement of it is then stale: it awards no lot it sold)
             found += stale_implied(self.honest())
         if not self.liars:      # honest members never disagree on what was signed

@@ -14,6 +14,13 @@ the sheets it confirmed at include the other's, sent after the other accepted; u
 the other had voided already, that sheet names its purchase, and the first would have
 voided. Nothing moves before the confirmation: it comes at the sheets, before the round's
 awards, and the UAVs fly only when the session is over.
+
+A member trades once a round, so a winner with a key that signs two acceptances of one
+round, or one in the round it sold in, may have given one contract twice (to two sellers'
+swaps, or to a swap and its own buyer). A swap a seller takes is unconfirmed too, and
+shown in its sheets while it holds the contract: at the sheets, a swap whose winner
+signed another acceptance of the round is void, and so is a purchase whose seller signed
+one (docs/market.md, section 7, step 5).
 """
 from __future__ import annotations
 
