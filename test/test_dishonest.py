@@ -171,14 +171,14 @@ def test_a_purchase_is_confirmed_by_the_next_sheets_and_voided_by_another_versio
         assert purchases.named() == (text,) and contract in buyer.wallet.contracts
     buy()
     purchases.sheets_in({other.uav: sheet()})
-    purchases.confirm(buyer.session, {other.uav: sheet()})
+    purchases.confirm({other.uav: sheet()})
     assert buyer.wallet.unconfirmed == {} and contract in buyer.wallet.contracts
     assert buyer.wallet.capital == capital - 1.5 and not purchases.voided
     buyer.wallet.contracts.pop(contract)
     buyer.wallet.capital = capital
     buy()
     purchases.sheets_in({other.uav: sheet(other.rounds.judge.text_of(theirs))})
-    purchases.confirm(buyer.session, {})
+    purchases.confirm({})
     assert contract not in buyer.wallet.contracts and buyer.wallet.capital == capital
     assert buyer.wallet.unconfirmed == {} and purchases.voided == {contract}
     assert (seller.uav in buyer.breaches) == noted
@@ -669,7 +669,7 @@ def test_two_versions_of_an_award_to_the_same_winner_leave_its_purchase_standing
     assert seller.uav in buyer.breaches and not buyer.rounds.purchases.voided
     sheets = {other.uav: Bids(f'0:{3 + other.uav}', other.uav, ())}
     buyer.rounds.purchases.sheets_in(sheets)
-    buyer.rounds.purchases.confirm(buyer.session, sheets)
+    buyer.rounds.purchases.confirm(sheets)
     assert contract in buyer.wallet.contracts and buyer.wallet.unconfirmed == {}
 
 
@@ -1242,3 +1242,19 @@ def test_an_implied_announcement_convicts_nobody():
     assert [b.uav for b in offer_breaches(ledger, s, r, None)] == [1]
     r.implied = {1: told}
     assert offer_breaches(ledger, s, r, None) == []
+
+
+def test_a_swap_voided_after_a_roll_call_leaves_one_holder():
+    """Found by bench adversary --liars (2026-12-22): a liar gives one contract in two swaps
+    of a round (to everyone), the world leaves it out, and a roll call goes by the
+    members' claims; one seller claimed before it held the liar's second acceptance, then
+    voided its swap and took back the contract it sold, which the caller had adopted as
+    the liar's orphan: held twice. A void now comes as soon as the signed messages are in
+    hand, of two swaps giving one contract the first stands, and a void after a roll call
+    takes back nothing the roll call went by without (section 7)."""
+    from replanner_uav.adversary import MarketMachine
+    state = MarketMachine()
+    state.start(n_uavs=4, n_pois=3, seed=378, k=1, priced=True, roll=True, lost_first=3,
+                told_first=set(), blind=set(), capital=None, liar=(0, TWICE))
+    state.market_invariants()
+    state.teardown()

@@ -319,8 +319,8 @@ class MarketAgent:
                                    bought=self.rounds.purchases.named(),
                                    received=self.holdings.shown_receipts()))
         elif slot == m.uav and s.roll and index == self.terms.first_round(view):
-            self.journal.send(Claim(m.auction, self.uav, slot, self.holdings.answers_for(),
-                                    view))
+            self.journal.send(Claim(m.auction, self.uav, slot,
+                                    self.holdings.claim(session, view), view))
 
     def _publish(self, message: Message) -> None:
         if isinstance(message, (Award, Ack)):

@@ -514,9 +514,11 @@ def shown_in(judge: Judge, r: Round):
     shown is compared with the one the judge holds for its slot (a winner that signed two
     answers is caught); or an award to the member of a swap that gave the contract away,
     another version of which names another winner (the member voided that purchase, and
-    has the contract back: section 7); or an acceptance, signed by its winner, of the
-    member's sale of it, when that winner accepted another award of the round (the member
-    voided the swap it took, and has the contract back)."""
+    has the contract back: section 7), or whose seller signed an acceptance of a swap of
+    the round that gave the contract it sold (the member voided that purchase too); or an
+    acceptance, signed by its winner, of the member's sale of it, when that winner gave
+    the swap's contract in another swap of the round (the member voided the swap it
+    took, and has the contract back)."""
     def refused(award: Award) -> bool:      # a winner answers an auction once
         known = judge.heard.get((TYPE_NAMES[Ack], award.auction, award.winner))
         return known is not None and not known[0].accepted
@@ -524,8 +526,13 @@ def shown_in(judge: Judge, r: Round):
     def voided(award: Award, uav: int) -> bool:    # another version names another winner
         return bool(judge.equivocated.get(slot(award), set()) - {uav, award.seller, None})
 
-    def twice(ack: Ack) -> bool:        # its winner accepted another award of the round
-        return bool(judge.acceptances.others(ack.winner, ack.auction))
+    def twice(ack: Ack) -> bool:        # its winner gave the swap's contract twice
+        return any(m.swap == ack.swap for m, _ in judge.acceptances.others(ack.winner,
+                                                                            ack.auction))
+
+    def gave_too(award: Award) -> bool:     # its seller gave the contract in a swap too
+        return any(m.swap == award.contract
+                   for m, _ in judge.acceptances.others(award.seller, award.auction))
 
     def shown(uav: int, contract: int) -> bool:
         messages = []
@@ -535,7 +542,8 @@ def shown_in(judge: Judge, r: Round):
                 judge.note(m, text)
                 messages.append(m)
         return any(_shows(m, uav, contract) and not (isinstance(m, Award) and refused(m))
-                   or isinstance(m, Award) and _gave(m, uav, contract) and voided(m, uav)
+                   or isinstance(m, Award) and _gave(m, uav, contract)
+                   and (voided(m, uav) or gave_too(m))
                    or isinstance(m, Ack) and _sold(m, uav, contract) and twice(m)
                    for m in messages)
     return shown
@@ -548,7 +556,8 @@ def received_in(judge: Judge, r: Round) -> dict[int, float]:
     compared with the answer the judge holds for its slot (a winner that signed two is
     caught) and goes into the ledger (which then forgets the money of both parties). Only
     once each, and only of the sessions the judge keeps: it would take a replay of an
-    older one for new."""
+    older one for new. Also what a purchase its sheet shows voided paid back
+    (:func:`_refunded`)."""
     paid = {}
     for uav, sheet in sorted(r.sheets.items()):
         counted = set()
@@ -566,7 +575,23 @@ def received_in(judge: Judge, r: Round) -> dict[int, float]:
             # swap, a record that missed it counts in its favour.
             if (known is None or known[0] != m) and m.winner != judge.terms.uav:
                 paid[uav] = paid.get(uav, 0.0) + max(m.price, 0.0)
+        for award in _refunded(judge, uav, sheet):
+            paid[uav] = paid.get(uav, 0.0) + max(award.price, 0.0)
     return paid
+
+
+def _refunded(judge: Judge, uav: int, sheet: Bids) -> list[Award]:
+    """The purchases a member's sheet shows it voided because their seller gave the
+    contract in a swap of the same round too (section 7): each award as its seller signed
+    it, shown with that acceptance (``Bids.held``); the price came back."""
+    messages = [(m, text) for text in sheet.held
+                if (m := judge.unwrap(text, judge.dropped, 'trade shown in a bid sheet'))]
+    for m, text in messages:
+        judge.note(m, text)
+    return list({m.auction: m for m, _ in messages if isinstance(m, Award)
+                 and m.winner == uav and m.seller != uav
+                 and any(a.swap == m.contract
+                         for a, _ in judge.acceptances.others(m.seller, m.auction))}.values())
 
 
 def _shows(m: Message | None, uav: int, contract: int) -> bool:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from replanner_msgs_py.messages import Award
+from replanner_msgs_py.messages import Award, parse_auction
 
 
 class Valuer(Protocol):
@@ -74,6 +74,9 @@ class Holdings:
         what they offer, so that a member whose record missed that trade (or heard the
         winner sign two answers) does not take it for a liar (docs/market.md, section
         13)."""
+        self.claimed: tuple[tuple[int, int], frozenset] | None = None
+        """(session, view) of the last roll call its holdings went by, and what it
+        answered for then (a void takes back no contract the caller may have adopted)."""
         self.valuer = valuer
         for contract, poi in dict(contracts or {}).items():   # in the order given
             self._own(contract, poi)
@@ -88,6 +91,19 @@ class Holdings:
     def answers_for(self) -> tuple[int, ...]:
         """Everything it answers for in a roll call: own, in trust and in escrow."""
         return tuple(sorted({*self.contracts, *self.trust, *self.escrow}))
+
+    def claim(self, session: int, view: int) -> tuple[int, ...]:
+        """What it answers for in the roll call of (``session``, ``view``), noted."""
+        self.claimed = (session, view), frozenset(self.answers_for())
+        return tuple(sorted(self.claimed[1]))
+
+    def _may_take_back(self, award: Award, contract: int) -> bool:
+        """A void may take ``contract`` back unless a roll call since ``award``'s trade
+        went by holdings without it (its caller may have adopted it as an orphan)."""
+        if self.claimed is None:
+            return True
+        when, held = self.claimed
+        return when <= (parse_auction(award.auction)[0], award.view) or contract in held
 
     # -- the UAV's own view ------------------------------------------------------------------
 
@@ -128,6 +144,7 @@ class Holdings:
         self.unconfirmed.clear()
         self.intakes.clear()
         self.taken.clear()
+        self.claimed = None
         self.reclaimed.clear()
         self.proofs.clear()
         self.receipts.clear()
@@ -190,7 +207,7 @@ class Holdings:
             self._tour_without(poi)
         self.capital += award.price
         self.paid.pop(auction, None)
-        if award.swap is not None:
+        if award.swap is not None and self._may_take_back(award, award.swap):
             self._own(award.swap, swap_poi)
             self.proofs[award.swap] = tuple(dict.fromkeys((wire, *versions)))
         return award
@@ -206,6 +223,8 @@ class Holdings:
             self._tour_without(swap_poi)
         self.proofs.pop(award.swap, None)
         self.taken.pop(award.swap, None)
+        if not self._may_take_back(award, award.contract):
+            return award        # the sale of it stands, paid
         self._own(award.contract, poi)
         self.proofs[award.contract] = self.reclaimed[award.contract] = \
             tuple(dict.fromkeys((wire, *versions)))

@@ -39,7 +39,8 @@ class Rounds:
         self.bidder = Bidder(terms, holdings)
         self.judge = Judge(terms, ledger, journal, events, dropped)
         self.intake = Intake(terms, handshake, self.judge, dropped)
-        self.purchases = Purchases(terms, holdings, self.judge, ledger, dropped)
+        self.purchases = Purchases(terms, holdings, self.judge, ledger, dropped, lambda: (
+            self.session.id, self.session.round.index) if self.session.round else None)
         self.session: Session | None = None
         self.auctions = 0
         self.stale_implied = 0
@@ -73,7 +74,7 @@ class Rounds:
                                        roll=True, view=s.view))
         else:
             self.journal.send(Claim(self.auction(base, caller), self.uav, caller,
-                                    self.holdings.answers_for(), s.view))
+                                    self.holdings.claim(s.id, s.view), s.view))
             self._start_round(base + 1, now)
 
     def abandon(self, now: float) -> None:
@@ -236,7 +237,7 @@ class Rounds:
         self.purchases.sheets_in(r.sheets)
         self.judge.sheets_in(self.session, r)
         self.judge.offers(self.session, r)
-        self.purchases.confirm(self.session, r.sheets)
+        self.purchases.confirm(r.sheets)
         r.awarding = awarding_sellers(r, self.config.min_gain)
         if self.uav in sales(r):
             offers = self.seller.offers(r, self.session.stage, self.judge.caught, self.dropped)

@@ -44,7 +44,7 @@ class Purchases:
     or voided."""
 
     def __init__(self, terms: Terms, holdings: Holdings, judge: Judge, ledger: Ledger,
-                 dropped: Counter):
+                 dropped: Counter, where=lambda: None):
         self.terms = terms
         self.holdings = holdings
         self.judge = judge
@@ -53,6 +53,8 @@ class Purchases:
         self.voided: set[int] = set()
         """Contracts whose purchase this UAV voided (a swap of one it offered is refused,
         naming why)."""
+        self.where = where
+        """(session, round) this UAV is in (None: none)."""
         self.short: tuple[int, int] | None = None
         """(session, round) at whose sheets this UAV last voided a swap it took: its offers
         of that round were made with the swap's contract and the price, which it no
@@ -77,56 +79,64 @@ class Purchases:
                     self._void(award.auction, (text,))
         self.proven()
 
-    def proven(self) -> None:
-        """Void every unconfirmed purchase whose seller this UAV holds another signed award
-        of the lot from, naming another winner (relayed, or named in a sheet): that one
-        may have bought it. Versions naming this UAV or nobody leave it the only buyer
-        (it answers an auction once)."""
+    def proven(self, sheets: dict[int, Bids] | None = None) -> None:
+        """Void every unconfirmed trade of this UAV's that the signed messages it holds
+        (heard, relayed, or shown in ``sheets``) undo: a purchase whose seller signed
+        another award of the lot naming another winner (that one may have bought it;
+        versions naming this UAV or nobody leave it the only buyer: it answers an auction
+        once), or an acceptance of a swap of the round that gives the contract it sold (an
+        honest member trades once a round); a swap it took whose winner signed an
+        acceptance of an earlier auction of the round giving the same contract (of the
+        swaps that gave one contract, the first stands). Done as soon as the messages are
+        in hand, so that a roll call's claims go by it too; the next sheets make sure they
+        are (section 7)."""
+        sheets = sheets or {}
         for auction, (award, _) in sorted(self.holdings.unconfirmed.items()):
             named = self.judge.equivocated.get(slot(award), set())
             if named - {self.terms.uav, award.seller, None}:
                 self._void(auction, self.judge.versions.get(slot(award), ()))
-
-    def confirm(self, s, sheets: dict[int, Bids]) -> None:
-        """Every bid sheet of a round is in, and checked (their acceptances noted): a trade
-        of this UAV's is void if its other party signed an acceptance of another award of
-        that round (an honest member trades once a round), heard, relayed or shown in a
-        sheet (``Bids.received``): a purchase, whose seller so gave away what it sold, or
-        may have; a swap it took as a seller, whose winner so may have given the swap's
-        contract twice. The others are confirmed."""
-        for auction, (award, _) in sorted(self.holdings.unconfirmed.items()):
-            others = self._accepted_too(award.seller, award.auction, sheets)
-            if others:
-                self._void(auction, others, 'accepted an award in the round it sold contract '
-                                            '{} in')
+            elif others := self._gave_too(award.seller, auction, award.contract, sheets):
+                self._void(auction, tuple(others.values()),
+                           'gave contract {} in a swap in the round it sold it in')
         for auction, (award, _) in sorted(self.holdings.intakes.items()):
-            others = self._accepted_too(award.winner, auction, sheets)
-            if others:
+            others = self._gave_too(award.winner, auction, award.swap, sheets)
+            if any(parse_auction(a)[1] < parse_auction(auction)[1] for a in others):
                 self.holdings.void_intake(auction, self.terms.contract_pois[award.contract],
-                                          others)
+                                          tuple(others.values()))
                 self.voided.add(award.swap)
-                self.short = (s.id, s.round.index)
-                self.judge.events.append(('warning', f'UAV {award.winner} accepted two awards '
-                                                     f'in one round (auction {auction}); '
-                                                     'the swap this UAV took is void'))
+                self.short = self.where()
+                self.judge.events.append(('warning', f'UAV {award.winner} gave contract '
+                                                     f'{award.swap} in two swaps of one round '
+                                                     f'(auction {auction}); the swap this UAV '
+                                                     'took is void'))
+
+    def confirm(self, sheets: dict[int, Bids]) -> None:
+        """Every bid sheet of a round is in, and checked (their acceptances noted): the
+        trades of this UAV's that the messages it now holds undo are void
+        (:meth:`proven`); the others are confirmed."""
+        self.proven(sheets)
         self.holdings.unconfirmed.clear()
         self.holdings.intakes.clear()
 
-    def _accepted_too(self, uav: int, auction: str, sheets: dict[int, Bids]) -> tuple[str, ...]:
-        """The acceptances ``uav`` signed of the round of ``auction``, but of it, as signed:
-        those this UAV's judge keeps, and those the sheets show of a session it no longer
-        keeps."""
+    def _gave_too(self, uav: int, auction: str, contract: int,
+                  sheets: dict[int, Bids]) -> dict[str, str]:
+        """Auction -> the acceptance, as signed, of each other swap in which ``uav`` gave
+        ``contract`` in the round of ``auction`` to another seller (of its own award, this
+        UAV took or refused it itself): those this UAV's judge keeps, and those the sheets
+        show of a session it no longer keeps."""
         kept = self.judge.acceptances
-        found = [self.judge.text_of(m) for m, _ in kept.others(uav, auction)]
+        found = {m.auction: self.judge.text_of(m) for m, _ in kept.others(uav, auction)
+                 if m.swap == contract and m.auctioneer != self.terms.uav}
         if parse_auction(auction)[0] >= self.judge.since:
-            return tuple(found)
+            return found
         its_round = kept.round_of(uav, auction)
         for text in (text for sheet in sheets.values() for text in sheet.received):
             m = self.judge.unwrap(text, self.dropped, 'sale shown in a bid sheet')
             if isinstance(m, Ack) and m.accepted and m.auction != auction \
+                    and m.swap == contract and m.auctioneer != self.terms.uav \
                     and kept.round_of(m.winner, m.auction) == its_round:
-                found.append(text)
-        return tuple(dict.fromkeys(found))
+                found.setdefault(m.auction, text)
+        return found
 
     def cannot_honour(self, award: Award, s) -> bool:
         """An award to this UAV it refuses naming why (``VOIDED``): of a swap of a contract

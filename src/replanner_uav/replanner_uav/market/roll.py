@@ -37,3 +37,4 @@ def adopt_orphans(s, holdings, contract_pois, events: list) -> None:
     if found:
         holdings.adopt(found)
         events.append(('info', f'auctioning contracts {sorted(found)} that no live UAV holds'))
+    holdings.claim(s.id, s.view)        # what the roll call went by, its adoptions too

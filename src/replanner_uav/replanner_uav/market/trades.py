@@ -26,8 +26,9 @@ class Trades:
         """The trades entered for each auction of the latest sessions (two: a seller
         signed two awards of one lot, and both winners accepted)."""
         self.rounds: dict[tuple[int, int, int], list[Award]] = {}
-        """(member, session, round) -> the trades entered it was a party to (two: it traded
-        twice in one round, which an honest member never does)."""
+        """(member, session, round) -> the trades entered it was a party to (two that move
+        one contract: it gave that contract twice in one round, which an honest member,
+        trading once a round, never does)."""
         self.since = 0
         """The oldest session whose awards and answers the ledger keeps: one of an older
         session it entered then, or never will (a replay of an old trade would enter it
@@ -76,8 +77,9 @@ class Trades:
     def _enter(self, award: Award) -> None:
         """An accepted award: its trade, once per winner. A second accepted version (its
         seller signed two awards of one lot): each winner took the contract and paid. A
-        second trade of one party in the round: the other parties void theirs where they
-        can tell (section 7), so every party may hold what they moved."""
+        second trade of one party in the round that moves a contract the first moved: the
+        other parties void theirs where they can tell (section 7), so every party may hold
+        what they moved."""
         entered = self.traded.setdefault(award.auction, [])
         if any(a.winner == award.winner for a in entered):
             return
@@ -86,10 +88,10 @@ class Trades:
         twice = []
         for party in (award.winner, award.seller):
             in_round = self.rounds.setdefault((party, session, turn // self.ledger.n_uavs), [])
+            twice += [a for a in in_round if _moved(a) & _moved(award)]
             in_round.append(award)
-            twice += in_round if len(in_round) > 1 else []
         if twice:
-            self.ledger.open(list(dict.fromkeys(twice)), winners=True)
+            self.ledger.open(list(dict.fromkeys([*twice, award])), winners=True)
         elif len(entered) == 1:
             self.ledger.trade(award)
         else:
@@ -103,3 +105,7 @@ class Trades:
             for auction in [a for a in kept if parse_auction(a)[0] < session]:
                 del kept[auction]
         self.rounds = {key: kept for key, kept in self.rounds.items() if key[1] >= session}
+
+
+def _moved(award: Award) -> set[int]:
+    return {c for c in (award.contract, award.swap) if c is not None}
