@@ -36,14 +36,16 @@ after which the world counts it lost: a member silent in the market stalls it
 (docs/market.md, section 12), as the adversary's state machine also has it."""
 
 
-def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES):
+def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES, liar=None,
+                  put_out=True):
     """The liar among honest members on a bus that delivers everything, oldest first. Once
     every honest member caught it (and told the world), or it stalled them (``STALLED``),
     the world counts it lost: its signed notice reaches one honest member per step, the
-    lowest first (each learns at its own time), as the world's ticks would."""
+    lowest first (each learns at its own time), as the world's ticks would (never, unless
+    ``put_out``). The liar is UAV ``liar``, by default ``seed % n``."""
     bus = ScriptedBus()
     agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
-    liar = agents[seed % n]
+    liar = agents[seed % n if liar is None else liar]
     forge = lies[behaviour](liar, agents)
     bus.forger = None if forge is None else (liar.uav, forge)
     for agent in agents:
@@ -57,8 +59,8 @@ def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES):
         if not bus.inflight and stalled <= STALLED:
             stalled = stalled + 1 if all(a.rounds.waiting_for() <= {liar.uav}
                                          for a in honest if a.active) else 0
-        if len(told) < len(honest) and (stalled > STALLED
-                                        or all(liar.uav in a.breaches for a in honest)):
+        if put_out and len(told) < len(honest) and (
+                stalled > STALLED or all(liar.uav in a.breaches for a in honest)):
             agent = honest[len(told)]
             agent.lose([liar.uav], bus.now, view=1)
             told.append(agent.uav)
@@ -1258,3 +1260,14 @@ def test_a_swap_voided_after_a_roll_call_leaves_one_holder():
                 told_first=set(), blind=set(), capital=None, liar=(0, TWICE))
     state.market_invariants()
     state.teardown()
+
+
+def test_a_contract_had_back_by_a_void_is_offered_once_by_the_implied_lots():
+    """Found by an independent tester (2026-12-22): a seller voided a swap a liar gave one
+    contract in twice and had the contract it sold back; the round before, every member
+    had implied its full announcement, with that contract in it, while the seller marked
+    only its own lots offered, and so offered it again the next round: an honest member
+    convicted, where the world never leaves the liar out. The implied lots are what every
+    member goes by, the seller too: it offered them."""
+    agents, liar, honest = run_with_liar(TWICE, 4, 4, 3, SWAPPING, liar=0, put_out=False)
+    assert not any(set(a.breaches) - {liar.uav} for a in honest)

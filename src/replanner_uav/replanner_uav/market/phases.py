@@ -195,11 +195,11 @@ class Rounds:
             self.journal.send(own)
             return
         if told != own:
-            # Invariant I5 says never; should it happen, the implied lots are what every
-            # member goes by, this UAV too.
+            # Invariant I5 says never but under a liar; then the implied lots are what
+            # every member goes by, this UAV too: it offered them.
             self.stale_implied += 1
-            r.lots = {lot.contract: lot for lot in told.lots}
-            r.trust = False
+            r.lots, r.trust = {lot.contract: lot for lot in told.lots}, False
+            s.tested.update(r.lots)
         self.journal.keep(told)
 
     def _close_announcements(self, now: float) -> None:
