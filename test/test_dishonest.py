@@ -7,8 +7,8 @@ from dataclasses import replace
 import pytest
 
 from replanner_uav.adversary import (ACCEPTS_FOR_THE_SELLER, EQUIVOCATES, ESCAPES, LIES, NOT_CAUGHT,
-                                     SPLITS_A_TRADE, SWAPS_TWICE, TOUR_ONLY, ScriptedBus, make_market,
-                                     offence)
+                                     SPLITS_A_TRADE, SWAPS_TWICE, TOUR_ONLY, WITHHOLDS, ScriptedBus,
+                                     make_market, offence)
 from replanner_uav.invariants import honest_convicted, money_problems
 from replanner_uav.config import MarketConfig
 from replanner_uav.market.acceptances import TWICE
@@ -30,19 +30,14 @@ winner that accepts two awards of a round in what it signs, and neither in its o
 is caught for that or for what it then offers, whichever shows first."""
 
 
-STALLED = 20
-"""Clock steps with nothing in flight and every honest member waiting for the liar alone,
-after which the world counts it lost: a member silent in the market stalls it
-(docs/market.md, section 12), as the adversary's state machine also has it."""
-
-
 def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES, liar=None,
                   put_out=True):
     """The liar among honest members on a bus that delivers everything, oldest first. Once
-    every honest member caught it (and told the world), or it stalled them (``STALLED``),
-    the world counts it lost: its signed notice reaches one honest member per step, the
-    lowest first (each learns at its own time), as the world's ticks would (never, unless
-    ``put_out``). The liar is UAV ``liar``, by default ``seed % n``."""
+    every honest member caught it (and told the world), the world counts it lost: its
+    signed notice reaches one honest member per step, the lowest first (each learns at
+    its own time), as the world's ticks would (never, unless ``put_out``). Nothing else
+    puts it out: a liar that left the honest members waiting for it without being caught
+    would stall them here for good. The liar is UAV ``liar``, by default ``seed % n``."""
     bus = ScriptedBus()
     agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
     liar = agents[seed % n if liar is None else liar]
@@ -52,15 +47,10 @@ def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES, liar
         agent.begin(0, range(n), 0.0, [1] * pois)
     honest = [a for a in agents if a is not liar]
     told: list = []
-    stalled = 0
     for _ in range(limit):
         if not any(a.active for a in honest):
             break
-        if not bus.inflight and stalled <= STALLED:
-            stalled = stalled + 1 if all(a.rounds.waiting_for() <= {liar.uav}
-                                         for a in honest if a.active) else 0
-        if put_out and len(told) < len(honest) and (
-                stalled > STALLED or all(liar.uav in a.breaches for a in honest)):
+        if put_out and len(told) < len(honest) and all(liar.uav in a.breaches for a in honest):
             agent = honest[len(told)]
             agent.lose([liar.uav], bus.now, view=1)
             told.append(agent.uav)
@@ -278,6 +268,31 @@ def test_a_contract_a_liar_gives_twice_in_one_round_stays_with_one_holder(lie):
         voids += sum(e.endswith(' is void') for a in honest for _, e in a.events)
         nothing_lost_for_the_honest(honest, pois, certain=False)
     assert voids >= 5 and caught >= 10, (voids, caught)
+
+
+@pytest.mark.parametrize('lie', [SWAPS_TWICE, TWICE, WITHHOLDS], ids=['two swaps', 'twice', 'withholds'])
+def test_a_liar_whose_state_parted_from_the_others_does_not_stall_them(lie):
+    """Found by an independent tester (2026-12-22, 3 UAVs, 4 POIs, seed 3, liar UAV 2): a
+    liar that signs its answers two ways matches later rounds otherwise than the honest
+    members (its own state goes by what it did, theirs by what it signed), ended its
+    session on announcements they heard otherwise, and never sent the sheet they waited
+    for; or, lying on purpose, it withholds its sheets. 40 of 4,788 such runs stalled with
+    some honest member not having caught it, so the world never left it out. Now a member
+    whose session is over passes its last round with an empty sheet when nudged for one,
+    and a member compares each sheet's digests as it comes (not once every sheet is in):
+    every honest member catches the liar from the relays alone, and the session ends with
+    nothing but catching to put the liar out. Every liar position, both configs."""
+    stalled = []
+    for n, pois, seed in [(3, 4, s) for s in range(6)] + [(3, 6, s) for s in range(2)]:
+        for config in (SWAPPING, PRICED):
+            for uav in range(n):
+                agents, liar, honest = run_with_liar(lie, n, pois, seed, config, liar=uav,
+                                                     limit=5_000)
+                if any(a.active for a in honest):
+                    stalled.append((n, pois, seed, uav, [sorted(a.breaches) for a in honest]))
+                assert all(set(a.breaches) <= {liar.uav} for a in honest)
+                nothing_lost_for_the_honest(honest, pois, certain=False)
+    assert stalled == []
 
 
 def test_an_honest_bid_of_all_its_capital_is_one_it_can_pay():
@@ -523,14 +538,14 @@ def test_a_winner_that_caught_the_seller_since_it_bid_refuses_it_and_nobody_conv
         bus = ScriptedBus()
         agents = make_market(n, pois, [1] * pois, 60, seed, TOUR_ONLY, bus)
         winner = agents[1]
-        sheets_in = winner.rounds.judge.sheets_in
+        sheets_in = winner.rounds.judge.digests.sheets_in
 
         def catch_every_seller(s, r, sheets_in=sheets_in, judge=winner.rounds.judge):
             sheets_in(s, r)         # as if relays showed every other seller lying
             for u in r.announces:
                 if u != judge.terms.uav:
                     judge.caught.setdefault(u, Breach(u, 'test', r.announces[u].auction, ()))
-        winner.rounds.judge.sheets_in = catch_every_seller
+        winner.rounds.judge.digests.sheets_in = catch_every_seller
         for agent in agents:
             agent.begin(0, range(n), 0.0, [1] * pois)
         while bus.inflight:

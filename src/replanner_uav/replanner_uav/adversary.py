@@ -177,6 +177,24 @@ def swaps_one_contract_twice(to_all: bool):
     return lies
 
 
+def withholds_its_sheets_once_it_split_an_answer(base: str):
+    """The lie ``base``, and once it signed one answer two ways, it sends no more bid
+    sheets (its announcements, awards and answers still go out): the members then wait in
+    every round for a sheet that never comes, and must not need it to catch the liar
+    (section 13). ``forge`` returning None drops the copy."""
+    def withholding(liar, agents):
+        forge = LIES[base](liar, agents)
+        split = []
+
+        def lie(m, receiver):
+            forged = forge(m, receiver)
+            if isinstance(m, Ack) and forged != m:
+                split.append(m.auction)
+            return None if split and isinstance(m, Bids) else forged
+        return lie
+    return withholding
+
+
 def refuses_what_it_wins(liar, agents):
     """It bids, and refuses every award it wins (it cannot take anything)."""
     liar.holdings.can_take = lambda award, poi: False
@@ -301,7 +319,9 @@ LIES[SPLITS_A_TRADE] = accepts_for_the_seller_only('not the matching')
 SWAPS_TWICE = ACCEPTS_FOR_THE_SELLER + ', giving one contract in two swaps'
 LIES[SWAPS_TWICE] = swaps_one_contract_twice(to_all=False)
 LIES[TWICE] = swaps_one_contract_twice(to_all=True)
-SELLS_FOR_THE_IMPLIED = {SPLITS_A_TRADE, SWAPS_TWICE, TWICE}
+WITHHOLDS = SWAPS_TWICE + ', then withholding its bid sheets'
+LIES[WITHHOLDS] = withholds_its_sheets_once_it_split_an_answer(SWAPS_TWICE)
+SELLS_FOR_THE_IMPLIED = {SPLITS_A_TRADE, SWAPS_TWICE, TWICE, WITHHOLDS}
 """Lies whose acceptances name another matching than their seller's: it takes them as
 they say, and sells what every member implies it still offers (section 4)."""
 """What a lying member does, by name: each returns how it alters what it sends
@@ -360,8 +380,9 @@ class ScriptedBus:
             return
         self.history.append(message)
         forge = self.forger[1] if self.forger and self.forger[0] == message.sender else None
-        self.inflight += [(r, message if forge is None else forge(message, r))
-                          for r in self.receivers(message) if (message.sender, r) not in self.cut]
+        copies = [(r, message if forge is None else forge(message, r))
+                  for r in self.receivers(message) if (message.sender, r) not in self.cut]
+        self.inflight += [(r, m) for r, m in copies if m is not None]   # None: withheld
 
     def receivers(self, message: Message) -> list[int]:
         return [u for u in sorted(self.agents) if is_for(message, u)]

@@ -10,7 +10,8 @@
 - :mod:`.journal`: what a member sends again (9);
 - :mod:`.holdings`: contracts, trust, escrow, capital and the tour, kept in step (3);
 - :mod:`.checks`: what a member drops, and why (2 to 8);
-- :mod:`.ledger`, :mod:`.conduct`: the public ledger, and the breaches it shows (13);
+- :mod:`.ledger`, :mod:`.trades`, :mod:`.conduct`, :mod:`.acceptances`: the public ledger,
+  and the breaches it shows; :mod:`.digests`: where two members' decisions part (13);
 - :mod:`.deal`, :mod:`.bus`: the initial deal; an in-process bus without faults.
 """
 from .agent import Bus, MarketAgent

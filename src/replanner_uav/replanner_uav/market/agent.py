@@ -4,12 +4,10 @@ and section 9 (nudges) live here; the round's phases in :mod:`.phases`, the hand
 :mod:`.handshake`, the holdings in :mod:`.holdings`."""
 from __future__ import annotations
 
-import math
 from collections import Counter, deque
 from typing import Protocol
 
-from replanner_msgs_py.messages import (Ack, Announce, Award, Bids, Claim, Evidence,
-                                        Message, Nudge, is_for, parse_auction)
+from replanner_msgs_py.messages import Ack, Award, Evidence, Message, Nudge, is_for, parse_auction
 
 from ..config import MarketConfig
 from . import checks
@@ -18,6 +16,7 @@ from .handshake import Handshake
 from .holdings import Holdings
 from .journal import Journal
 from .ledger import Ledger
+from .nudges import NudgeAnswers
 from .phases import Rounds
 from .rounds import UNMATCHED, Phase, Session, unanswered
 
@@ -54,10 +53,8 @@ class MarketAgent:
         self.ledger = Ledger(n_uavs, self.contract_pois, config.capital)
         self.rounds = Rounds(self.terms, holdings, self.journal, self.handshake, self.ledger,
                              self.events, self.dropped)
+        self.nudged = NudgeAnswers(self.terms, self.journal, self.rounds, holdings)
         self.pending: deque = deque(maxlen=MAX_PENDING)
-        self._passed: dict[int, float] = {}
-        """When this UAV, its session over, last answered each peer's nudge with new
-        messages."""
         self.suspicions = 0
         """Members this UAV waited for ``market.offer_timeout`` in silence (logged)."""
         self.nudges = 0
@@ -197,7 +194,7 @@ class MarketAgent:
                     self.nudges += 1
                     self._publish(Nudge(award.auction, self.uav, award.winner, r.view))
         else:
-            waiting, heard = self.rounds.judge.decided_by(s, r)
+            waiting, heard = self.rounds.judge.digests.decided_by(s, r)
             for peer in sorted(self.rounds.waiting_for()):
                 owner = self.uav if r.phase is Phase.ROLL else peer
                 self.nudges += 1
@@ -231,7 +228,7 @@ class MarketAgent:
             self.rounds.judge.note(message, wire)
             self.rounds.purchases.proven()
         if isinstance(message, Ack):
-            self.rounds.judge.answer_heard(message)
+            self.rounds.judge.digests.answer_heard(message)
         if isinstance(message, (Award, Ack)):
             self.ledger.hear(message)
         before = self._where()
@@ -259,7 +256,7 @@ class MarketAgent:
         session, turn = parse_auction(message.auction)
         index, s = turn // self.n_uavs, self.session
         if s is not None and isinstance(message, Nudge):
-            self._on_nudge(message, session, index, now)
+            self.nudged.answer(message, session, index, now)
             return 'done'
         if isinstance(message, Ack):
             return self.rounds.on_ack(message, session, index, now)
@@ -285,42 +282,6 @@ class MarketAgent:
             self.handshake.answer_late(message, now)
         elif self.session is not None and message.view < self.session.view:
             self.dropped['older view'] += 1
-
-    def _on_nudge(self, m: Nudge, session: int, index: int, now: float) -> None:
-        """A peer waits for what this UAV sent about an auction: send it again. About a
-        round this UAV has not reached, it sends again what it sent in its own round (the
-        peer hears that it is alive and behind). A UAV whose session is over passes the
-        round (an empty announcement and sheet), or sends its claim to a roll call: new
-        messages, so at most once per retry interval for each peer (a member with a key
-        cannot make it send without bound by nudging about rounds to come). The sheet
-        names its unconfirmed purchases, like any (section 7)."""
-        sent = self.journal.about(m.auction)
-        for message in sent:
-            self.journal.again(message, now)
-        s = self.session
-        if m.waiting:
-            self.rounds.judge.nudged(m, session, index)
-        if sent or session != s.id or index <= s.round.index:
-            return
-        if not s.done:
-            for message in self.journal.about(self.rounds.auction(s.round.index)):
-                self.journal.again(message, now)
-            return
-        if now - self._passed.get(m.uav, -math.inf) < self.config.retry_interval:
-            return
-        self._passed[m.uav] = now
-        slot = parse_auction(m.auction)[1] % self.n_uavs
-        view = self.terms.view_of(index)
-        if slot == self.uav:
-            self.journal.send(Announce(m.auction, session, index * self.n_uavs + slot,
-                                       self.uav, view=view))
-            # Its unconfirmed trades too: the peer's sheets confirm its own by them.
-            self.journal.send(Bids(m.auction, self.uav, (), view,
-                                   bought=self.rounds.purchases.named(),
-                                   received=self.holdings.shown_receipts()))
-        elif slot == m.uav and s.roll and index == self.terms.first_round(view):
-            self.journal.send(Claim(m.auction, self.uav, slot,
-                                    self.holdings.claim(session, view), view))
 
     def _publish(self, message: Message) -> None:
         if isinstance(message, (Award, Ack)):

@@ -5,20 +5,20 @@ the same ledger finds the same, at the same point of the round. :class:`Judge` a
 them for one member, and keeps whom it caught."""
 from __future__ import annotations
 
-import hashlib
 import heapq
 
-from replanner_msgs_py.messages import (TYPE_NAMES, Ack, Announce, Award, Bids, Envelope,
-                                        Evidence, Message, auction_id, decode, encode,
-                                        parse_auction, slot)
+from replanner_msgs_py.messages import (TYPE_NAMES, Ack, Award, Bids, Envelope, Evidence,
+                                        Message, auction_id, decode, encode, parse_auction,
+                                        slot)
 from replanner_msgs_py.schema import InputError
 
 from .acceptances import Acceptances
 from .checks import Terms, form_problem, message_problem
+from .digests import Digests, record_digest
 from .handshake import answers
 from .journal import Journal
 from .ledger import Breach, Ledger
-from .rounds import Phase, Round, Session
+from .rounds import Round, Session
 
 
 EQUIVOCATED = 'signed two different messages for one slot'
@@ -62,11 +62,6 @@ class Judge:
         """sender -> a heap of its slots in ``heard``, farthest ahead first."""
         self.relayed = 0
         """Relays this UAV sent (none unless someone signed two versions of a message)."""
-        self.matchings: dict[tuple[int, int], str] = {}
-        """(session, round) -> the digest of this UAV's matching of it."""
-        self.decided: dict[tuple[int, int, str], str] = {}
-        """(session, round, 'bids' or 'award') -> the digest of the messages this UAV
-        decided its bid sheet (the announcements) or who awards (the sheets) by."""
         self.verify = None
         """Checks a passed-on message's signature (``verify(sender, bytes, sig)``; None in a
         swarm that does not sign)."""
@@ -81,6 +76,8 @@ class Judge:
         """The oldest session whose messages this UAV keeps (and compares)."""
         self.acceptances = Acceptances(terms.n_uavs)
         """The acceptances of the slots in ``heard``, by winner and round."""
+        self.digests = Digests(terms, self.relay_round)
+        """What this UAV decided each round by, to tell where another member's parts."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -200,68 +197,7 @@ class Judge:
         for sender, kept in self.slots.items():
             self.slots[sender] = [k for k in kept if -k[0] >= session]
             heapq.heapify(self.slots[sender])
-        for kept in (self.matchings, self.decided):
-            for key in [k for k in kept if k[0] < session]:
-                del kept[key]
-
-    # -- digests that tell two members decided a round on different messages ---------------
-
-    def sheets_in(self, s: Session, r: Round) -> None:
-        """Every bid sheet of the round is in: if one names other announcements than this
-        UAV's, relay the round's announcements (a member whose session is over passes a
-        round with a sheet that names none); keep the sheets' digest, for a member that
-        nudges it for an award."""
-        if self._sheets_differ(r, 'heard'):
-            self.relay_round(s.id, r.index, (Announce,))
-        if self._sheets_differ(r, 'answered'):
-            self.relay_round(s.id, r.index - 1, (Award, Ack))
-        self.decided[(s.id, r.index, 'award')] = heard_digest(r.sheets)
-
-    def _sheets_differ(self, r: Round, digest: str) -> bool:
-        """A member's sheet names another ``digest`` than this UAV's ('' names none)."""
-        mine = getattr(r.sheets[self.terms.uav], digest)
-        return bool(mine) and any(getattr(sheet, digest) not in ('', mine)
-                                  for sheet in r.sheets.values())
-
-    def decided_by(self, s: Session, r: Round) -> tuple[str, str]:
-        """What this UAV, waiting in the round's phase, waits for (a sheet or an award),
-        and the digest of what it decided that by (the announcements, or the sheets), for
-        its nudges to name ('', '' in the other phases)."""
-        waiting = {Phase.COLLECT: 'bids', Phase.AWARDS: 'award'}.get(r.phase, '')
-        return waiting, self.decided.get((s.id, r.index, waiting), '')
-
-    def nudged(self, m, session: int, index: int) -> None:
-        """A member waits for this UAV's sheet or award of a round, having decided it on
-        messages whose digest it names: if this UAV decided that part otherwise, relay
-        what it decided by (it waits for what this UAV will never send): the round's
-        announcements and the last round's answers, or the round's sheets."""
-        mine = self.decided.get((session, index, m.waiting))
-        if mine is not None and mine != m.heard and m.waiting == 'bids':
-            self.relay_round(session, index, (Announce,))
-            # and the answers the implied announcements follow from (a winner may have
-            # signed two: then the members tell two rounds with and without a trade)
-            self.relay_round(session, index - 1, (Award, Ack))
-        elif mine is not None and mine != m.heard:
-            self.relay_round(session, index, (Bids,))
-
-    def matched(self, s: Session, r: Round) -> None:
-        """This UAV matched the round: the digest its answers name, kept to compare with
-        every answer heard of the round, however late (:meth:`answer_heard`)."""
-        r.matching = self.matchings[(s.id, r.index)] = matching_digest(r.matched)
-
-    def answer_heard(self, ack: Ack) -> None:
-        """An answer that names another matching of a round this UAV matched: relay the
-        round's bid sheets and awards."""
-        session, turn = parse_auction(ack.auction)
-        index = turn // self.terms.n_uavs
-        mine = self.matchings.get((session, index))
-        if mine is not None and ack.matching not in ('', mine):
-            self.relay_round(session, index, (Bids, Award))
-
-    def implied_contradicted(self, s: Session, r: Round) -> None:
-        """A member's signed announcement contradicts the one this UAV implied for it from
-        the last round: they decided that round on different messages; relay them."""
-        self.relay_round(s.id, r.index - 1, (Announce, Bids, Award))
+        self.digests.forget_before(session)
 
     # -- the round's public record ----------------------------------------------------------
 
@@ -284,8 +220,7 @@ class Judge:
         nudges it for a sheet: :meth:`nudged`)."""
         self._convict(went_on(s, r))
         s.refused = {}
-        self.decided[(s.id, r.index, 'bids')] = heard = heard_digest(r.announces)
-        return heard
+        return self.digests.announced(s, r)
 
     def offers(self, s: Session, r: Round) -> None:
         """Every bid sheet of the round is in: convict on its offers, on every check if
@@ -363,36 +298,6 @@ def unwrap(terms: Terms, verify, epoch: int | None, text: str, dropped,
         dropped[f'{what} {problem}'] += 1
         return None
     return message
-
-
-def heard_digest(messages: dict) -> str:
-    """What a member names of the messages of a round it decided by (sender -> message)."""
-    return digest(sorted(messages.items()))
-
-
-def answers_digest(previous: Round | None, r: Round) -> str:
-    """The digest of the answers to the last round's awards, which a member's sheet names
-    ('' in a view's first round)."""
-    if previous is None or previous.view != r.view or previous.matched is None:
-        return ''
-    return heard_digest({u: a for u, a in previous.acks.items() if u in previous.awarding})
-
-
-def digest(items) -> str:
-    return hashlib.blake2b(repr(items).encode(), digest_size=8).hexdigest()
-
-
-def record_digest(ledger: Ledger, s: Session) -> str:
-    """What a bid sheet names of the public record its sender convicts on: the ledger,
-    and what each member offered since the last trade (members whose matchings differed
-    differ there, and then convict nobody)."""
-    return digest((ledger.digest(), sorted((u, sorted(c)) for u, c in s.offered.items())))
-
-
-def matching_digest(matched: dict) -> str:
-    """What a winner's ack names of the matching it answered by."""
-    return digest(sorted((seller, a.auction, a.contract, a.winner) for seller, a
-                         in matched.items()))
 
 
 def offer_breaches(ledger: Ledger, s: Session, r: Round, adopter: int | None,

@@ -33,7 +33,7 @@ class Intake:
         if isinstance(message, Announce):
             self._announce(s, message)
         elif isinstance(message, Bids):
-            self._bids(s.round, message)
+            self._bids(s, message)
         elif isinstance(message, Award):
             self._award(s.round, message, now)
         elif isinstance(message, Claim):
@@ -45,15 +45,18 @@ class Intake:
         if known is not None and known != m:
             self.dropped['announcement other than the one implied or heard'] += 1
             if m.seller in r.implied:
-                self.judge.implied_contradicted(s, r)
+                self.judge.digests.implied_contradicted(s, r)
         if r.phase is not Phase.ANNOUNCE or known is not None:
             return
         self._keep(r.announces, m.seller, m, checks.announce_problem(self.terms, m))
 
-    def _bids(self, r: Round, m: Bids) -> None:
+    def _bids(self, s: Session, m: Bids) -> None:
+        r = s.round
         if r.phase not in (Phase.ANNOUNCE, Phase.COLLECT) or m.bidder in r.sheets:
             return
         self._keep(r.sheets, m.bidder, m, checks.sheet_problem(m))
+        if m.bidder in r.sheets:
+            self.judge.digests.compare_sheets(s, r, (m,))
 
     def _award(self, r: Round, m: Award, now: float) -> None:
         if r.phase in (Phase.SETTLE, Phase.ABANDONED) or m.seller in r.awards:

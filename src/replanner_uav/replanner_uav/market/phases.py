@@ -9,7 +9,8 @@ from replanner_msgs_py.messages import Ack, Announce, Award, Claim, Message, auc
 
 from .bidder import Bidder
 from .checks import Terms
-from .conduct import CAUGHT_SELLER, NOT_THE_SELLERS, REFUSED_UNHELD, SOLD, Judge, answers_digest
+from .conduct import CAUGHT_SELLER, NOT_THE_SELLERS, REFUSED_UNHELD, SOLD, Judge
+from .digests import answers_digest
 from .handshake import Handshake
 from .holdings import Holdings
 from .intake import Intake
@@ -79,9 +80,8 @@ class Rounds:
 
     def abandon(self, now: float) -> None:
         """A view change before this UAV matched its round: it refuses every award of the
-        round it holds (it will never match it) and starts again in the new view, once its
-        own award of the round is answered (so that its holdings change only through the
-        matching while it trades in the new view)."""
+        round it holds (it will never match it), and once its own is answered (its
+        holdings change only by matchings) starts again in the new view."""
         r = self.session.round
         self.abandoned += 1
         for award in sorted(r.awards.values(), key=lambda a: a.seller):
@@ -217,6 +217,7 @@ class Rounds:
                                   self.purchases.named())
         r.sheets[self.uav] = sheet
         self.journal.send(sheet)
+        self.judge.digests.compare_sheets(s, r)
         self._set_phase(Phase.COLLECT, now)
 
     def _end_stage(self, now: float) -> None:
@@ -235,7 +236,7 @@ class Rounds:
         ledger (section 13), then award a lot, if this UAV is one of the sellers that do."""
         r = self.session.round
         self.purchases.sheets_in(r.sheets)
-        self.judge.sheets_in(self.session, r)
+        self.judge.digests.sheets_in(self.session, r)
         self.judge.offers(self.session, r)
         self.purchases.confirm(r.sheets)
         r.awarding = awarding_sellers(r, self.config.min_gain)
@@ -259,7 +260,7 @@ class Rounds:
         r = self.session.round
         awards = [a for u, a in sorted(r.awards.items()) if u in r.awarding]
         r.matched = match(awards)
-        self.judge.matched(self.session, r)
+        self.judge.digests.matched(self.session, r)
         own = r.award
         if own is not None and own.winner == self.uav and r.matched.get(self.uav) == own:
             self.holdings.keep_placed(own.contract)
