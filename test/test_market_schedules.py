@@ -224,3 +224,55 @@ def test_a_late_award_naming_a_contract_that_does_not_exist_is_dropped_not_answe
     agents[1].on_message(late, bus.now)
     assert agents[1].dropped['award that contradicts the auction'] == 1
     assert not [m for _, m in bus.inflight if isinstance(m, Ack)]
+
+
+def test_an_award_whose_answer_a_member_missed_before_its_seller_was_lost_stays_open():
+    """Found by ``bench adversary --liars`` (2026-12-22, a schedule with no liar; shrunk by
+    hand to these moves): UAV 1 heard seller 3's award of contract 3 to UAV 2 but, cut
+    off from UAV 2, never its acceptance; then the world counted 3 lost. Its ledger took
+    contract 3 for nobody's, and when UAV 2 sold it in the next view UAV 1 refused the
+    award as one its record did not back (an honest seller refused: never without a
+    liar). An award whose answer a member has not heard, a party of it lost, now leaves
+    every outcome open: the winner may hold the contract, or nobody."""
+    from replanner_uav.adversary import MarketMachine
+    state = MarketMachine()
+    state.start(n_uavs=4, n_pois=5, told_first=set(), blind=set(), priced=True, seed=473,
+                k=1, roll=True, capital=None, liar=None, lost_first=None)
+    for move, kwargs in [
+            ('deliver', dict(picks=[10223])), ('drop', dict(i=2100)),
+            ('deliver', dict(picks=[301, 29651, 38, 1849, 436, 14205, 633994, 17487, 242613])),
+            ('flow', dict(n=3)), ('flow', dict(n=10)), ('flow', dict(n=30)),
+            ('flow', dict(n=30)), ('cut_or_heal_one_way', dict(a=2, b=1)),
+            ('wait', dict(dt=250.0, who=1)), ('wait', dict(dt=0.3, who=3)),
+            ('drop', dict(i=0)), ('deliver', dict(picks=[0])), ('flow', dict(n=10)),
+            ('count_lost_while_alive', dict(u=3))]:
+        getattr(state, move)(**kwargs)
+        state.market_invariants()
+    state.teardown()
+    refused = sum(a.dropped['award refused: the record does not give the seller the contract']
+                  for a in state.agents)
+    assert refused == 0
+
+
+@pytest.mark.parametrize('heard_first', ['award', 'loss'])
+def test_an_unanswered_award_of_a_lost_party_leaves_every_outcome_open(heard_first):
+    """The ledger's side of the schedule above, whichever comes first, the award or the
+    world's notice of its seller's loss (a late copy of the award): the contract may be
+    the winner's or nobody's, the swap may be the winner's or nobody's, and the winner's
+    money is unknown; an answer heard later settles it."""
+    from replanner_uav.market.ledger import NOBODY, Ledger
+    ledger = Ledger(3, [0, 1, 2], 100.0)
+    ledger.deal({0: {0: 0}, 1: {1: 1}, 2: {2: 2}})
+    ledger.begin({0, 1, 2}, {0, 1, 2}, (), ())
+    award = Award('0:0', 0, 0, 1, 30.0, swap=1)
+    if heard_first == 'award':
+        ledger.hear(award)
+        ledger.lose([0])
+    else:
+        ledger.lose([0])
+        ledger.hear(award)
+    assert ledger.holders[0] == {1, NOBODY} and ledger.holders[1] == {1, NOBODY}
+    assert ledger.may_hold(1, 0) and ledger.can_pay(1, 1e9)
+    assert ledger.holders[2] == {2}
+    ledger.hear(Ack('0:0', 1, 0, 0, 30.0, True, swap=1))
+    assert ledger.holders[0] == {1} and ledger.holders[1] == {NOBODY}

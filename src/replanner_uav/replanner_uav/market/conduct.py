@@ -78,6 +78,9 @@ class Judge:
         """The acceptances of the slots in ``heard``, by winner and round."""
         self.digests = Digests(terms, self.relay_round)
         """What this UAV decided each round by, to tell where another member's parts."""
+        self._shown: dict[tuple, tuple[Bids, list]] = {}
+        """(auction, bidder, field) -> a bid sheet and what it shows (:meth:`shown`), of
+        the current round."""
 
     # -- two signed messages for one slot ---------------------------------------------------
 
@@ -154,6 +157,22 @@ class Judge:
         """A message another member passes on (:func:`unwrap`), by this UAV's roster."""
         return unwrap(self.terms, self.verify, self.epoch, text, dropped, what)
 
+    def shown(self, sheet: Bids, field: str) -> list[tuple[Message, str]]:
+        """The signed messages a bid sheet shows in ``field`` ('held' or 'received'), each
+        with its text: unwrapped (its signature checked, counted if dropped) once per
+        sheet, however many checks read them. The caller notes them (:meth:`note`), after
+        it read what this UAV had heard for their slots before."""
+        key = (sheet.auction, sheet.bidder, field)
+        known = self._shown.get(key)
+        if known is not None and known[0] is sheet:
+            return known[1]
+        what = 'sale shown in a bid sheet' if field == 'received' else \
+            'trade shown in a bid sheet'
+        found = [(m, text) for text in getattr(sheet, field)
+                 if (m := self.unwrap(text, self.dropped, what)) is not None]
+        self._shown[key] = (sheet, found)
+        return found
+
     def relay_round(self, session: int, index: int, kinds) -> None:
         """Relay, as signed, the messages of ``kinds`` of round ``index`` this UAV heard
         from the other members (an implied announcement, never signed, is not; an answer
@@ -211,6 +230,7 @@ class Judge:
         own trades may be heard before a slow member checks it); the digest this UAV's
         bid sheet names."""
         r.record = self.ledger.snapshot()
+        self._shown.clear()         # what the last round's sheets showed
         return record_digest(r.record, s)
 
     def announcements(self, s: Session, r: Round) -> str:
@@ -440,12 +460,11 @@ def shown_in(judge: Judge, r: Round):
                    for m, _ in judge.acceptances.others(award.seller, award.auction))
 
     def shown(uav: int, contract: int) -> bool:
+        sheet = r.sheets.get(uav)
         messages = []
-        for text in getattr(r.sheets.get(uav), 'held', ()):
-            m = judge.unwrap(text, judge.dropped, 'trade shown in a bid sheet')
-            if m is not None:
-                judge.note(m, text)
-                messages.append(m)
+        for m, text in judge.shown(sheet, 'held') if sheet is not None else ():
+            judge.note(m, text)
+            messages.append(m)
         return any(_shows(m, uav, contract) and not (isinstance(m, Award) and refused(m))
                    or isinstance(m, Award) and _gave(m, uav, contract)
                    and (voided(m, uav) or gave_too(m))
@@ -466,8 +485,7 @@ def received_in(judge: Judge, r: Round) -> dict[int, float]:
     paid = {}
     for uav, sheet in sorted(r.sheets.items()):
         counted = set()
-        for text in sheet.received:
-            m = judge.unwrap(text, judge.dropped, 'sale shown in a bid sheet')
+        for m, text in judge.shown(sheet, 'received'):
             key = slot(m) if isinstance(m, Ack) else None
             if key is None or not m.accepted or m.auctioneer != uav or m.winner == uav \
                     or key in counted or parse_auction(m.auction)[0] < judge.since:
@@ -489,8 +507,7 @@ def _refunded(judge: Judge, uav: int, sheet: Bids) -> list[Award]:
     """The purchases a member's sheet shows it voided because their seller gave the
     contract in a swap of the same round too (section 7): each award as its seller signed
     it, shown with that acceptance (``Bids.held``); the price came back."""
-    messages = [(m, text) for text in sheet.held
-                if (m := judge.unwrap(text, judge.dropped, 'trade shown in a bid sheet'))]
+    messages = judge.shown(sheet, 'held')
     for m, text in messages:
         judge.note(m, text)
     return list({m.auction: m for m, _ in messages if isinstance(m, Award)

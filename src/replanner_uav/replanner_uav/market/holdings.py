@@ -202,36 +202,42 @@ class Holdings:
         a visit fulfilled it meanwhile), the price comes back, the swap's contract
         returns (``versions``: the seller's signed awards of the lot that show why)."""
         award, wire = self.unconfirmed.pop(auction)
-        poi = self.contracts.pop(award.contract, None)
-        if poi is not None:
-            self._tour_without(poi)
         self.capital += award.price
         self.paid.pop(auction, None)
-        if award.swap is not None and self._may_take_back(award, award.swap):
-            self._own(award.swap, swap_poi)
-            self.proofs[award.swap] = tuple(dict.fromkeys((wire, *versions)))
+        self._undo(award, award.contract, award.swap, swap_poi, (wire, *versions))
         return award
 
     def void_intake(self, auction: str, poi: int, versions=()) -> Award:
         """An unconfirmed swap whose winner signed another member an acceptance of the same
         round, which may give that member the same contract: undone as if refused. The
         swap's contract goes, the contract sold and the price come back (``poi``: the
-        contract sold's; ``versions``: the winner's acceptances that show why)."""
+        contract sold's; ``versions``: the winner's acceptances that show why), unless
+        the sale of it stands (a roll call went by without it: then it stays paid)."""
         award, wire = self.intakes.pop(auction)
-        swap_poi = self.contracts.pop(award.swap, None)
-        if swap_poi is not None:
-            self._tour_without(swap_poi)
-        self.proofs.pop(award.swap, None)
         self.taken.pop(award.swap, None)
-        if not self._may_take_back(award, award.contract):
-            return award        # the sale of it stands, paid
-        self._own(award.contract, poi)
-        self.proofs[award.contract] = self.reclaimed[award.contract] = \
-            tuple(dict.fromkeys((wire, *versions)))
-        self.capital -= award.price
-        self.received.pop(auction, None)
-        self.receipts.pop(auction, None)
+        self.proofs.pop(award.swap, None)
+        if self._undo(award, award.swap, award.contract, poi, (wire, *versions)):
+            self.reclaimed[award.contract] = self.proofs[award.contract]
+            self.capital -= award.price
+            self.received.pop(auction, None)
+            self.receipts.pop(auction, None)
         return award
+
+    def _undo(self, award: Award, out: int, back: int | None, back_poi: int | None,
+              texts: tuple) -> bool:
+        """One party's side of a void trade: contract ``out`` goes (unless a visit
+        fulfilled it meanwhile; its proof stays, to show why it was offered), and
+        ``back``, the one it gave, returns with ``texts`` (the signed messages that show
+        why) as its proof, unless a roll call went by without it (:meth:`_may_take_back`).
+        True if it returned."""
+        poi = self.contracts.pop(out, None)
+        if poi is not None:
+            self._tour_without(poi)
+        if back is None or not self._may_take_back(award, back):
+            return False
+        self._own(back, back_poi)
+        self.proofs[back] = tuple(dict.fromkeys(texts))
+        return True
 
     def shown_receipts(self) -> tuple[str, ...]:
         """The acceptances a bid sheet shows: of its sales since its last sheet (see

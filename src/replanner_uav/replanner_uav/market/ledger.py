@@ -119,12 +119,26 @@ class Ledger:
     def lose(self, uavs) -> None:
         """The world counts ``uavs`` lost: what they held is nobody's, and so, perhaps, is
         a contract a trade of this session with one of them moved (now, or when the
-        answer is heard)."""
+        answer is heard), or an award to or from one of them whose answer this member
+        never heard."""
         self.lost |= set(uavs)
+        for award in self.trades.unanswered():
+            self.open_unanswered(award)
         for uav in uavs:
             self._forget(uav)
         for contract in self.sold:
             self._unsure(contract)
+
+    def open_unanswered(self, award: Award) -> None:
+        """An award whose answer this member has not heard, a party of it now lost: its
+        winner may have accepted it (the contract is then the winner's, the swap the
+        seller's) or not, and each party's money is unknown; a lost party's part is
+        nobody's. (A member in the round's settle phase at the notice, say, hears the
+        answer only if it was sent before the loss and reaches it.)"""
+        self.open([award], winners=True, orphans=True)
+        for uav in (award.seller, award.winner):
+            if self.gone(uav):
+                self._forget(uav)
 
     def _unsure(self, contract: int) -> None:
         """A trade whose answer was accepting, one party now lost. The winner took the
@@ -135,17 +149,17 @@ class Ledger:
         the swap may be the seller's, or nobody's, and so may the seller's money. A party
         no longer live when the answer is heard (a session late) counts as lost."""
         award = self.sold[contract]
-        if self._gone(award.winner):
-            if self._gone(award.seller):
+        if self.gone(award.winner):
+            if self.gone(award.seller):
                 self.holders[contract] = frozenset({NOBODY})
             else:
                 self.holders[contract] = frozenset({award.seller, NOBODY})
                 self.capital[award.seller] = None
-        elif self._gone(award.seller):
+        elif self.gone(award.seller):
             self.holders[contract] = frozenset(
                 {award.winner} if contract == award.contract else {NOBODY})
 
-    def _gone(self, uav: int) -> bool:
+    def gone(self, uav: int) -> bool:
         """Lost in this session, or not live at all (an answer heard a session late)."""
         return uav in self.lost or (self.live is not None and uav not in self.live)
 

@@ -130,8 +130,8 @@ class Purchases:
         if parse_auction(auction)[0] >= self.judge.since:
             return found
         its_round = kept.round_of(uav, auction)
-        for text in (text for sheet in sheets.values() for text in sheet.received):
-            m = self.judge.unwrap(text, self.dropped, 'sale shown in a bid sheet')
+        for m, text in (shown for sheet in sheets.values()
+                        for shown in self.judge.shown(sheet, 'received')):
             if isinstance(m, Ack) and m.accepted and m.auction != auction \
                     and m.swap == contract and m.auctioneer != self.terms.uav \
                     and kept.round_of(m.winner, m.auction) == its_round:

@@ -49,6 +49,8 @@ class Trades:
         kept.append(message)
         if isinstance(message, Award):
             self._two_awards(message.auction)
+            if not self.acks.get(message.auction) and self._party_gone(message):
+                self.ledger.open_unanswered(message)    # its answer may never come
         for award in self.awards.get(message.auction, ()):
             for ack in self.acks.get(message.auction, ()):
                 if ack.accepted and answers(ack, award) and award.winner != award.seller:
@@ -56,6 +58,16 @@ class Trades:
         answers_given = {(a.winner, a.accepted) for a in self.acks.get(message.auction, ())}
         if any((winner, not accepted) in answers_given for winner, accepted in answers_given):
             self._either(message.auction)
+
+    def unanswered(self) -> list[Award]:
+        """The awards to another member heard whose answer is not, one of whose parties is
+        lost (or no longer live)."""
+        return [a for auction, versions in sorted(self.awards.items()) for a in versions
+                if not self.acks.get(auction) and self._party_gone(a)]
+
+    def _party_gone(self, award: Award) -> bool:
+        return award.winner not in (None, award.seller) and (
+            self.ledger.gone(award.seller) or self.ledger.gone(award.winner))
 
     def _two_awards(self, auction: str) -> None:
         """A seller signed two awards of one lot to other members: each winner may have
