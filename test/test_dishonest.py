@@ -7,11 +7,12 @@ from dataclasses import replace
 import pytest
 
 from replanner_uav.adversary import (ACCEPTS_FOR_THE_SELLER, EQUIVOCATES, ESCAPES, LIES, NOT_CAUGHT,
-                                     SPLITS_A_TRADE, SWAPS_TWICE, TOUR_ONLY, WITHHOLDS, ScriptedBus,
-                                     make_market, offence)
+                                     SPLITS_A_TRADE, SWAPS_TWICE, TOUR_ONLY, WITHHOLDS,
+                                     WITHHOLDS_ANNOUNCEMENTS, ScriptedBus, make_market, offence)
 from replanner_uav.invariants import honest_convicted, money_problems
 from replanner_uav.config import MarketConfig
 from replanner_uav.market.acceptances import TWICE
+from replanner_uav.market.seller import OPEN_SWAP
 from replanner_uav.invariants import double_holdings, two_trades_in_a_round
 
 PRICED = MarketConfig(offer_timeout=5.0, retry_interval=1.0)
@@ -31,13 +32,14 @@ is caught for that or for what it then offers, whichever shows first."""
 
 
 def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES, liar=None,
-                  put_out=True):
+                  put_out=True, order=None):
     """The liar among honest members on a bus that delivers everything, oldest first. Once
     every honest member caught it (and told the world), the world counts it lost: its
     signed notice reaches one honest member per step, the lowest first (each learns at
     its own time), as the world's ticks would (never, unless ``put_out``). Nothing else
     puts it out: a liar that left the honest members waiting for it without being caught
-    would stall them here for good. The liar is UAV ``liar``, by default ``seed % n``."""
+    would stall them here for good. The liar is UAV ``liar``, by default ``seed % n``;
+    ``order`` (a :class:`random.Random`) delivers a copy in flight at random instead."""
     bus = ScriptedBus()
     agents = make_market(n, pois, [1] * pois, 60, seed, config, bus)
     liar = agents[seed % n if liar is None else liar]
@@ -55,7 +57,7 @@ def run_with_liar(behaviour, n, pois, seed, config, limit=LIMIT, lies=LIES, liar
             agent.lose([liar.uav], bus.now, view=1)
             told.append(agent.uav)
         elif bus.inflight:
-            bus.deliver(0)
+            bus.deliver(0 if order is None else order.randrange(len(bus.inflight)))
         else:
             bus.now += 1.0
             for agent in agents:
@@ -293,6 +295,57 @@ def test_a_liar_whose_state_parted_from_the_others_does_not_stall_them(lie):
                 assert all(set(a.breaches) <= {liar.uav} for a in honest)
                 nothing_lost_for_the_honest(honest, pois, certain=False)
     assert stalled == []
+
+
+def test_a_liar_one_member_alone_caught_is_caught_by_every_member():
+    """Found by an independent tester (2026-12-22): a liar signs its seller alone an
+    acceptance of an award it refuses, then withholds its announcements. The seller
+    catches it at once, but its evidence reached the others only through the next round's
+    bid sheets, which wait for the liar's announcement: 14 of 84 such runs stalled. A
+    member now relays what the caught member signed of the evidence as it convicts, so
+    the others hold both versions and catch it too."""
+    stalled = []
+    for n, pois, seed in [(n, p, s) for n in (3, 4) for p in (4, 6) for s in range(3)]:
+        for config in (SWAPPING, PRICED):
+            for uav in range(n):
+                agents, liar, honest = run_with_liar(WITHHOLDS_ANNOUNCEMENTS, n, pois, seed,
+                                                     config, liar=uav, limit=5_000)
+                found = [liar.uav in a.breaches for a in honest]
+                if any(a.active for a in honest) or any(found) and not all(found):
+                    stalled.append((n, pois, seed, uav, found))
+                assert all(set(a.breaches) <= {liar.uav} for a in honest)
+    assert stalled == []
+
+
+@pytest.mark.parametrize('lie', [SWAPS_TWICE, WITHHOLDS], ids=['two swaps', 'withholds'])
+def test_a_swap_voided_after_its_contract_was_announced_still_shows_why(lie):
+    """Found by an independent tester (2026-12-22, 4 UAVs, 6 POIs, seed 1, liar UAV 0,
+    copies delivered at random): an honest member announced a contract it had taken in
+    the liar's swap, then voided that swap (the liar gave the contract twice) before it
+    sent its sheet, which then showed nothing for the lot: a member whose record differed
+    convicted it of offering what it does not hold. A void keeps the proof of how the
+    member came by the contract, as a voided purchase does, so its sheet shows why it
+    offered it."""
+    import random
+    agents, liar, honest = run_with_liar(lie, 4, 6, 1, PRICED, liar=0, order=random.Random(7))
+    assert honest_convicted(honest, {liar.uav}) == []
+    assert not any(a.active for a in honest)
+
+
+@pytest.mark.parametrize('n, pois, seed, uav', [(6, 6, 0, 2), (6, 6, 3, 0), (6, 10, 1, 2)])
+def test_a_contract_a_void_gave_back_is_not_given_again_by_the_liar(n, pois, seed, uav):
+    """Found by an independent tester (2026-12-22, in-order delivery, 3 of 176 runs of 5
+    and 6 UAVs, all of 6): the liar sold contract c to an honest buyer for a swap of d,
+    and gave c in a swap of the same round too, so the buyer voided its purchase and has
+    d back; the record keeps d open (the liar may hold it). Rounds later the liar gives d
+    in a swap to an honest seller while the buyer sells d to another member: two honest
+    members held d. A member now gives or takes in a trade of its choice only contracts
+    the round's record gives their giver alone: it bids for no lot whose holding is open,
+    offers none such in a swap, and takes no swap of one. The run checks after every
+    delivery that no contract is held twice among the honest members."""
+    agents, liar, honest = run_with_liar(TWICE, n, pois, seed, SWAPPING, liar=uav)
+    assert not any(a.active for a in honest)
+    assert sum(a.dropped[OPEN_SWAP] for a in honest) > 0     # the liar's swap, not taken
 
 
 def test_an_honest_bid_of_all_its_capital_is_one_it_can_pay():

@@ -177,11 +177,11 @@ def swaps_one_contract_twice(to_all: bool):
     return lies
 
 
-def withholds_its_sheets_once_it_split_an_answer(base: str):
-    """The lie ``base``, and once it signed one answer two ways, it sends no more bid
-    sheets (its announcements, awards and answers still go out): the members then wait in
-    every round for a sheet that never comes, and must not need it to catch the liar
-    (section 13). ``forge`` returning None drops the copy."""
+def withholds_once_it_split_an_answer(base: str, kind: type):
+    """The lie ``base``, and once it signed one answer two ways, it sends no more messages
+    of ``kind`` (bid sheets, or announcements; the rest still goes out): the members then
+    wait for what never comes, and must not need it to catch the liar (section 13).
+    ``forge`` returning None drops the copy."""
     def withholding(liar, agents):
         forge = LIES[base](liar, agents)
         split = []
@@ -190,7 +190,7 @@ def withholds_its_sheets_once_it_split_an_answer(base: str):
             forged = forge(m, receiver)
             if isinstance(m, Ack) and forged != m:
                 split.append(m.auction)
-            return None if split and isinstance(m, Bids) else forged
+            return None if split and isinstance(m, kind) else forged
         return lie
     return withholding
 
@@ -320,7 +320,10 @@ SWAPS_TWICE = ACCEPTS_FOR_THE_SELLER + ', giving one contract in two swaps'
 LIES[SWAPS_TWICE] = swaps_one_contract_twice(to_all=False)
 LIES[TWICE] = swaps_one_contract_twice(to_all=True)
 WITHHOLDS = SWAPS_TWICE + ', then withholding its bid sheets'
-LIES[WITHHOLDS] = withholds_its_sheets_once_it_split_an_answer(SWAPS_TWICE)
+LIES[WITHHOLDS] = withholds_once_it_split_an_answer(SWAPS_TWICE, Bids)
+WITHHOLDS_ANNOUNCEMENTS = ACCEPTS_FOR_THE_SELLER + ', then withholding its announcements'
+LIES[WITHHOLDS_ANNOUNCEMENTS] = withholds_once_it_split_an_answer(ACCEPTS_FOR_THE_SELLER,
+                                                                  Announce)
 SELLS_FOR_THE_IMPLIED = {SPLITS_A_TRADE, SWAPS_TWICE, TWICE, WITHHOLDS}
 """Lies whose acceptances name another matching than their seller's: it takes them as
 they say, and sells what every member implies it still offers (section 4)."""

@@ -37,11 +37,12 @@ class Bidder:
         """This UAV's offer for an announced lot; None if it cannot or would not buy it."""
         quote = None if lot.finish is None else (lot.finish, lot.finish_without)
         if s.moves[lot.contract] >= len(s.members) or self.holdings.holds_poi(lot.poi) \
-                or not self.valuer.can_serve(lot.poi):
+                or not self.valuer.can_serve(lot.poi) \
+                or not a.trust and not _tradable(r, lot.contract):
             return None
         price = self._bid(lot.poi, quote, a.trust, a.stage)
         offer = Offer(a.seller, lot.contract, price) if price is not None \
-            else self._swap_offer(s, a, lot, quote)
+            else self._swap_offer(s, r, a, lot, quote)
         if offer is not None:
             r.offers[(a.seller, lot.contract)] = (offer, quote)
         return offer
@@ -70,7 +71,8 @@ class Bidder:
             price = round(price - 1e-6, 6)
         return price
 
-    def _swap_offer(self, s: Session, a: Announce, lot: Lot, quote) -> Offer | None:
+    def _swap_offer(self, s: Session, r: Round, a: Announce, lot: Lot,
+                    quote) -> Offer | None:
         """In a rebalancing stage, a member that would not buy the contract outright may
         offer one of its own for it, if the exchange brings the pair's later finish forward
         (the seller weighs that, knowing both sides). It may be the one it auctions itself
@@ -78,10 +80,16 @@ class Bidder:
         if a.stage != 1 or a.trust or quote is None:
             return None
         own = {poi: c for c, poi in sorted(self.holdings.contracts.items())
-               if s.moves[c] < len(s.members)}
+               if s.moves[c] < len(s.members) and _tradable(r, c)}
         found = self.valuer.swap_offer(lot.poi, quote, list(own))
         if found is None:
             return None
         out, value, finish, after = found
         price = self._affordable(value)
         return Offer(a.seller, lot.contract, price, own[out], round(finish, 6), round(after, 6))
+
+
+def _tradable(r: Round, contract: int) -> bool:
+    """The round's record leaves ``contract``'s holding uncontested (no record: a test
+    harness's rounds)."""
+    return r.record is None or r.record.tradable(contract)

@@ -295,6 +295,16 @@ class Judge:
             self.caught[breach.uav] = breach
             self.events.append(('warning', f'UAV {breach.uav} {breach.offence} (auction '
                                            f'{breach.auction}); trading without it'))
+            self._relay_evidence(breach)
+
+    def _relay_evidence(self, breach: Breach) -> None:
+        """Relay what the caught member signed of the evidence, at once: where it sent this
+        UAV alone one version (an acceptance to its seller only, say), the others hold
+        another, and must not have to wait for a round the liar can hold up to see both."""
+        texts = [self.text_of(m) for m in breach.evidence if m.sender == breach.uav]
+        if texts:
+            session, turn = parse_auction(breach.auction)
+            self._relay(session, turn // self.terms.n_uavs, texts)
 
 
 def unwrap(terms: Terms, verify, epoch: int | None, text: str, dropped,
@@ -491,12 +501,12 @@ def received_in(judge: Judge, r: Round) -> dict[int, float]:
                     or key in counted or parse_auction(m.auction)[0] < judge.since:
                 continue
             counted.add(key)
-            known = judge.heard.get(key)
             judge.note(m, text)
             judge.ledger.hear(m)
             # Its own answers the judge's UAV knows; a price the seller paid on top of a
-            # swap, a record that missed it counts in its favour.
-            if (known is None or known[0] != m) and m.winner != judge.terms.uav:
+            # swap, a record that missed it counts in its favour. A sale the judge heard
+            # after the round's record was taken is one that record missed too.
+            if (m.auction, m.winner) not in r.record.entered and m.winner != judge.terms.uav:
                 paid[uav] = paid.get(uav, 0.0) + max(m.price, 0.0)
         for award in _refunded(judge, uav, sheet):
             paid[uav] = paid.get(uav, 0.0) + max(award.price, 0.0)

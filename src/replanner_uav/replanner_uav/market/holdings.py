@@ -215,7 +215,6 @@ class Holdings:
         the sale of it stands (a roll call went by without it: then it stays paid)."""
         award, wire = self.intakes.pop(auction)
         self.taken.pop(award.swap, None)
-        self.proofs.pop(award.swap, None)
         if self._undo(award, award.swap, award.contract, poi, (wire, *versions)):
             self.reclaimed[award.contract] = self.proofs[award.contract]
             self.capital -= award.price

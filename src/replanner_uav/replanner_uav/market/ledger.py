@@ -50,6 +50,11 @@ class Ledger:
         self.trusted: set[int] = set()
         """Contracts known to be held in trust (a visit by their holder does not fulfil
         them)."""
+        self.contested: set[int] = set()
+        """Contracts whose holding a member's conflicting signed messages left open (two
+        awards of one lot, two answers to one award, two trades of one round that move
+        one contract): each possible holder may believe it holds it, until a trade of it
+        is entered."""
         self.capital: dict[int, float | None] = dict.fromkeys(range(n_uavs))
         """Each UAV's money (None: the ledger cannot tell)."""
         self.live: set[int] | None = None
@@ -71,6 +76,7 @@ class Ledger:
     def deal(self, shares: dict[int, dict[int, int]]) -> None:
         """The initial deal: every UAV's share, and the configured capital, are known."""
         self.holders = dict.fromkeys(self.holders, frozenset({NOBODY}))
+        self.contested.clear()
         for uav, held in shares.items():
             for contract in held:
                 self.holders[contract] = frozenset({uav})
@@ -177,7 +183,15 @@ class Ledger:
         copy.__dict__.update(self.__dict__)
         copy.holders, copy.capital = dict(self.holders), dict(self.capital)
         copy.trusted, copy.adopted = set(self.trusted), dict(self.adopted)
+        copy.contested = set(self.contested)
+        copy.entered = self.trades.entered()
         return copy
+
+    def tradable(self, contract: int) -> bool:
+        """Not ``contested``: a member gives or takes in a trade of its choice no contract
+        that a member's conflicting signed messages left open (section 13), so that no two
+        of its possible holders give it in one round."""
+        return contract not in self.contested
 
     def may_hold(self, uav: int, contract: int, adopting: bool = False) -> bool:
         """``uav`` may hold ``contract``; the caller of a roll call (``adopting``) may also
@@ -205,16 +219,20 @@ class Ledger:
     def forget_before(self, session: int) -> None:
         self.trades.forget_before(session)
 
-    def open(self, awards: list[Award], winners: bool = False, orphans: bool = False) -> None:
+    def open(self, awards: list[Award], winners: bool = False, orphans: bool = False,
+             contested: bool = False) -> None:
         """Every party to ``awards`` may hold each contract they move (what a seller took
         back, kept or was paid, it alone knows), and so may nobody, with ``orphans``; the
         sellers' money, and with ``winners`` the winners', is unknown. A party's loss then
-        only makes nobody a possible holder too (no trade of them narrows it)."""
+        only makes nobody a possible holder too (no trade of them narrows it). With
+        ``contested``, a member's conflicting signed messages left them so."""
         parties = {u for a in awards for u in (a.winner, a.seller)} | \
             ({NOBODY} if orphans else set())
         for contract in {c for a in awards for c in (a.contract, a.swap) if c is not None}:
             self.holders[contract] = self.holders[contract] | parties
             self.sold.pop(contract, None)
+            if contested:
+                self.contested.add(contract)
         for award in awards:
             self.capital[award.seller] = None
             if winners:
@@ -224,9 +242,11 @@ class Ledger:
         """An accepted award moves the contract (and the swap's) and the price."""
         self.holders[award.contract] = frozenset({award.winner})
         self.trusted.discard(award.contract)
+        self.contested.discard(award.contract)
         self.sold[award.contract] = award
         if award.swap is not None:
             self.holders[award.swap] = frozenset({award.seller})
+            self.contested.discard(award.swap)
             self.sold[award.swap] = award
         if not award.trust:
             self.pay(award.winner, -award.price)

@@ -9,6 +9,12 @@ from .checks import Terms
 from .holdings import Holdings
 from .rounds import Round, Session
 
+OPEN_SWAP = 'swap offered of a contract whose holding the record leaves contested'
+"""Under which a seller counts the swaps it does not take (``dropped``): a contract whose
+holding a member's conflicting signed messages left open (a liar's two trades of one
+round, say) may be another member's, which may sell it in the same round (docs/market.md,
+section 13)."""
+
 
 class Seller:
     def __init__(self, terms: Terms, holdings: Holdings, events: list):
@@ -53,7 +59,9 @@ class Seller:
             if bidder in caught:
                 continue
             for offer in (o for o in sheet.offers if o.seller == self.terms.uav):
-                problem = checks.offer_problem(self.terms, offer, r.lots, r.trust, stage)
+                problem = checks.offer_problem(self.terms, offer, r.lots, r.trust, stage) or (
+                    OPEN_SWAP if offer.swap is not None and r.record is not None
+                    and not r.record.tradable(offer.swap) else '')
                 if problem:
                     dropped[problem] += 1
                 elif self.held(r, offer.contract):

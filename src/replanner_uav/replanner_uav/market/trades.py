@@ -59,6 +59,12 @@ class Trades:
         if any((winner, not accepted) in answers_given for winner, accepted in answers_given):
             self._either(message.auction)
 
+    def entered(self) -> frozenset:
+        """(auction, winner) of every trade entered so far (a snapshot of the ledger keeps
+        them: a sale heard since is one that record missed)."""
+        return frozenset((auction, a.winner) for auction, entered in self.traded.items()
+                         for a in entered)
+
     def unanswered(self) -> list[Award]:
         """The awards to another member heard whose answer is not, one of whose parties is
         lost (or no longer live)."""
@@ -76,7 +82,7 @@ class Trades:
         versions = [a for a in self.awards[auction] if a.winner not in (None, a.seller)]
         if len({a.winner for a in versions}) < 2:
             return      # a winner answers an auction once, whatever the versions
-        self.ledger.open(versions, winners=True, orphans=True)
+        self.ledger.open(versions, winners=True, orphans=True, contested=True)
 
     def _either(self, auction: str) -> None:
         """A winner signed both an acceptance and a refusal of one award: the seller may
@@ -84,7 +90,7 @@ class Trades:
         is unknown too."""
         for award in self.awards.get(auction, ()):
             if award.winner is not None:
-                self.ledger.open([award], winners=True)
+                self.ledger.open([award], winners=True, contested=True)
 
     def _enter(self, award: Award) -> None:
         """An accepted award: its trade, once per winner. A second accepted version (its
@@ -103,11 +109,12 @@ class Trades:
             twice += [a for a in in_round if _moved(a) & _moved(award)]
             in_round.append(award)
         if twice:
-            self.ledger.open(list(dict.fromkeys([*twice, award])), winners=True)
+            self.ledger.open(list(dict.fromkeys([*twice, award])), winners=True,
+                             contested=True)
         elif len(entered) == 1:
             self.ledger.trade(award)
         else:
-            self.ledger.open(entered)
+            self.ledger.open(entered, contested=True)
             if not award.trust:
                 self.ledger.pay(award.winner, -award.price)
 
