@@ -1339,3 +1339,35 @@ def test_a_contract_had_back_by_a_void_is_offered_once_by_the_implied_lots():
     member goes by, the seller too: it offered them."""
     agents, liar, honest = run_with_liar(TWICE, 4, 4, 3, SWAPPING, liar=0, put_out=False)
     assert not any(set(a.breaches) - {liar.uav} for a in honest)
+
+
+@pytest.mark.parametrize('heard', ['before', 'after'])
+def test_a_receipt_heard_after_the_rounds_record_counts_as_missed_by_it(heard):
+    """Found by an independent tester (2026-12-22, copies delivered at random): a member
+    heard a winner's acceptance that paid a seller only after it had taken the round's
+    record, so the record lacked the payment; the seller's sheet showed the receipt, but
+    the check credited only receipts the member had never heard, and it convicted the
+    honest seller of bidding more than it has. Which receipts a record missed is now its
+    own trades' business: heard before the record, the price is in it already."""
+    from replanner_msgs_py.messages import Ack, Award, Bids
+    from replanner_uav.market.conduct import received_in
+    from replanner_uav.market.rounds import Round
+    agents = make_market(3, 3, [1, 1, 1], 60, 0, PRICED, ScriptedBus())
+    checker = agents[0]
+    seller = next(a for a in agents[1:] if a.wallet.contracts)
+    winner = next(a for a in agents[1:] if a is not seller)
+    contract = min(seller.wallet.contracts)
+    award = Award('0:4', seller.uav, contract, winner.uav, 30.0)
+    ack = Ack('0:4', winner.uav, seller.uav, contract, 30.0, True)
+    r = Round(2, 0, frozenset(range(3)))
+    if heard == 'after':
+        r.record = checker.ledger.snapshot()
+    for message in (award, ack):
+        checker.rounds.judge.note(message)
+        checker.ledger.hear(message)
+    if heard == 'before':
+        r.record = checker.ledger.snapshot()
+    r.sheets = {seller.uav: Bids('0:7', seller.uav, (), received=(
+        checker.rounds.judge.text_of(ack),))}
+    paid = received_in(checker.rounds.judge, r)
+    assert paid == ({seller.uav: 30.0} if heard == 'after' else {})
