@@ -276,3 +276,36 @@ def test_an_unanswered_award_of_a_lost_party_leaves_every_outcome_open(heard_fir
     assert ledger.holders[2] == {2}
     ledger.hear(Ack('0:0', 1, 0, 0, 30.0, True, swap=1))
     assert ledger.holders[0] == {1} and ledger.holders[1] == {NOBODY}
+
+
+@pytest.mark.parametrize('k', [10, 29, 33])
+def test_a_callers_adoptions_a_view_change_kept_from_a_member_convict_nobody(k):
+    """Found by an independent tester (2026-12-22, no liar, 8 of 150 such schedules): a
+    UAV is counted lost while alive, each member told at its own time, and the caller of
+    the new view's roll call adopts its orphans; a second UAV then crashes, and a member
+    moved to the next view before the first trading round's sheets noted the adoptions.
+    In that view the caller offered an adopted contract it had placed with itself, and
+    the member, its record giving the contract to nobody, convicted it. A member that a
+    view change may have kept from the adoptions now takes the caller for a possible
+    holder of every contract that may be nobody's, as after a view it did not follow."""
+    import random
+    from replanner_uav.adversary import MarketMachine
+    rng = random.Random(k)
+    n = rng.randint(5, 8)
+    state = MarketMachine()
+    state.start(n_uavs=n, n_pois=rng.randint(3, 2 * n), seed=k, k=2, priced=True, roll=True,
+                lost_first=None, told_first=set(), blind=set(),
+                capital=rng.choice([None, 3.1415926535]), liar=None)
+    first, second = rng.sample(range(1, n), 2)
+    state.count_lost_while_alive(u=first)
+    for who in rng.sample(range(n), n):
+        state.tell(who=who, jump=False)
+        state.flow(n=rng.choice([0, 3, 10, 30]))
+    state.flow(n=rng.choice([10, 30, 100]))
+    state.crash(u=second)
+    for who in rng.sample(range(n), n):
+        if state.bus.inflight:
+            state.deliver(picks=[rng.randrange(10**6) for _ in range(rng.choice([1, 5, 20]))])
+        state.tell(who=who, jump=True)
+    state.market_invariants()
+    state.teardown()

@@ -146,6 +146,8 @@ class MarketAgent:
             return
         lost = set(uavs) - {self.uav}
         self.handshake.winners_lost(lost)
+        if set(lost) - s.lost and self._may_miss_adoptions():
+            self.ledger.unfollowed((), min(s.members))     # its orphans, before the new ones
         self.ledger.lose(lost - s.lost)
         new_view = s.view + len(lost - s.lost) if view is None else view
         s.lost |= lost
@@ -160,6 +162,15 @@ class MarketAgent:
                 self.rounds.abandon(now)
         self.rounds.advance(now)
         self._drain(now)
+
+    def _may_miss_adoptions(self) -> bool:
+        """A view change now may leave this UAV without the adoptions of its view's roll
+        call (noted when the first trading round's sheets are in): the caller may then
+        hold any contract that may be nobody's, as after a view it did not follow."""
+        s = self.session
+        adopting = self.terms.first_round(s.view) + 1
+        return s.roll and not s.done and (s.round.index < adopting or (
+            s.round.index == adopting and s.round.phase in (Phase.ANNOUNCE, Phase.COLLECT)))
 
     # -- the clock -------------------------------------------------------------------------
 
