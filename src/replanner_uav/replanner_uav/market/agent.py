@@ -147,7 +147,7 @@ class MarketAgent:
         lost = set(uavs) - {self.uav}
         self.handshake.winners_lost(lost)
         if set(lost) - s.lost and self._may_miss_adoptions():
-            self.ledger.unfollowed((), min(s.members))     # its orphans, before the new ones
+            self.ledger.orphans_may_be(min(s.members))     # before the new loss's orphans
         self.ledger.lose(lost - s.lost)
         new_view = s.view + len(lost - s.lost) if view is None else view
         s.lost |= lost

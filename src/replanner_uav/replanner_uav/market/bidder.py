@@ -38,7 +38,7 @@ class Bidder:
         quote = None if lot.finish is None else (lot.finish, lot.finish_without)
         if s.moves[lot.contract] >= len(s.members) or self.holdings.holds_poi(lot.poi) \
                 or not self.valuer.can_serve(lot.poi) \
-                or not a.trust and not _tradable(r, lot.contract):
+                or not a.trust and not r.tradable(lot.contract):
             return None
         price = self._bid(lot.poi, quote, a.trust, a.stage)
         offer = Offer(a.seller, lot.contract, price) if price is not None \
@@ -80,16 +80,10 @@ class Bidder:
         if a.stage != 1 or a.trust or quote is None:
             return None
         own = {poi: c for c, poi in sorted(self.holdings.contracts.items())
-               if s.moves[c] < len(s.members) and _tradable(r, c)}
+               if s.moves[c] < len(s.members) and r.tradable(c)}
         found = self.valuer.swap_offer(lot.poi, quote, list(own))
         if found is None:
             return None
         out, value, finish, after = found
         price = self._affordable(value)
         return Offer(a.seller, lot.contract, price, own[out], round(finish, 6), round(after, 6))
-
-
-def _tradable(r: Round, contract: int) -> bool:
-    """The round's record leaves ``contract``'s holding uncontested (no record: a test
-    harness's rounds)."""
-    return r.record is None or r.record.tradable(contract)

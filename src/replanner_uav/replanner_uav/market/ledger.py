@@ -275,10 +275,15 @@ class Ledger:
         (nobody sends it a lost answer again). Each contract that may be nobody's may now
         be the view's caller's, which adopts the orphans (section 8), and what the view's
         sellers were paid it cannot tell."""
+        self.orphans_may_be(caller)
+        self.capital.update(dict.fromkeys(members))
+
+    def orphans_may_be(self, caller: int) -> None:
+        """Each contract that may be nobody's may be ``caller``'s: a roll call's caller
+        whose adoptions this member did not note (section 8)."""
         for contract, held in self.holders.items():
             if NOBODY in held:
                 self.holders[contract] = held | {caller}
-        self.capital.update(dict.fromkeys(members))
 
     def pay(self, uav: int, amount: float) -> None:
         if self.capital[uav] is not None:

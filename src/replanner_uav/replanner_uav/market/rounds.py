@@ -72,6 +72,11 @@ class Round:
     """Every bid sheet of the round named this UAV's ledger: the members decide on the
     same public record, and may convict on it (docs/market.md, section 13)."""
 
+    def tradable(self, contract: int) -> bool:
+        """The round's record leaves ``contract``'s holding uncontested (no record: a test
+        harness's rounds), so this UAV may give or take it in a trade of its choice."""
+        return self.record is None or self.record.tradable(contract)
+
 
 @dataclass
 class Session:

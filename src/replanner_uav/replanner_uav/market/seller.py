@@ -60,8 +60,7 @@ class Seller:
                 continue
             for offer in (o for o in sheet.offers if o.seller == self.terms.uav):
                 problem = checks.offer_problem(self.terms, offer, r.lots, r.trust, stage) or (
-                    OPEN_SWAP if offer.swap is not None and r.record is not None
-                    and not r.record.tradable(offer.swap) else '')
+                    OPEN_SWAP if offer.swap is not None and not r.tradable(offer.swap) else '')
                 if problem:
                     dropped[problem] += 1
                 elif self.held(r, offer.contract):
